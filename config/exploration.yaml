@@ -1,0 +1,26 @@
+# Default configuration of the exploration experiment (section 2 of the paper).
+# Every key of led_ros.config.RunConfig may appear here; omitted keys take their defaults, and
+# `led-ros train` writes the fully resolved configuration to <out>/config.yaml.
+# Command-line flags (--task, --condition, --seed, --iterations, --threads) override this file.
+task: exploration
+iterations: 500          # the paper's budget; D gets 500 x 25 x 1500 = 1.875e7 steps of backprop
+hidden: 6                # a 6-6-2 network: 56 parameters, lambda = 16
+xnes:
+  eta_cov: authors-code  # 0.5 * min(0.25, 1/p); "paper" is the printed 0.5 * max(0.25, 1/lambda)
+  eta_ind: 1.0
+  initial_candidates: 100
+demonstration:
+  learning_rate: 0.2
+ed:
+  demonstration: offline   # the demonstrator drives while w accumulates (offline was D's better mode here)
+  special: extra           # S_d is a 17th sample beside lambda = 16
+  special_rank: always-second
+  accumulation: trial-mean
+selection:
+  candidates: 10
+  trials: 100
+world:
+  trials_per_evaluation: 25
+  trial_steps: 1500
+  sensor_noise: 0.0
+  motor_noise: 0.0

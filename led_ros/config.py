@@ -1,0 +1,221 @@
+"""Run configuration: frozen dataclasses, loaded from YAML with a safe loader and checked strictly.
+
+A run is fully described by a ``RunConfig``; ``resolved`` writes it back out with every default
+filled in, so a run directory says exactly what produced it.  Unknown keys, wrong types and values
+outside their range are ``UsageError``s naming the key and, where there is a fixed set, the choices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Union
+
+import yaml
+
+from led_ros.errors import UsageError
+from led_ros.worlds.exploration import ExplorationConfig
+
+__all__ = [
+    "CONDITIONS",
+    "TASKS",
+    "DemonstrationConfig",
+    "EDConfig",
+    "RunConfig",
+    "SelectionConfig",
+    "XNESConfig",
+    "from_dict",
+    "load_run_config",
+]
+
+TASKS = ("exploration",)
+CONDITIONS = ("e", "d-offline", "d-online", "ed")
+ETA_COV_VARIANTS = ("paper", "authors-code")
+
+
+@dataclass(frozen=True)
+class XNESConfig:
+    """xNES as the paper's Algorithm 1 (READING.md gives the open points)."""
+
+    eta_cov: Union[str, float] = "authors-code"  # "paper" | "authors-code" | a number
+    eta_ind: float = 1.0
+    popsize: int = 0  # 0: the paper's 4 + floor(3 ln p)
+    initial_candidates: int = 100  # the start point is the best of this many N(0, 1) vectors
+
+
+@dataclass(frozen=True)
+class DemonstrationConfig:
+    """Backprop on the demonstrator's teaching inputs (section 2.2)."""
+
+    learning_rate: float = 0.2
+    # D's budget is iterations x trials_per_evaluation x trial_steps: 500 x 25 x 1500 = 1.875e7 steps.
+
+
+@dataclass(frozen=True)
+class EDConfig:
+    """The open choices of E&D (Algorithm 2)."""
+
+    # Who drives while the batch backprop accumulates w: the demonstrator ("offline"), or the
+    # current individual with the demonstrator's action at its pose as teaching input ("online").
+    demonstration: str = "offline"
+    # S_d is an extra sample beside lambda random ones ("extra", the authors' later code), or takes
+    # the place of one of them ("replace").
+    special: str = "extra"
+    special_rank: str = "always-second"  # the paper; or "second-unless-first"
+    # How the per-pattern weight changes are accumulated into w: "trial-mean" sums, over the
+    # trials, each trial's mean change (one batch update per trial, as Algorithm 2's loop reads);
+    # "sum" adds every pattern's change; "mean" averages over all patterns.
+    accumulation: str = "trial-mean"
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    """How the saved best controller is chosen: re-evaluation on held-out trials."""
+
+    candidates: int = 10  # the best of each iteration, ranked by training fitness, top this many
+    trials: int = 100
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    task: str = "exploration"
+    condition: str = "ed"
+    seed: int = 1
+    iterations: int = 500
+    hidden: int = 6
+    threads: int = 1  # numba threads for evaluation; results do not depend on it
+    world: ExplorationConfig = field(default_factory=ExplorationConfig)
+    xnes: XNESConfig = field(default_factory=XNESConfig)
+    demonstration: DemonstrationConfig = field(default_factory=DemonstrationConfig)
+    ed: EDConfig = field(default_factory=EDConfig)
+    selection: SelectionConfig = field(default_factory=SelectionConfig)
+
+    def validate(self) -> None:
+        """Raise UsageError for the first value that cannot run."""
+        _choice("task", self.task, TASKS)
+        _choice("condition", self.condition, CONDITIONS)
+        _choice("ed.demonstration", self.ed.demonstration, ("offline", "online"))
+        _choice("ed.special", self.ed.special, ("extra", "replace"))
+        _choice("ed.special_rank", self.ed.special_rank, ("always-second", "second-unless-first"))
+        _choice("ed.accumulation", self.ed.accumulation, ("trial-mean", "sum", "mean"))
+        if isinstance(self.xnes.eta_cov, str):
+            _choice("xnes.eta_cov", self.xnes.eta_cov, ETA_COV_VARIANTS + ("<a number>",))
+        elif not self.xnes.eta_cov >= 0:
+            raise UsageError(f"xnes.eta_cov must be >= 0, got {self.xnes.eta_cov}")
+        positive = {
+            "iterations": self.iterations, "hidden": self.hidden, "threads": self.threads,
+            "xnes.initial_candidates": self.xnes.initial_candidates,
+            "selection.candidates": self.selection.candidates, "selection.trials": self.selection.trials,
+        }
+        for name, value in positive.items():
+            if value < 1:
+                raise UsageError(f"{name} must be a positive integer, got {value}")
+        if self.xnes.popsize < 0 or self.xnes.popsize == 1:
+            raise UsageError(f"xnes.popsize must be 0 (automatic) or >= 2, got {self.xnes.popsize}")
+        for name, value in (("xnes.eta_ind", self.xnes.eta_ind),
+                            ("demonstration.learning_rate", self.demonstration.learning_rate)):
+            if not value > 0:
+                raise UsageError(f"{name} must be > 0, got {value}")
+        try:
+            self.world.validate()
+        except ValueError as exc:
+            raise UsageError(f"world: {exc}") from None
+
+    def resolved(self) -> dict[str, Any]:
+        """The whole configuration as plain YAML-able data, every default filled in."""
+        return _plain(dataclasses.asdict(self))
+
+
+def _choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise UsageError(f"unknown {name} {value!r}; valid choices: {', '.join(choices)}")
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _coerce(path: str, value: Any, hint: Any) -> Any:
+    """Check ``value`` against the type ``hint`` and convert YAML lists to tuples."""
+    origin = typing.get_origin(hint)
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(value, dict):
+            raise UsageError(f"{path} must be a mapping, got {type(value).__name__}")
+        return from_dict(hint, value, prefix=f"{path}.")
+    if origin in (Union, types.UnionType):
+        for option in typing.get_args(hint):
+            try:
+                return _coerce(path, value, option)
+            except UsageError:
+                continue
+        names = " or ".join(getattr(o, "__name__", str(o)) for o in typing.get_args(hint))
+        raise UsageError(f"{path} must be {names}, got {value!r}")
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise UsageError(f"{path} must be a list, got {value!r}")
+        args = typing.get_args(hint)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(f"{path}[{i}]", v, args[0]) for i, v in enumerate(value))
+        if len(args) != len(value):
+            raise UsageError(f"{path} must have {len(args)} entries, got {len(value)}")
+        return tuple(_coerce(f"{path}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args)))
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise UsageError(f"{path} must be a number, got {value!r}")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, float) and value.is_integer())):
+            raise UsageError(f"{path} must be an integer, got {value!r}")
+        return int(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise UsageError(f"{path} must be a string, got {value!r}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise UsageError(f"{path} must be true or false, got {value!r}")
+        return value
+    raise TypeError(f"unsupported config type {hint!r} at {path}")
+
+
+def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
+    """Build the dataclass ``cls`` from ``data``; every key must be one of its fields."""
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = [k for k in data if k not in names]
+    if unknown:
+        raise UsageError(f"unknown config key {prefix}{unknown[0]!s}; valid keys: {', '.join(names)}")
+    return cls(**{k: _coerce(f"{prefix}{k}", v, hints[k]) for k, v in data.items()})
+
+
+def load_yaml(path: Path) -> dict[str, Any]:
+    """A YAML mapping from ``path`` (safe loader: a config file never runs code)."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise UsageError(f"cannot read config {path}: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise UsageError(f"config {path} is not valid YAML: {str(exc).splitlines()[0]}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise UsageError(f"config {path} must be a mapping of keys to values")
+    return data
+
+
+def load_run_config(path: Path | None, overrides: dict[str, Any]) -> RunConfig:
+    """The run configuration from an optional YAML file, with command-line ``overrides`` on top."""
+    data = load_yaml(path) if path is not None else {}
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    config = from_dict(RunConfig, data)
+    config.validate()
+    return config

@@ -1,0 +1,1 @@
+"""ROS-free learning core: networks, xNES and the learning conditions."""

@@ -1,0 +1,230 @@
+"""The four learning conditions of Pagliuca & Nolfi (2015), over the same task interface.
+
+* ``e``: learning by experience, xNES on the task's fitness (Algorithm 1).
+* ``d-offline``: backprop on the (sensors, action) pairs the demonstrator experiences while it drives.
+* ``d-online``: the learner drives; at every step the demonstrator, virtually placed at the
+  learner's pose, gives the teaching input.
+* ``ed``: xNES plus a special sample S_d = ind + w each iteration, w being the batch-backprop weight
+  change of ind on the demonstration; S_d is ranked second (Algorithm 2).
+
+Every condition advances one iteration at a time on fresh trials keyed by (seed, 1, iteration), so
+all samples of an iteration meet the same trials, and keeps everything it needs to resume in
+``state_dict``.  Budgets are the paper's: 500 iterations of 25 trials, which gives D its 1.875e7
+steps of backprop.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import json
+from typing import NamedTuple
+
+import numpy as np
+
+from led_ros.config import RunConfig
+from led_ros.core.xnes import XNES, SpecialSample, XNESParams, initial_individual
+from led_ros.engines.fast_exploration import Driver
+from led_ros.tasks import Task
+
+__all__ = ["Condition", "IterationRecord", "make_condition", "TRAIN_STREAM", "SELECTION_STREAM"]
+
+# Seed streams: trial set keys are (seed, stream, ...) and generator keys (seed, stream).
+INITIAL_STREAM, TRAIN_STREAM, SELECTION_STREAM, OPTIMIZER_STREAM, INIT_PARAMS_STREAM = range(5)
+
+
+class IterationRecord(NamedTuple):
+    """One iteration's line of the training log.
+
+    best, mean: fitness of the iteration's best sample and mean over its samples (for D, both are
+    the fitness of the network after the iteration's learning, on that iteration's trials);
+    special: S_d's fitness (E&D, else NaN); demo_mse: mean squared teaching error per output
+    (D and E&D, else NaN); eval_steps, demo_steps: cumulative robot-steps simulated for fitness
+    evaluation and for demonstration learning.
+    """
+
+    iteration: int
+    best: float
+    mean: float
+    special: float
+    demo_mse: float
+    eval_steps: int
+    demo_steps: int
+
+
+class Condition(abc.ABC):
+    """A learning algorithm, advanced one iteration at a time."""
+
+    name: str
+
+    def __init__(self, config: RunConfig, task: Task) -> None:
+        self.config = config
+        self.task = task
+        self.eval_steps = 0
+        self.demo_steps = 0
+
+    def trials(self, iteration: int):
+        return self.task.trials((self.config.seed, TRAIN_STREAM, iteration), self.task.trials_per_evaluation)
+
+    def evaluate(self, params: np.ndarray, trials) -> np.ndarray:
+        """Mean fitness (P,) of params (P, n) over the trials, counting the steps."""
+        fitness = self.task.engine.evaluate(params, trials)
+        self.eval_steps += fitness.size * self.task.engine.steps_per_trial
+        return fitness.mean(axis=1)
+
+    @abc.abstractmethod
+    def start(self) -> None:
+        """Initialise (this may evaluate: the steps count in the budget)."""
+
+    @abc.abstractmethod
+    def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
+        """Run iteration ``iteration`` (1-based); return its record and its best parameters."""
+
+    @abc.abstractmethod
+    def final(self) -> np.ndarray:
+        """The parameters the algorithm ends on (the xNES centre, or D's network)."""
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        return {"eval_steps": np.array(self.eval_steps), "demo_steps": np.array(self.demo_steps)}
+
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        self.eval_steps = int(state["eval_steps"])
+        self.demo_steps = int(state["demo_steps"])
+
+    def _record(self, iteration: int, best: float, mean: float, special: float = float("nan"),
+                demo_mse: float = float("nan")) -> IterationRecord:
+        return IterationRecord(iteration, float(best), float(mean), float(special), float(demo_mse),
+                               self.eval_steps, self.demo_steps)
+
+
+class Experience(Condition):
+    """E: xNES on fitness, started from the best of 100 random vectors."""
+
+    name = "e"
+
+    def __init__(self, config: RunConfig, task: Task) -> None:
+        super().__init__(config, task)
+        self.params = XNESParams.default(
+            task.shape.n_params, eta_cov=config.xnes.eta_cov, special_rank=config.ed.special_rank,
+            eta_ind=config.xnes.eta_ind,
+        )
+        if config.xnes.popsize:
+            self.params = dataclasses.replace(self.params, popsize=config.xnes.popsize)
+        self.optimizer: XNES | None = None
+
+    def _rng(self) -> np.random.Generator:
+        return np.random.default_rng(np.random.SeedSequence([self.config.seed, OPTIMIZER_STREAM]))
+
+    def start(self) -> None:
+        rng = self._rng()
+        initial = self.task.trials((self.config.seed, INITIAL_STREAM), self.task.trials_per_evaluation)
+        x0, _, _ = initial_individual(lambda x: self.evaluate(x, initial), self.task.shape.n_params, rng,
+                                      self.config.xnes.initial_candidates)
+        self.optimizer = XNES(x0, self.params, rng)
+
+    def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
+        trials = self.trials(iteration)
+        samples = self.optimizer.ask()
+        fitness = self.evaluate(samples, trials)
+        self.optimizer.tell(fitness)
+        best = int(np.argmax(fitness))
+        return self._record(iteration, fitness[best], fitness.mean()), samples[best]
+
+    def final(self) -> np.ndarray:
+        return self.optimizer.mean.copy()
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        state = super().state_dict()
+        state.update({f"xnes/{k}": v for k, v in self.optimizer.state_dict().items()})
+        return state
+
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        super().load_state_dict(state)
+        xnes = {k[len("xnes/"):]: v for k, v in state.items() if k.startswith("xnes/")}
+        self.optimizer = XNES.from_state_dict(xnes, self.params)
+
+
+class ExperienceAndDemonstration(Experience):
+    """E&D: xNES whose every iteration also ranks S_d = ind + w second (Algorithm 2)."""
+
+    name = "ed"
+
+    def special_sample(self, trials) -> tuple[np.ndarray, float]:
+        """S_d for the current centre, and the mean squared teaching error of its backprop pass."""
+        ed = self.config.ed
+        driver = Driver.DEMONSTRATOR if ed.demonstration == "offline" else Driver.NETWORK
+        ind = self.optimizer.mean
+        result = self.task.engine.batch_updates(ind, trials, self.config.demonstration.learning_rate, driver)
+        self.demo_steps += int(result.steps.sum())
+        if ed.accumulation == "trial-mean":
+            w = (result.params / result.steps[:, None]).sum(axis=0)
+        elif ed.accumulation == "sum":
+            w = result.params.sum(axis=0)
+        else:
+            w = result.params.sum(axis=0) / result.steps.sum()
+        return ind + w, result.mse
+
+    def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
+        trials = self.trials(iteration)
+        special, mse = self.special_sample(trials)
+        n_random = self.params.popsize - (1 if self.config.ed.special == "replace" else 0)
+        samples = self.optimizer.ask(n_random)
+        everyone = np.vstack([samples, special[None]])
+        fitness = self.evaluate(everyone, trials)
+        self.optimizer.tell(fitness[:-1], special=SpecialSample(special, float(fitness[-1])))
+        best = int(np.argmax(fitness))
+        return self._record(iteration, fitness[best], fitness.mean(), fitness[-1], mse), everyone[best]
+
+
+class Demonstration(Condition):
+    """D: per-pattern backprop (learning rate 0.2) on the demonstrator's teaching inputs.
+
+    The network starts from one N(0, 1) vector ("initially set randomly").  After each iteration's
+    learning it is evaluated on the same trials, for the learning curve and for choosing the best.
+    """
+
+    def __init__(self, config: RunConfig, task: Task, driver: Driver) -> None:
+        super().__init__(config, task)
+        self.driver = driver
+        self.name = "d-offline" if driver == Driver.DEMONSTRATOR else "d-online"
+        self.params = np.empty(0)
+
+    def start(self) -> None:
+        rng = np.random.default_rng(np.random.SeedSequence([self.config.seed, INIT_PARAMS_STREAM]))
+        self.params = rng.standard_normal(self.task.shape.n_params)
+
+    def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
+        trials = self.trials(iteration)
+        result = self.task.engine.train_online(self.params, trials, self.config.demonstration.learning_rate,
+                                               self.driver)
+        self.demo_steps += int(result.steps.sum())
+        self.params = result.params
+        fitness = self.evaluate(self.params[None], trials)[0]
+        return self._record(iteration, fitness, fitness, demo_mse=result.mse), self.params.copy()
+
+    def final(self) -> np.ndarray:
+        return self.params.copy()
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        state = super().state_dict()
+        state["params"] = self.params.copy()
+        return state
+
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        super().load_state_dict(state)
+        self.params = np.array(state["params"], dtype=np.float64)
+
+
+def make_condition(config: RunConfig, task: Task) -> Condition:
+    """The condition a run configuration names."""
+    if config.condition == "e":
+        return Experience(config, task)
+    if config.condition == "ed":
+        return ExperienceAndDemonstration(config, task)
+    driver = Driver.DEMONSTRATOR if config.condition == "d-offline" else Driver.NETWORK
+    return Demonstration(config, task, driver)
+
+
+def config_fingerprint(config: RunConfig) -> str:
+    """The run configuration as canonical JSON, to tell whether a checkpoint belongs to it."""
+    return json.dumps(config.resolved(), sort_keys=True)

@@ -1,0 +1,98 @@
+"""Controller files: a trained network as a pickle-free .npz with the configuration that made it.
+
+Controller files travel between people, so loading one never runs code: ``np.load`` with
+``allow_pickle=False``, and every array is checked before use.  Keys:
+
+* ``params`` (n,) float64, the flat network parameters (layout in ``led_ros.core.network``);
+* ``shape`` (3,) int64, inputs, hidden and outputs;
+* ``task``, ``condition`` () unicode; ``seed`` () int64;
+* ``selection_fitness`` () float64, its mean fitness on the held-out selection trials;
+* ``config`` () unicode, the run's resolved configuration as YAML.
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from led_ros.core.network import NetworkShape
+from led_ros.errors import UsageError
+
+__all__ = ["Controller", "atomic_savez", "load_controller", "save_controller"]
+
+
+@dataclass(frozen=True)
+class Controller:
+    params: np.ndarray
+    shape: NetworkShape
+    task: str
+    condition: str
+    seed: int
+    selection_fitness: float
+    config: dict
+
+
+def atomic_savez(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Write an .npz so that ``path`` holds either the old file or the whole new one, never part.
+
+    The data goes to a temporary file in the same directory, is flushed to disk, and then replaces
+    ``path`` in one rename; a kill -9 at any moment leaves a readable file.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as handle:
+        np.savez(handle, **arrays)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def save_controller(path: Path, controller: Controller) -> None:
+    atomic_savez(path, {
+        "params": np.asarray(controller.params, dtype=np.float64),
+        "shape": np.array([controller.shape.n_inputs, controller.shape.n_hidden, controller.shape.n_outputs],
+                          dtype=np.int64),
+        "task": np.array(controller.task),
+        "condition": np.array(controller.condition),
+        "seed": np.array(controller.seed, dtype=np.int64),
+        "selection_fitness": np.array(controller.selection_fitness, dtype=np.float64),
+        "config": np.array(yaml.safe_dump(controller.config, sort_keys=False)),
+    })
+
+
+def load_controller(path: Path) -> Controller:
+    """Read a controller file; any problem is a UsageError naming the file and what is wrong."""
+    path = Path(path)
+    if not path.is_file():
+        raise UsageError(f"controller file {path} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise UsageError(f"controller file {path} is not a readable .npz ({exc})") from None
+    required = ("params", "shape", "task", "condition", "seed", "selection_fitness", "config")
+    missing = [k for k in required if k not in arrays]
+    if missing:
+        raise UsageError(f"controller file {path} lacks {', '.join(missing)}; is it from led-ros train?")
+    shape_values = arrays["shape"]
+    if shape_values.shape != (3,) or shape_values.dtype.kind not in "iu" or np.any(shape_values < 1):
+        raise UsageError(f"controller file {path} has an invalid network shape {shape_values!r}")
+    shape = NetworkShape(*(int(v) for v in shape_values))
+    params = arrays["params"]
+    if params.dtype.kind != "f" or params.shape != (shape.n_params,):
+        raise UsageError(f"controller file {path}: params have shape {params.shape}, "
+                         f"a {shape} network needs ({shape.n_params},)")
+    if not np.all(np.isfinite(params)):
+        raise UsageError(f"controller file {path}: params contain NaN or infinite values")
+    try:
+        config = yaml.safe_load(str(arrays["config"]))
+    except yaml.YAMLError:
+        raise UsageError(f"controller file {path}: its config is not valid YAML") from None
+    return Controller(params.astype(np.float64), shape, str(arrays["task"]), str(arrays["condition"]),
+                      int(arrays["seed"]), float(arrays["selection_fitness"]),
+                      config if isinstance(config, dict) else {})

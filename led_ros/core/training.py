@@ -1,0 +1,168 @@
+"""A training run on disk: progress, atomic checkpoints, resuming, selection of the best controller.
+
+A run directory holds:
+
+* ``config.yaml``: the resolved configuration (every default filled in);
+* ``progress.csv``: one row per iteration (``IterationRecord`` fields);
+* ``checkpoint.npz``: the whole state after the last finished iteration, written atomically;
+* ``best.npz``: the chosen controller (see ``led_ros.core.controller``);
+* ``summary.json``: task, condition, seed, iterations, steps, best fitness, wall seconds.
+
+The best controller is chosen by re-evaluation, not by a lucky training score: the best sample of
+every iteration is kept, the ``selection.candidates`` with the highest training fitness plus the
+final centre (or D's final network) are evaluated on ``selection.trials`` held-out trials keyed
+(seed, 2), and the highest mean wins (the earliest on ties).
+
+A run killed at any point and started again on the same directory resumes from its checkpoint and
+ends bit-identical to an uninterrupted run: every random draw comes from generators whose state is
+checkpointed or from trial keys derived from (seed, iteration).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import yaml
+
+from led_ros.config import RunConfig
+from led_ros.core.conditions import SELECTION_STREAM, IterationRecord, config_fingerprint, make_condition
+from led_ros.core.controller import Controller, atomic_savez, save_controller
+from led_ros.errors import UsageError
+from led_ros.tasks import make_task
+
+__all__ = ["train", "RUN_FILES"]
+
+RUN_FILES = ("config.yaml", "progress.csv", "checkpoint.npz", "best.npz", "summary.json")
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w") as handle:
+        handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def _csv_text(rows: list[IterationRecord]) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(IterationRecord._fields)
+    for row in rows:
+        writer.writerow([repr(v) if isinstance(v, float) else v for v in row])
+    return buffer.getvalue()
+
+
+def _check_owner(out: Path, fingerprint: str) -> None:
+    """Refuse a directory that holds a run of another configuration (nothing is written over)."""
+    config_file = out / "config.yaml"
+    if not config_file.exists():
+        return
+    try:
+        theirs = json.dumps(yaml.safe_load(config_file.read_text()), sort_keys=True)
+    except yaml.YAMLError:
+        theirs = None
+    if theirs != fingerprint:
+        raise UsageError(f"{out} holds a run with a different configuration; choose another --out")
+
+
+def train(config: RunConfig, out: Path, log: Callable[[str], None] = print) -> dict:
+    """Run (or resume, or report) the training that ``config`` describes in directory ``out``."""
+    config.validate()
+    out = Path(out)
+    fingerprint = config_fingerprint(config)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a directory")
+    _check_owner(out, fingerprint)
+    summary_file = out / "summary.json"
+    if summary_file.exists():
+        log(f"{out}: run already complete")
+        return json.loads(summary_file.read_text())
+
+    task = make_task(config)
+    condition = make_condition(config, task)
+    n_params = task.shape.n_params
+    label = f"[{config.task} {config.condition} seed {config.seed}]"
+    checkpoint = out / "checkpoint.npz"
+    rows: list[IterationRecord] = []
+    archive = np.empty((0, n_params))
+    elapsed = 0.0
+    started = time.perf_counter()
+    if checkpoint.exists():
+        with np.load(checkpoint, allow_pickle=False) as data:
+            state = {k: data[k] for k in data.files}
+        condition.load_state_dict(state)
+        rows = [IterationRecord(int(r[0]), *map(float, r[1:5]), int(r[5]), int(r[6])) for r in state["rows"]]
+        archive = state["archive"]
+        elapsed = float(state["elapsed"])
+        log(f"{label} resuming after iteration {len(rows)} of {config.iterations}")
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        _atomic_write_text(out / "config.yaml", yaml.safe_dump(config.resolved(), sort_keys=False))
+        log(f"{label} {task.shape} network, {n_params} parameters, {config.iterations} iterations")
+        condition.start()
+
+    def save_checkpoint() -> None:
+        state = condition.state_dict()
+        state["rows"] = np.array([list(r) for r in rows], dtype=np.float64).reshape(len(rows), len(IterationRecord._fields))
+        state["archive"] = archive
+        state["elapsed"] = np.array(elapsed + time.perf_counter() - started)
+        atomic_savez(checkpoint, state)
+        _atomic_write_text(out / "progress.csv", _csv_text(rows))
+
+    if not rows:
+        save_checkpoint()
+    for iteration in range(len(rows) + 1, config.iterations + 1):
+        record, best_params = condition.iterate(iteration)
+        rows.append(record)
+        archive = np.vstack([archive, best_params[None]])
+        save_checkpoint()
+        log(_progress_line(label, record, config.iterations, elapsed + time.perf_counter() - started))
+
+    # Selection of the best controller on held-out trials.
+    order = np.argsort([-r.best for r in rows], kind="stable")[: config.selection.candidates]
+    candidates = np.vstack([archive[order], condition.final()[None]])
+    held_out = task.trials((config.seed, SELECTION_STREAM), config.selection.trials)
+    scores = task.engine.evaluate(candidates, held_out).mean(axis=1)
+    selection_steps = candidates.shape[0] * len(held_out) * task.engine.steps_per_trial
+    winner = int(np.argmax(scores))
+    save_controller(out / "best.npz", Controller(candidates[winner], task.shape, config.task, config.condition,
+                                                 config.seed, float(scores[winner]), config.resolved()))
+    wall = elapsed + time.perf_counter() - started
+    summary = {
+        "task": config.task,
+        "condition": config.condition,
+        "seed": config.seed,
+        "iterations": config.iterations,
+        "evaluation_steps": condition.eval_steps,
+        "demonstration_steps": condition.demo_steps,
+        "selection_steps": selection_steps,
+        "best_fitness": float(scores[winner]),
+        "best_fitness_trials": config.selection.trials,
+        "best_training_fitness": max(r.best for r in rows),
+        "final_iteration_best": rows[-1].best,
+        "wall_seconds": round(wall, 3),
+    }
+    _atomic_write_text(summary_file, json.dumps(summary, indent=2) + "\n")
+    log(f"{label} done in {wall:.1f} s: best controller scores {scores[winner]:.2f} on "
+        f"{config.selection.trials} held-out trials -> {out / 'best.npz'}")
+    return summary
+
+
+def _progress_line(label: str, r: IterationRecord, total: int, seconds: float) -> str:
+    eta = seconds / r.iteration * (total - r.iteration)
+    parts = [f"{label} iter {r.iteration:4d}/{total}", f"best {r.best:7.3f}", f"mean {r.mean:7.3f}"]
+    if not np.isnan(r.special):
+        parts.append(f"S_d {r.special:7.3f}")
+    if not np.isnan(r.demo_mse):
+        parts.append(f"mse {r.demo_mse:.4f}")
+    parts.append(f"steps {r.eval_steps + r.demo_steps:.3g}")
+    parts.append(f"eta {int(eta // 60)}m{int(eta % 60):02d}s")
+    return "  ".join(parts)

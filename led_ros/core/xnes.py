@@ -1,0 +1,435 @@
+"""Exponential Natural Evolution Strategies (xNES) as an ask/tell optimizer.
+
+xNES was introduced by Glasmachers, Schaul, Yi, Wierstra and Schmidhuber,
+"Exponential Natural Evolution Strategies", GECCO 2010. This module does *not*
+implement the canonical algorithm of that paper; it follows Algorithm 1 of
+Pagliuca and Nolfi, "Integrating learning by experience and demonstration in
+autonomous robots", Adaptive Behavior 23(5), 2015, because that is the variant
+the learning-by-experience-and-demonstration (E&D) conditions were run with:
+
+* ``lambda = 4 + floor(3 ln p)`` samples per generation;
+* utilities ``u_k = max(0, ln(lambda/2 + 1) - ln k)`` normalised to sum to 1,
+  without the canonical ``-1/lambda`` offset (equation 4);
+* the search distribution is ``z = ind + expm(covMat) @ s`` with
+  ``s ~ N(0, I)`` and ``covMat`` starting at zero;
+* ``ind += eta_ind * expm(covMat) @ sum_k u_k s_k`` and
+  ``covMat += eta_cov * sum_k u_k (s_k s_k^T - I)``: the covariance update is
+  *additive in log space*, unlike the multiplicative
+  ``A <- A expm(eta/2 G)`` of Glasmachers et al.;
+* ``eta_cov`` comes in two named variants, see :class:`EtaCov`.
+
+E&D adds one backprop-trained sample per generation; :meth:`XNES.tell` takes it
+as a :class:`SpecialSample` and ranks it according to :class:`SpecialRank`.
+
+Fitness is maximised everywhere. Hyperparameters (:class:`XNESParams`) are kept
+apart from the evolving state (:class:`XNESState`), as in pycma and evosax, and
+:meth:`XNES.state_dict` gives a pickle-free checkpoint that resumes
+bit-identically.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from enum import Enum
+from typing import NamedTuple, TypeVar
+
+import numpy as np
+
+__all__ = [
+    "EtaCov",
+    "SpecialRank",
+    "SpecialSample",
+    "TellResult",
+    "XNES",
+    "XNESParams",
+    "XNESState",
+    "default_eta_cov",
+    "default_popsize",
+    "expm_symmetric",
+    "initial_individual",
+    "utilities",
+]
+
+
+class EtaCov(str, Enum):
+    """Named choices for the covariance learning rate.
+
+    PAPER: ``0.5 * max(0.25, 1/lambda)`` as printed in Pagliuca & Nolfi (2015);
+        equals 0.125 for every ``lambda >= 4``, i.e. always.
+    AUTHORS_CODE: ``0.5 * min(0.25, 1/p)``, the rate in the authors' released
+        code, which shrinks with the number of parameters ``p``.
+    """
+
+    PAPER = "paper"
+    AUTHORS_CODE = "authors-code"
+
+
+class SpecialRank(str, Enum):
+    """How the special (demonstration-trained) sample is ranked.
+
+    ALWAYS_SECOND: rank 2 regardless of its fitness (the paper's wording).
+    SECOND_UNLESS_FIRST: rank 1 if its fitness is strictly greater than that
+        of every random sample, rank 2 otherwise.
+    """
+
+    ALWAYS_SECOND = "always-second"
+    SECOND_UNLESS_FIRST = "second-unless-first"
+
+
+_E = TypeVar("_E", bound=Enum)
+
+
+def _parse_enum(enum_cls: type[_E], value: str, what: str) -> _E:
+    try:
+        return enum_cls(value)
+    except ValueError:
+        valid = ", ".join(repr(m.value) for m in enum_cls)
+        raise ValueError(f"invalid {what} {value!r}; valid choices: {valid}") from None
+
+
+def default_popsize(n_params: int) -> int:
+    """``lambda = 4 + floor(3 ln p)``: 16 for p=56, 20 for p=212."""
+    if n_params < 1:
+        raise ValueError(f"n_params must be >= 1, got {n_params}")
+    return 4 + math.floor(3.0 * math.log(n_params))
+
+
+def default_eta_cov(variant: EtaCov | str, n_params: int, popsize: int) -> float:
+    """Covariance learning rate of a named :class:`EtaCov` variant."""
+    variant = _parse_enum(EtaCov, variant, "eta_cov variant")
+    if variant is EtaCov.PAPER:
+        return 0.5 * max(0.25, 1.0 / popsize)
+    return 0.5 * min(0.25, 1.0 / n_params)
+
+
+def utilities(n: int) -> np.ndarray:
+    """Rank-based utilities of equation 4 of Pagliuca & Nolfi (2015).
+
+    Returns shape (n,): entry ``k-1`` is the utility of rank ``k`` (best
+    first). Non-negative, sums to 1, and zero for ``k >= n/2 + 1``.
+    """
+    if n < 1:
+        raise ValueError(f"need at least one sample to compute utilities, got n={n}")
+    k = np.arange(1, n + 1, dtype=np.float64)
+    raw = np.maximum(0.0, math.log(n / 2.0 + 1.0) - np.log(k))
+    return raw / raw.sum()
+
+
+def expm_symmetric(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(expm(c), expm(-c))`` for a symmetric (p, p) matrix ``c``.
+
+    Uses the eigendecomposition ``c = V diag(w) V^T``, which is exact for
+    symmetric matrices and gives the inverse for free.
+    """
+    w, v = np.linalg.eigh(c)
+    return (v * np.exp(w)) @ v.T, (v * np.exp(-w)) @ v.T
+
+
+@dataclass(frozen=True)
+class XNESParams:
+    """Hyperparameters; constant during a run.
+
+    popsize: number of random samples :meth:`XNES.ask` returns by default.
+    eta_ind: learning rate of the centre ``ind``.
+    eta_cov: learning rate of ``covMat``; 0 freezes the search distribution's
+        shape and scale.
+    special_rank: :class:`SpecialRank` rule for the special sample.
+    """
+
+    popsize: int
+    eta_ind: float
+    eta_cov: float
+    special_rank: SpecialRank = SpecialRank.ALWAYS_SECOND
+
+    def __post_init__(self) -> None:
+        if isinstance(self.popsize, bool) or int(self.popsize) != self.popsize or self.popsize < 1:
+            raise ValueError(f"popsize must be a positive integer, got {self.popsize!r}")
+        if not (math.isfinite(self.eta_ind) and self.eta_ind > 0.0):
+            raise ValueError(f"eta_ind must be finite and > 0, got {self.eta_ind!r}")
+        if not (math.isfinite(self.eta_cov) and self.eta_cov >= 0.0):
+            raise ValueError(f"eta_cov must be finite and >= 0, got {self.eta_cov!r}")
+        # frozen dataclass: normalise the string option to the enum in place
+        object.__setattr__(
+            self, "special_rank", _parse_enum(SpecialRank, self.special_rank, "special_rank")
+        )
+
+    @classmethod
+    def default(
+        cls,
+        n_params: int,
+        eta_cov: EtaCov | str | float = EtaCov.PAPER,
+        special_rank: SpecialRank | str = SpecialRank.ALWAYS_SECOND,
+        eta_ind: float = 1.0,
+    ) -> XNESParams:
+        """Paper defaults for ``n_params`` parameters.
+
+        ``eta_cov`` is a named :class:`EtaCov` variant or an explicit float.
+        """
+        popsize = default_popsize(n_params)
+        if isinstance(eta_cov, str):
+            rate = default_eta_cov(eta_cov, n_params, popsize)
+        else:
+            rate = float(eta_cov)
+        return cls(popsize=popsize, eta_ind=eta_ind, eta_cov=rate, special_rank=special_rank)
+
+
+@dataclass(frozen=True)
+class SpecialSample:
+    """A sample not drawn by :meth:`XNES.ask` (E&D's backprop-trained ``S_d``).
+
+    x: parameter vector, shape (p,).
+    fitness: its fitness (higher is better).
+    """
+
+    x: np.ndarray
+    fitness: float
+
+
+class TellResult(NamedTuple):
+    """What one :meth:`XNES.tell` did.
+
+    Sample indices ``0..n-1`` are the rows of the last :meth:`XNES.ask`;
+    index ``n`` is the special sample, when one was given.
+
+    order: (n_total,) int, sample indices best first (``order[0]`` has rank 1).
+    utilities: (n_total,) float, utility each sample received, by sample index.
+    s_special: (p,) variation vector of the special sample, or None.
+    best_fitness: highest fitness among all ranked samples.
+    """
+
+    order: np.ndarray
+    utilities: np.ndarray
+    s_special: np.ndarray | None
+    best_fitness: float
+
+
+@dataclass
+class XNESState:
+    """Everything an xNES run changes, apart from the random generator.
+
+    ind: (p,) centre of the search distribution.
+    cov: (p, p) symmetric ``covMat``; samples are ``ind + expm(cov) @ s``.
+    generation: number of completed :meth:`XNES.tell` calls.
+    pending_s: (n, p) standard-normal draws of the last :meth:`XNES.ask`
+        not yet told, or None.
+    """
+
+    ind: np.ndarray
+    cov: np.ndarray
+    generation: int = 0
+    pending_s: np.ndarray | None = None
+
+
+def _as_finite_fitnesses(fitnesses: object, n: int, what: str) -> np.ndarray:
+    f = np.asarray(fitnesses, dtype=np.float64)
+    if f.shape != (n,):
+        raise ValueError(f"{what}: expected shape ({n},), got {f.shape}")
+    bad = np.flatnonzero(~np.isfinite(f))
+    if bad.size:
+        raise ValueError(
+            f"{what}: non-finite fitness at indices {bad.tolist()}: {f[bad].tolist()}"
+        )
+    return f
+
+
+class XNES:
+    """Ask/tell xNES (Pagliuca & Nolfi 2015, Algorithm 1); maximises fitness.
+
+    One generation is ``z = opt.ask()`` (or ``opt.ask(n)``), evaluating the
+    (n, p) rows of ``z``, then ``opt.tell(f)`` with the (n,) fitnesses and,
+    optionally, one :class:`SpecialSample`. For E&D's "replace" protocol the
+    caller asks for ``popsize - 1`` samples; for "extra" it asks ``popsize``.
+    Asking again before telling discards the previous, untold samples.
+    """
+
+    def __init__(self, x0: np.ndarray, params: XNESParams, rng: np.random.Generator) -> None:
+        """x0: (p,) initial centre. rng: a PCG64-backed numpy Generator."""
+        ind = np.array(x0, dtype=np.float64)
+        if ind.ndim != 1 or ind.size < 1:
+            raise ValueError(f"x0 must be a non-empty 1-D array, got shape {ind.shape}")
+        if not np.all(np.isfinite(ind)):
+            raise ValueError("x0 contains non-finite values")
+        if not isinstance(rng.bit_generator, np.random.PCG64):
+            # state_dict serialises the PCG64 state as JSON; other generators differ
+            raise ValueError(
+                f"rng must use the PCG64 bit generator, got {type(rng.bit_generator).__name__}"
+            )
+        p = ind.size
+        self._params = params
+        self._rng = rng
+        self._state = XNESState(ind=ind, cov=np.zeros((p, p)))
+        self._refresh_expm()
+
+    def _refresh_expm(self) -> None:
+        self._expm, self._expm_inv = expm_symmetric(self._state.cov)
+
+    @property
+    def params(self) -> XNESParams:
+        return self._params
+
+    @property
+    def n_params(self) -> int:
+        return self._state.ind.size
+
+    @property
+    def mean(self) -> np.ndarray:
+        """(p,) copy of the centre ``ind``."""
+        return self._state.ind.copy()
+
+    @property
+    def cov(self) -> np.ndarray:
+        """(p, p) copy of ``covMat`` (the log of the sampling matrix)."""
+        return self._state.cov.copy()
+
+    @property
+    def expm_cov(self) -> np.ndarray:
+        """(p, p) copy of ``expm(covMat)``."""
+        return self._expm.copy()
+
+    @property
+    def expm_cov_inv(self) -> np.ndarray:
+        """(p, p) copy of ``expm(covMat)^-1 = expm(-covMat)``."""
+        return self._expm_inv.copy()
+
+    @property
+    def generation(self) -> int:
+        return self._state.generation
+
+    def ask(self, n: int | None = None) -> np.ndarray:
+        """Draw ``n`` samples (default ``params.popsize``); returns shape (n, p)."""
+        if n is None:
+            n = self._params.popsize
+        if isinstance(n, bool) or int(n) != n or n < 1:
+            raise ValueError(f"ask(n): n must be a positive integer, got {n!r}")
+        s = self._rng.standard_normal((int(n), self.n_params))
+        self._state.pending_s = s
+        # row k is ind + expm(covMat) @ s_k
+        return self._state.ind + s @ self._expm.T
+
+    def tell(self, fitnesses: np.ndarray, special: SpecialSample | None = None) -> TellResult:
+        """Update from the (n,) fitnesses of the last :meth:`ask` (higher is better).
+
+        ``special``, if given, is ranked by ``params.special_rank`` and the
+        utilities are computed for ``n + 1`` samples.
+        """
+        st = self._state
+        if st.pending_s is None:
+            raise RuntimeError("tell() needs a preceding ask(); each ask() can be told only once")
+        s = st.pending_s
+        n, p = s.shape
+        f = _as_finite_fitnesses(fitnesses, n, "tell(fitnesses)")
+        # stable sort on -f: among equal fitnesses the earlier sample ranks higher
+        order = np.argsort(-f, kind="stable")
+        best_fitness = float(f[order[0]])
+
+        s_special: np.ndarray | None = None
+        if special is not None:
+            x = np.asarray(special.x, dtype=np.float64)
+            if x.shape != (p,):
+                raise ValueError(f"special.x: expected shape ({p},), got {x.shape}")
+            if not np.all(np.isfinite(x)):
+                raise ValueError("special.x contains non-finite values")
+            fd = float(special.fitness)
+            if not math.isfinite(fd):
+                raise ValueError(f"special.fitness is non-finite: {fd}")
+            # the s for which ind + expm(covMat) @ s == x
+            s_special = self._expm_inv @ (x - st.ind)
+            first = (
+                self._params.special_rank is SpecialRank.SECOND_UNLESS_FIRST
+                and fd > best_fitness
+            )
+            # n == 1 and always-second: the lone random sample keeps rank 1
+            order = np.insert(order, 0 if first else 1, n)
+            s = np.vstack([s, s_special])
+            best_fitness = max(best_fitness, fd)
+
+        u = utilities(order.size)
+        s_ranked = s[order]
+        grad_ind = u @ s_ranked
+        grad_cov = (s_ranked.T * u) @ s_ranked - u.sum() * np.eye(p)
+        # round-off can make the product slightly asymmetric; eigh needs symmetry
+        grad_cov = 0.5 * (grad_cov + grad_cov.T)
+
+        st.ind = st.ind + self._params.eta_ind * (self._expm @ grad_ind)
+        st.cov = st.cov + self._params.eta_cov * grad_cov
+        st.generation += 1
+        st.pending_s = None
+        self._refresh_expm()
+
+        u_by_sample = np.empty_like(u)
+        u_by_sample[order] = u
+        return TellResult(
+            order=order, utilities=u_by_sample, s_special=s_special, best_fitness=best_fitness
+        )
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """Checkpoint as plain arrays, loadable with ``np.load(allow_pickle=False)``.
+
+        Keys: ``ind`` (p,), ``cov`` (p, p), ``generation`` () int64,
+        ``pending_s`` (n, p) with n=0 when nothing is pending, and
+        ``rng_state`` () unicode holding the JSON of the PCG64 state.
+        """
+        st = self._state
+        pending = st.pending_s if st.pending_s is not None else np.empty((0, self.n_params))
+        return {
+            "ind": st.ind.copy(),
+            "cov": st.cov.copy(),
+            "generation": np.array(st.generation, dtype=np.int64),
+            "pending_s": pending.copy(),
+            "rng_state": np.array(json.dumps(self._rng.bit_generator.state)),
+        }
+
+    @classmethod
+    def from_state_dict(cls, d: Mapping[str, np.ndarray], params: XNESParams) -> XNES:
+        """Rebuild an optimizer from :meth:`state_dict` output (or an ``np.load`` of it).
+
+        Continuing the restored optimizer produces bit-identical samples and
+        updates to continuing the original.
+        """
+        missing = {"ind", "cov", "generation", "pending_s", "rng_state"} - set(d.keys())
+        if missing:
+            raise ValueError(f"state dict is missing keys: {sorted(missing)}")
+        ind = np.asarray(d["ind"], dtype=np.float64)
+        p = ind.size
+        cov = np.asarray(d["cov"], dtype=np.float64)
+        pending = np.asarray(d["pending_s"], dtype=np.float64)
+        if ind.ndim != 1 or cov.shape != (p, p):
+            raise ValueError(f"state dict: ind {ind.shape} and cov {cov.shape} are inconsistent")
+        if pending.ndim != 2 or pending.shape[1] != p:
+            raise ValueError(f"state dict: pending_s has shape {pending.shape}, expected (n, {p})")
+        rng = np.random.Generator(np.random.PCG64())
+        rng.bit_generator.state = json.loads(str(np.asarray(d["rng_state"]).item()))
+        opt = cls(ind, params, rng)
+        opt._state = XNESState(
+            ind=ind.copy(),
+            cov=cov.copy(),
+            generation=int(np.asarray(d["generation"]).item()),
+            pending_s=pending.copy() if pending.shape[0] > 0 else None,
+        )
+        opt._refresh_expm()
+        return opt
+
+
+def initial_individual(
+    evaluate: Callable[[np.ndarray], np.ndarray],
+    n_params: int,
+    rng: np.random.Generator,
+    n_candidates: int = 100,
+) -> tuple[np.ndarray, float, int]:
+    """Best of ``n_candidates`` vectors drawn from N(0, I), as in the paper.
+
+    ``evaluate`` maps an (n, p) array to (n,) fitnesses (higher is better)
+    and is called once with all candidates. Returns ``(x0 (p,), fitness of
+    x0, number of evaluations used)``; ties go to the earliest candidate.
+    """
+    if n_params < 1 or n_candidates < 1:
+        raise ValueError(
+            f"need n_params >= 1 and n_candidates >= 1, got {n_params}, {n_candidates}"
+        )
+    candidates = rng.standard_normal((n_candidates, n_params))
+    f = _as_finite_fitnesses(evaluate(candidates), n_candidates, "initial_individual evaluate()")
+    best = int(np.argmax(f))
+    return candidates[best].copy(), float(f[best]), n_candidates

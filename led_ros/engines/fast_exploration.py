@@ -1,0 +1,430 @@
+"""The fast exploration engine: whole generations of Khepera episodes in compiled loops.
+
+One call runs every (sample, trial) episode to the end with numba, no Python per step.  Geometry is
+closed-form: the arena walls are the lines x = 0, x = L, y = 0, y = L and cylinders are circles, so
+the nearest-point distance and direction of each object are a subtraction and a square root.
+Objects beyond IR range are skipped before any trigonometry, and the heading's cosine and sine are
+computed once per step and rotated to each sensor with precomputed offsets.
+
+The same episode kernel also drives learning: with the demonstrator at the wheels and per-pattern
+backprop it is offline demonstration learning; with the learner at the wheels it is online
+demonstration learning (the demonstrator's action at the learner's pose is the teaching input);
+with batch accumulation it gives E&D's weight change w.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from led_ros.core.network import NetworkShape
+from led_ros.engines.netkernels import add_delta_rule, forward_into
+from led_ros.worlds.drive import body_velocity, output_to_speed, speed_to_target
+from led_ros.worlds.exploration import (
+    CYLINDER,
+    WALL,
+    ExplorationConfig,
+    Trials,
+    cell_index,
+    demonstrator_speeds,
+    ir_contribution,
+    noise_uniform,
+)
+
+__all__ = ["Driver", "FastExplorationEngine", "LearnResult", "Rollout", "train_patterns"]
+
+
+class Driver(enum.IntEnum):
+    """Who sets the wheel speeds during an episode."""
+
+    NETWORK = 0
+    DEMONSTRATOR = 1
+
+
+# How the network learns from the teaching input during an episode.
+_LEARN_NONE, _LEARN_ONLINE, _LEARN_BATCH = 0, 1, 2
+
+
+class _World(NamedTuple):
+    """The world as the kernels see it: plain arrays and scalars."""
+
+    table: np.ndarray  # (2, n) IR strengths, see IRModel.strength_table
+    table_step: float  # m
+    sensor_cos: np.ndarray  # (S,) cos of each sensor's offset from the heading
+    sensor_sin: np.ndarray
+    wall_exp: int
+    cyl_exp: int
+    wall_range: float  # m of body distance
+    cyl_range: float
+    arena: float
+    robot_r: float
+    cyl_r: float
+    axle: float
+    vmax: float
+    dt: float
+    steps: int
+    cells: int
+    sensor_noise: float
+    motor_noise: float
+    demo_left: np.ndarray  # (2,) int64
+    demo_right: np.ndarray
+    demo_threshold: float
+
+
+class LearnResult(NamedTuple):
+    """What a pass of demonstration learning over T trials produced.
+
+    params: the new parameters (n,) for online learning, or each trial's accumulated weight
+    change (T, n) for batch learning; fitness: (T,) fitness of each trial's episode;
+    mse: mean squared teaching error per output; steps: (T,) steps each episode ran.
+    """
+
+    params: np.ndarray
+    fitness: np.ndarray
+    mse: float
+    steps: np.ndarray
+
+
+class Rollout(NamedTuple):
+    """Everything that happened in a set of recorded episodes (T trials of N steps).
+
+    ir: (T, N, S) the network's inputs; speeds: (T, N, 2) wheel speeds applied, m/s;
+    teaching: (T, N, 2) the demonstrator's wheel speeds at the same state, m/s;
+    poses: (T, N + 1, 3) x, y, heading before each step and after the last; fitness: (T,).
+    """
+
+    ir: np.ndarray
+    speeds: np.ndarray
+    teaching: np.ndarray
+    poses: np.ndarray
+    fitness: np.ndarray
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _read_ir(w: _World, x: float, y: float, c: float, s: float, cyl: np.ndarray, key: np.uint64,
+             step: int, ir: np.ndarray, ux: np.ndarray, uy: np.ndarray) -> None:
+    """Write the S readings at pose (x, y) with heading cosine c and sine s into ``ir``.
+
+    ``ux``, ``uy`` (S,) are scratch for the sensors' axes, rotated once per step.
+    """
+    n = ir.shape[0]
+    for i in range(n):
+        ir[i] = 0.0
+        ux[i] = c * w.sensor_cos[i] - s * w.sensor_sin[i]
+        uy[i] = s * w.sensor_cos[i] + c * w.sensor_sin[i]
+    # Walls, each as (body distance, outward normal); the normal is the direction to the wall.
+    for wall in range(4):
+        if wall == 0:
+            d, nx, ny = x - w.robot_r, -1.0, 0.0
+        elif wall == 1:
+            d, nx, ny = w.arena - x - w.robot_r, 1.0, 0.0
+        elif wall == 2:
+            d, nx, ny = y - w.robot_r, 0.0, -1.0
+        else:
+            d, nx, ny = w.arena - y - w.robot_r, 0.0, 1.0
+        if d >= w.wall_range:
+            continue
+        for i in range(n):
+            ir[i] += ir_contribution(w.table, w.table_step, WALL, d, ux[i] * nx + uy[i] * ny, w.wall_exp)
+    reach = w.robot_r + w.cyl_r + w.cyl_range
+    for k in range(cyl.shape[0]):
+        dx = cyl[k, 0] - x
+        dy = cyl[k, 1] - y
+        dist2 = dx * dx + dy * dy
+        if dist2 >= reach * reach:
+            continue
+        dist = math.sqrt(dist2)
+        d = dist - w.robot_r - w.cyl_r
+        for i in range(n):
+            ir[i] += ir_contribution(w.table, w.table_step, CYLINDER, d, (ux[i] * dx + uy[i] * dy) / dist, w.cyl_exp)
+    for i in range(n):
+        v = ir[i]
+        if w.sensor_noise > 0.0:
+            v += w.sensor_noise * noise_uniform(key, step, i)
+        ir[i] = min(max(v, 0.0), 1.0)
+
+
+@numba.njit(cache=True, inline="always")
+def _overlaps(w: _World, x: float, y: float, cyl: np.ndarray) -> bool:
+    """Whether a robot centred at (x, y) overlaps a wall or a cylinder."""
+    r = w.robot_r
+    if x < r or y < r or x > w.arena - r or y > w.arena - r:
+        return True
+    limit = (r + w.cyl_r) * (r + w.cyl_r)
+    for k in range(cyl.shape[0]):
+        dx = cyl[k, 0] - x
+        dy = cyl[k, 1] - y
+        if dx * dx + dy * dy < limit:
+            return True
+    return False
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: int, lr: float,
+             grad: np.ndarray, cyl: np.ndarray, start: np.ndarray, key: np.uint64,
+             rec_ir: np.ndarray, rec_speeds: np.ndarray, rec_teach: np.ndarray,
+             rec_pose: np.ndarray) -> tuple[float, float]:
+    """Run one episode; return (cells visited, summed squared teaching error).
+
+    ``learn`` ONLINE updates ``params`` in place after every step; BATCH adds each step's weight
+    change to ``grad``.  The rec_* arrays are filled when they have room for the episode (pass
+    zero-length arrays not to record).
+    """
+    n_sens = w.sensor_cos.shape[0]
+    ir = np.empty(n_sens)
+    ux = np.empty(n_sens)
+    uy = np.empty(n_sens)
+    hidden = np.empty(n_hidden)
+    out = np.empty(2)
+    target = np.empty(2)
+    d_out = np.empty(2)
+    d_hid = np.empty(n_hidden)
+    visited = np.zeros(w.cells * w.cells, dtype=np.bool_)
+    record = rec_pose.shape[0] > w.steps
+    x, y, th = start[0], start[1], start[2]
+    visited[cell_index(x, y, w.arena, w.cells)] = True
+    n_visited = 1
+    sq_error = 0.0
+    for t in range(w.steps):
+        c = math.cos(th)
+        s = math.sin(th)
+        _read_ir(w, x, y, c, s, cyl, key, t, ir, ux, uy)
+        use_demo = driver == 1 or learn != 0
+        if use_demo:
+            demo_l, demo_r = demonstrator_speeds(ir, w.demo_left, w.demo_right, w.demo_threshold, w.vmax)
+        else:
+            demo_l, demo_r = 0.0, 0.0
+        if driver == 0 or learn != 0:
+            forward_into(params, ir, hidden, out)
+        if driver == 0:
+            v_l = output_to_speed(out[0], w.vmax)
+            v_r = output_to_speed(out[1], w.vmax)
+        else:
+            v_l, v_r = demo_l, demo_r
+        if learn != 0:
+            target[0] = speed_to_target(demo_l, w.vmax)
+            target[1] = speed_to_target(demo_r, w.vmax)
+            dest = params if learn == 1 else grad
+            sq_error += add_delta_rule(params, ir, hidden, out, target, lr, dest, d_out, d_hid)
+        if w.motor_noise > 0.0:
+            v_l += w.motor_noise * w.vmax * noise_uniform(key, t, n_sens)
+            v_r += w.motor_noise * w.vmax * noise_uniform(key, t, n_sens + 1)
+        if record:
+            rec_pose[t, 0], rec_pose[t, 1], rec_pose[t, 2] = x, y, th
+            for i in range(n_sens):
+                rec_ir[t, i] = ir[i]
+            rec_speeds[t, 0], rec_speeds[t, 1] = v_l, v_r
+            if use_demo:
+                rec_teach[t, 0], rec_teach[t, 1] = demo_l, demo_r
+            else:
+                d_l, d_r = demonstrator_speeds(ir, w.demo_left, w.demo_right, w.demo_threshold, w.vmax)
+                rec_teach[t, 0], rec_teach[t, 1] = d_l, d_r
+        v, omega = body_velocity(v_l, v_r, w.axle)
+        nx = x + v * c * w.dt
+        ny = y + v * s * w.dt
+        th = th + omega * w.dt
+        # The authors' rule: a move that would overlap is undone; the turn is kept.
+        if not _overlaps(w, nx, ny, cyl):
+            x, y = nx, ny
+        cell = cell_index(x, y, w.arena, w.cells)
+        if not visited[cell]:
+            visited[cell] = True
+            n_visited += 1
+    if record:
+        rec_pose[w.steps, 0], rec_pose[w.steps, 1], rec_pose[w.steps, 2] = x, y, th
+    return float(n_visited), sq_error
+
+
+def _evaluate_all(w, params, n_hidden, driver, cyl, start, keys, fitness):
+    """Fill fitness (P, T) with every (sample, trial) episode; prange-parallel when compiled so."""
+    n_trials = start.shape[0]
+    no_rec2 = np.empty((0, 2))
+    no_ir = np.empty((0, w.sensor_cos.shape[0]))
+    no_pose = np.empty((0, 3))
+    no_grad = np.empty(0)
+    for job in numba.prange(fitness.shape[0] * n_trials):
+        p = job // n_trials
+        t = job % n_trials
+        fitness[p, t] = _episode(w, params[p], n_hidden, driver, _LEARN_NONE, 0.0, no_grad, cyl[t],
+                                 start[t], keys[t], no_ir, no_rec2, no_rec2, no_pose)[0]
+
+
+_evaluate_serial = numba.njit(cache=True)(_evaluate_all)
+_evaluate_parallel = numba.njit(cache=True, parallel=True)(_evaluate_all)
+
+
+@numba.njit(cache=True)
+def _learn_trials(w, params, n_hidden, driver, learn, lr, cyl, start, keys, grads, fitness, errors):
+    """Run the trials in order, learning from the demonstrator; per-trial results into the outputs.
+
+    ONLINE: ``params`` (n,) is updated in place, pattern by pattern, across all trials.
+    BATCH: ``grads[t]`` (n,) receives trial t's accumulated weight change; params are untouched.
+    """
+    no_rec2 = np.empty((0, 2))
+    no_ir = np.empty((0, w.sensor_cos.shape[0]))
+    no_pose = np.empty((0, 3))
+    for t in range(start.shape[0]):
+        fitness[t], errors[t] = _episode(w, params, n_hidden, driver, learn, lr, grads[t], cyl[t],
+                                         start[t], keys[t], no_ir, no_rec2, no_rec2, no_pose)
+
+
+@numba.njit(cache=True)
+def _record_trials(w, params, n_hidden, driver, cyl, start, keys, rec_ir, rec_speeds, rec_teach,
+                   rec_pose, fitness):
+    no_grad = np.empty(0)
+    for t in range(start.shape[0]):
+        fitness[t] = _episode(w, params, n_hidden, driver, _LEARN_NONE, 0.0, no_grad, cyl[t], start[t],
+                              keys[t], rec_ir[t], rec_speeds[t], rec_teach[t], rec_pose[t])[0]
+
+
+@numba.njit(cache=True)
+def _train_patterns(params, inputs, targets, lr, n_hidden):
+    """Per-pattern backprop over recorded (N, I) inputs and (N, O) targets, in order; returns SSE."""
+    hidden = np.empty(n_hidden)
+    out = np.empty(targets.shape[1])
+    d_out = np.empty(targets.shape[1])
+    d_hid = np.empty(n_hidden)
+    sq = 0.0
+    for k in range(inputs.shape[0]):
+        forward_into(params, inputs[k], hidden, out)
+        sq += add_delta_rule(params, inputs[k], hidden, out, targets[k], lr, params, d_out, d_hid)
+    return sq
+
+
+class FastExplorationEngine:
+    """Batched, compiled evaluation and demonstration learning for the exploration task.
+
+    ``threads`` > 1 spreads the (sample, trial) episodes of ``evaluate`` over numba threads; the
+    results do not depend on it.
+    """
+
+    def __init__(self, config: ExplorationConfig, shape: NetworkShape, threads: int = 1) -> None:
+        config.validate()
+        if shape.n_inputs != config.n_sensors or shape.n_outputs != 2:
+            raise ValueError(f"exploration needs a {config.n_sensors}-H-2 network, got {shape}")
+        if threads < 1:
+            raise ValueError(f"threads must be >= 1, got {threads}")
+        self.config = config
+        self.shape = shape
+        self.threads = threads
+        offsets = np.radians(np.array(config.ir_angles_deg, dtype=float))
+        ir = config.ir
+        self._world = _World(
+            table=ir.strength_table(), table_step=ir.table_step_mm / 1000.0,
+            sensor_cos=np.cos(offsets), sensor_sin=np.sin(offsets),
+            wall_exp=int(ir.wall_exponent), cyl_exp=int(ir.cylinder_exponent),
+            wall_range=ir.range_m(WALL), cyl_range=ir.range_m(CYLINDER),
+            arena=float(config.arena_size), robot_r=float(config.robot_radius),
+            cyl_r=float(config.cylinder_radius), axle=float(config.axle),
+            vmax=float(config.max_wheel_speed), dt=float(config.dt), steps=int(config.trial_steps),
+            cells=int(config.grid_cells), sensor_noise=float(config.sensor_noise),
+            motor_noise=float(config.motor_noise),
+            demo_left=np.array(config.demonstrator_left_sensors, dtype=np.int64),
+            demo_right=np.array(config.demonstrator_right_sensors, dtype=np.int64),
+            demo_threshold=float(config.demonstrator_active_threshold),
+        )
+
+    @property
+    def steps_per_trial(self) -> int:
+        return self.config.trial_steps
+
+    def _params(self, params: np.ndarray, batched: bool) -> np.ndarray:
+        params = np.ascontiguousarray(params, dtype=np.float64)
+        want = 2 if batched else 1
+        if params.ndim != want or params.shape[-1] != self.shape.n_params:
+            raise ValueError(f"params must have shape {'(P, ' if batched else '('}{self.shape.n_params}), got {params.shape}")
+        if not np.all(np.isfinite(params)):
+            raise ValueError("params contain NaN or infinite values")
+        return params
+
+    def evaluate(self, params: np.ndarray, trials: Trials) -> np.ndarray:
+        """Cells visited, (P, T), by each of the P networks params (P, n_params) on each trial."""
+        params = self._params(params, batched=True)
+        fitness = np.empty((params.shape[0], len(trials)))
+        kernel = _evaluate_serial
+        if self.threads > 1:
+            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+            kernel = _evaluate_parallel
+        kernel(self._world, params, self.shape.n_hidden, int(Driver.NETWORK), trials.cylinders,
+               trials.start, trials.noise_key, fitness)
+        return fitness
+
+    def evaluate_demonstrator(self, trials: Trials) -> np.ndarray:
+        """Cells visited, (T,), by the hand-designed demonstrator on each trial."""
+        dummy = np.zeros((1, self.shape.n_params))
+        fitness = np.empty((1, len(trials)))
+        _evaluate_serial(self._world, dummy, self.shape.n_hidden, int(Driver.DEMONSTRATOR),
+                         trials.cylinders, trials.start, trials.noise_key, fitness)
+        return fitness[0]
+
+    def train_online(self, params: np.ndarray, trials: Trials, lr: float, driver: Driver) -> LearnResult:
+        """Per-pattern backprop on the demonstrator's teaching inputs, trial after trial.
+
+        With ``Driver.DEMONSTRATOR`` the demonstrator drives (offline learning: the pairs are the
+        ones it experiences); with ``Driver.NETWORK`` the learner drives while it learns (online).
+        """
+        new = self._params(params, batched=False).copy()
+        fitness = np.empty(len(trials))
+        errors = np.empty(len(trials))
+        _learn_trials(self._world, new, self.shape.n_hidden, int(driver), _LEARN_ONLINE, lr,
+                      trials.cylinders, trials.start, trials.noise_key, np.empty((len(trials), 0)),
+                      fitness, errors)
+        return self._learn_result(new, fitness, errors)
+
+    def batch_updates(self, params: np.ndarray, trials: Trials, lr: float, driver: Driver) -> LearnResult:
+        """Batch backprop: each trial's accumulated weight change (T, n), not applied."""
+        params = self._params(params, batched=False)
+        grads = np.zeros((len(trials), self.shape.n_params))
+        fitness = np.empty(len(trials))
+        errors = np.empty(len(trials))
+        _learn_trials(self._world, params, self.shape.n_hidden, int(driver), _LEARN_BATCH, lr,
+                      trials.cylinders, trials.start, trials.noise_key, grads, fitness, errors)
+        return self._learn_result(grads, fitness, errors)
+
+    def _learn_result(self, params: np.ndarray, fitness: np.ndarray, errors: np.ndarray) -> LearnResult:
+        steps = np.full(fitness.shape[0], self.steps_per_trial, dtype=np.int64)
+        return LearnResult(params, fitness, float(errors.sum() / (2 * steps.sum())), steps)
+
+    def rollout(self, params: np.ndarray | None, trials: Trials) -> Rollout:
+        """Record every step of each trial; ``params`` None means the demonstrator drives."""
+        driver = Driver.DEMONSTRATOR if params is None else Driver.NETWORK
+        params = np.zeros(self.shape.n_params) if params is None else self._params(params, batched=False)
+        n_t, n = len(trials), self.steps_per_trial
+        ir = np.empty((n_t, n, self.config.n_sensors))
+        speeds = np.empty((n_t, n, 2))
+        teach = np.empty((n_t, n, 2))
+        poses = np.empty((n_t, n + 1, 3))
+        fitness = np.empty(n_t)
+        _record_trials(self._world, params, self.shape.n_hidden, int(driver), trials.cylinders,
+                       trials.start, trials.noise_key, ir, speeds, teach, poses, fitness)
+        return Rollout(ir, speeds, teach, poses, fitness)
+
+    def ir_readings(self, poses: np.ndarray, cylinders: np.ndarray) -> np.ndarray:
+        """IR readings (N, S) of robots at poses (N, 3) among cylinders (N, C, 2), without noise."""
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
+        cylinders = np.ascontiguousarray(cylinders, dtype=np.float64)
+        out = np.empty((poses.shape[0], self.config.n_sensors))
+        _ir_batch(self._world._replace(sensor_noise=0.0), poses, cylinders, out)
+        return out
+
+
+@numba.njit(cache=True)
+def _ir_batch(w, poses, cylinders, out):
+    ux = np.empty(out.shape[1])
+    uy = np.empty(out.shape[1])
+    for k in range(poses.shape[0]):
+        th = poses[k, 2]
+        _read_ir(w, poses[k, 0], poses[k, 1], math.cos(th), math.sin(th), cylinders[k], np.uint64(0), 0, out[k], ux, uy)
+
+
+def train_patterns(params: np.ndarray, inputs: np.ndarray, targets: np.ndarray, lr: float,
+                   shape: NetworkShape) -> tuple[np.ndarray, float]:
+    """Per-pattern backprop over recorded pairs: (new params, mean squared error per output)."""
+    new = np.ascontiguousarray(params, dtype=np.float64).copy()
+    sq = _train_patterns(new, np.ascontiguousarray(inputs, dtype=np.float64),
+                         np.ascontiguousarray(targets, dtype=np.float64), lr, shape.n_hidden)
+    return new, float(sq / max(targets.size, 1))

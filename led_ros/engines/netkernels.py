@@ -1,0 +1,73 @@
+"""Scalar-loop network kernels for the compiled engines.
+
+They implement ``led_ros.core.network`` (the numpy reference, same flat layout: W1 (H, I) row-major,
+b1 (H,), W2 (O, H) row-major, b2 (O,)) without allocating, so an episode runs its network every
+step with no Python and no garbage.  Tests hold them to the reference.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, inline="always")
+def forward_into(params: np.ndarray, x: np.ndarray, hidden: np.ndarray, out: np.ndarray) -> None:
+    """Write the hidden (H,) and output (O,) logistic activations of input x (I,)."""
+    n_in, n_hid, n_out = x.shape[0], hidden.shape[0], out.shape[0]
+    b1 = n_hid * n_in
+    w2 = b1 + n_hid
+    b2 = w2 + n_out * n_hid
+    for h in range(n_hid):
+        acc = params[b1 + h]
+        row = h * n_in
+        for i in range(n_in):
+            acc += params[row + i] * x[i]
+        hidden[h] = 1.0 / (1.0 + math.exp(-acc))
+    for o in range(n_out):
+        acc = params[b2 + o]
+        row = w2 + o * n_hid
+        for h in range(n_hid):
+            acc += params[row + h] * hidden[h]
+        out[o] = 1.0 / (1.0 + math.exp(-acc))
+
+
+@numba.njit(cache=True, inline="always")
+def add_delta_rule(params: np.ndarray, x: np.ndarray, hidden: np.ndarray, out: np.ndarray,
+                   target: np.ndarray, lr: float, dest: np.ndarray, delta_out: np.ndarray,
+                   delta_hid: np.ndarray) -> float:
+    """Add lr * (-dE/dparams) of one pattern to ``dest``; return the pattern's summed squared error.
+
+    ``dest`` may be ``params`` itself (per-pattern online learning): both deltas are computed from
+    the old weights before anything is written.  ``delta_out`` (O,) and ``delta_hid`` (H,) are
+    scratch buffers.
+    """
+    n_in, n_hid, n_out = x.shape[0], hidden.shape[0], out.shape[0]
+    b1 = n_hid * n_in
+    w2 = b1 + n_hid
+    b2 = w2 + n_out * n_hid
+    sq = 0.0
+    for o in range(n_out):
+        err = target[o] - out[o]
+        sq += err * err
+        delta_out[o] = err * out[o] * (1.0 - out[o])
+    for h in range(n_hid):
+        back = 0.0
+        for o in range(n_out):
+            back += params[w2 + o * n_hid + h] * delta_out[o]
+        delta_hid[h] = back * hidden[h] * (1.0 - hidden[h])
+    for o in range(n_out):
+        step = lr * delta_out[o]
+        row = w2 + o * n_hid
+        for h in range(n_hid):
+            dest[row + h] += step * hidden[h]
+        dest[b2 + o] += step
+    for h in range(n_hid):
+        step = lr * delta_hid[h]
+        row = h * n_in
+        for i in range(n_in):
+            dest[row + i] += step * x[i]
+        dest[b1 + h] += step
+    return sq

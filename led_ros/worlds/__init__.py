@@ -1,0 +1,1 @@
+"""World definitions: geometry, sensors, fitness and demonstrators, one module per task."""

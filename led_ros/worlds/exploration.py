@@ -1,0 +1,277 @@
+"""The Khepera exploration world: one definition that every engine uses.
+
+Everything that decides what a trial *is* lives here: the arena and robot geometry, the IR sensor
+model, the seeded trial generator, the kinematics and collision rule, the cell-visit fitness and the
+hand-designed demonstrator (Pagliuca & Nolfi 2015, section 2; READING.md).  Engines differ only in
+how they find the geometric facts (distances, bearings, overlaps): the fast engine computes them in
+closed form, the pymunk engine asks pymunk.  The scalar rules that turn those facts into sensor
+activations, wheel speeds and motion are the compiled functions below, shared by both engines, so
+parity between engines reduces to the geometry.
+
+Frame and units (REP-103): metres, radians, seconds; x right, y up, heading counter-clockwise from
++x.  The arena is the square [0, arena_size]^2.  Sensor index 0 is the leftmost (+60 deg).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numba
+import numpy as np
+
+__all__ = [
+    "ExplorationConfig",
+    "IRModel",
+    "Trials",
+    "WALL",
+    "CYLINDER",
+    "make_trials",
+    "ir_contribution",
+    "demonstrator_speeds",
+    "noise_uniform",
+    "cell_index",
+]
+
+WALL = 0
+CYLINDER = 1
+
+
+@dataclass(frozen=True)
+class IRModel:
+    """Khepera IR response, fitted to the real robot's sampled tables (READING.md).
+
+    An object at body distance ``d`` whose direction makes angle ``phi`` with a sensor's axis adds
+    ``strength(d) * max(0, cos(phi)) ** exponent`` to that sensor; the sum over objects is clipped at 1.
+    ``strength`` is piecewise linear through the knots.  Above 1 it is not a reading but the reserve
+    that makes the saturated response broad close up, as the real tables show.  The knots and
+    exponents reproduce these figures of the real robot:
+
+    * wall, facing: 1.0 up to 15 mm, 0.80 at 21 mm, 0.47 at 25, 0.28 at 29, 0.12 at 33, 0 past 40;
+      above 0.3 across 102 deg at 9 mm and 55 deg at 21 mm (exponent 8).
+    * 2.5 cm cylinder, facing: 1.0 up to 13 mm, 0.78 at 17, 0.43 at 21, 0.27 at 25, 0.09 at 29;
+      above 0.3 across 60 deg at 9 mm and 35 deg at 17 mm (exponent 20).
+    """
+
+    wall_knots_mm: tuple[tuple[float, float], ...] = (
+        (0.0, 40.0), (9.0, 13.0), (15.0, 3.2), (21.0, 0.80), (25.0, 0.47),
+        (29.0, 0.28), (33.0, 0.12), (40.0, 0.0),
+    )
+    cylinder_knots_mm: tuple[tuple[float, float], ...] = (
+        (0.0, 15.0), (9.0, 5.5), (17.0, 0.78), (21.0, 0.43), (25.0, 0.27),
+        (29.0, 0.09), (33.0, 0.0),
+    )
+    wall_exponent: int = 8
+    cylinder_exponent: int = 20
+    table_step_mm: float = 0.5
+
+    def range_m(self, kind: int) -> float:
+        """Body distance (m) beyond which an object of ``kind`` adds nothing."""
+        knots = self.wall_knots_mm if kind == WALL else self.cylinder_knots_mm
+        return knots[-1][0] / 1000.0
+
+    def strength_table(self) -> np.ndarray:
+        """(2, n) strengths on a uniform grid of ``table_step_mm``, row WALL then row CYLINDER.
+
+        Every knot lies on the grid, so linear interpolation in the table is exactly the
+        piecewise-linear strength.  Both rows are zero-padded to a common length.
+        """
+        top = max(self.wall_knots_mm[-1][0], self.cylinder_knots_mm[-1][0])
+        grid = np.arange(0.0, top + 2 * self.table_step_mm, self.table_step_mm)
+        rows = []
+        for knots in (self.wall_knots_mm, self.cylinder_knots_mm):
+            d, s = np.array(knots).T
+            if not np.allclose(d / self.table_step_mm, np.round(d / self.table_step_mm)):
+                raise ValueError("IR knots must lie on the table grid")
+            rows.append(np.interp(grid, d, s, right=0.0))
+        return np.ascontiguousarray(np.array(rows))
+
+
+@dataclass(frozen=True)
+class ExplorationConfig:
+    """Every number of the exploration world.  Values are the paper's or READING.md's."""
+
+    arena_size: float = 1.0  # m, square, walled
+    n_cylinders: int = 5
+    cylinder_radius: float = 0.0125  # 2.5 cm diameter
+    robot_radius: float = 0.0275  # Khepera body 55 mm
+    axle: float = 0.053  # wheel separation, m
+    max_wheel_speed: float = 0.104  # m/s (10.4 cm/s)
+    dt: float = 0.05  # s per step
+    trial_steps: int = 1500  # 75 s
+    trials_per_evaluation: int = 25
+    grid_cells: int = 10  # 10 x 10 cells of 10 cm
+    ir_angles_deg: tuple[float, ...] = (60.0, 36.0, 12.0, -12.0, -36.0, -60.0)
+    ir: IRModel = field(default_factory=IRModel)
+    # Noise is off by default: the paper reports none.  Sensor noise adds U(-a, a) to every IR
+    # reading (then clipped to [0, 1]); motor noise adds U(-a, a) * max_wheel_speed to each wheel.
+    sensor_noise: float = 0.0
+    motor_noise: float = 0.0
+    # Demonstrator: the sensor pairs whose mean activation slows the opposite wheel, and the level
+    # above which a side counts as "active" for the turn-left-when-both-sides-are-active rule.
+    demonstrator_left_sensors: tuple[int, int] = (0, 1)
+    demonstrator_right_sensors: tuple[int, int] = (4, 5)
+    demonstrator_active_threshold: float = 0.1
+
+    @property
+    def n_sensors(self) -> int:
+        return len(self.ir_angles_deg)
+
+    @property
+    def network_inputs(self) -> int:
+        return self.n_sensors
+
+    @property
+    def episode_seconds(self) -> float:
+        return self.trial_steps * self.dt
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first value that cannot describe a world."""
+        positive = ("arena_size", "cylinder_radius", "robot_radius", "axle", "max_wheel_speed", "dt")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("trial_steps", "trials_per_evaluation", "grid_cells"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.n_cylinders < 0:
+            raise ValueError(f"n_cylinders must be >= 0, got {self.n_cylinders}")
+        for name in ("sensor_noise", "motor_noise"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        for name in ("demonstrator_left_sensors", "demonstrator_right_sensors"):
+            if any(not 0 <= i < self.n_sensors for i in getattr(self, name)):
+                raise ValueError(f"{name} must index the {self.n_sensors} IR sensors")
+        if 2 * (self.robot_radius + 2 * self.cylinder_radius) * (self.n_cylinders + 1) > 4 * self.arena_size:
+            raise ValueError("the arena is too small for the robot and cylinders")
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class Trials:
+    """A set of trials, the initial conditions any engine replays exactly.
+
+    cylinders: (T, C, 2) centres in m.  start: (T, 3) robot x, y, heading.  noise_key: (T,) uint64,
+    the key of the trial's sensor/motor noise stream (see ``noise_uniform``).  seeds: (T, 2) the
+    (set seed, index) pair that generated each trial.
+    """
+
+    cylinders: np.ndarray
+    start: np.ndarray
+    noise_key: np.ndarray
+    seeds: np.ndarray
+
+    def __len__(self) -> int:
+        return self.start.shape[0]
+
+    def subset(self, index: slice | np.ndarray) -> Trials:
+        return Trials(self.cylinders[index], self.start[index], self.noise_key[index], self.seeds[index])
+
+
+def make_trials(config: ExplorationConfig, seed: int | Sequence[int], n: int, first: int = 0) -> Trials:
+    """Trials ``first .. first + n - 1`` of the set named by ``seed`` (an int or a tuple of ints).
+
+    Seeding contract: trial k of set (s1, .., sm) is drawn from
+    ``default_rng(SeedSequence([s1, .., sm, k]))`` alone, so any trial can be regenerated on its own
+    and sets of different sizes share their prefixes.  ``led-ros evaluate --seed S`` uses the set (S,);
+    training uses sets keyed by (run seed, purpose, iteration), which never collide with those.
+    Cylinders are uniform in the arena, not touching the walls or each other; the robot is uniform
+    where it overlaps nothing, with a uniform heading in [-pi, pi).
+    """
+    if n < 1:
+        raise ValueError(f"number of trials must be >= 1, got {n}")
+    key = [int(seed)] if np.isscalar(seed) else [int(v) for v in seed]
+    size, rc, rr = config.arena_size, config.cylinder_radius, config.robot_radius
+    cylinders = np.zeros((n, config.n_cylinders, 2))
+    start = np.zeros((n, 3))
+    keys = np.zeros(n, dtype=np.uint64)
+    for row, k in enumerate(range(first, first + n)):
+        rng = np.random.default_rng(np.random.SeedSequence(key + [k]))
+        placed: list[np.ndarray] = []
+        while len(placed) < config.n_cylinders:
+            c = rng.uniform(rc, size - rc, 2)
+            if all(np.hypot(*(c - p)) >= 2 * rc for p in placed):
+                placed.append(c)
+        while True:
+            p = rng.uniform(rr, size - rr, 2)
+            if all(np.hypot(*(p - c)) >= rr + rc for c in placed):
+                break
+        start[row] = (p[0], p[1], rng.uniform(-math.pi, math.pi))
+        if placed:
+            cylinders[row] = np.array(placed)
+        keys[row] = rng.integers(0, 2**63, dtype=np.uint64)
+    seeds = np.array([key + [k] for k in range(first, first + n)], dtype=np.int64)
+    return Trials(cylinders, start, keys, seeds)
+
+
+# --- Scalar rules shared by every engine (compiled; also callable from plain Python) ----------
+
+
+@numba.njit(cache=True, inline="always")
+def ir_contribution(table: np.ndarray, step_m: float, kind: int, distance: float, cos_phi: float,
+                    exponent: int) -> float:
+    """What one object adds to one sensor: strength(distance) * max(0, cos_phi) ** exponent.
+
+    ``distance`` is the gap between the robot's body and the object's surface (m); ``cos_phi`` the
+    cosine of the angle between the sensor's axis and the direction to the object.
+    """
+    if cos_phi <= 0.0:
+        return 0.0
+    x = max(distance, 0.0) / step_m
+    i = int(x)
+    if i >= table.shape[1] - 1:
+        return 0.0
+    frac = x - i
+    strength = table[kind, i] * (1.0 - frac) + table[kind, i + 1] * frac
+    # cos_phi ** exponent by squaring: a generic pow() call costs more than the whole sensor.
+    power = 1.0
+    base = cos_phi
+    e = exponent
+    while e > 0:
+        if e & 1:
+            power *= base
+        base *= base
+        e >>= 1
+    return strength * power
+
+
+@numba.njit(cache=True, inline="always")
+def demonstrator_speeds(ir: np.ndarray, left: np.ndarray, right: np.ndarray, threshold: float,
+                        vmax: float) -> tuple[float, float]:
+    """The paper's hand-designed explorer: (left, right) wheel speeds in m/s from IR readings.
+
+    Both wheels run at top speed; each wheel is slowed in proportion to the mean activation of the
+    two sensors on the opposite side, so the robot turns away from what it senses.  When both sides
+    are active it turns left: the left wheel is slowed by the stronger side, the right runs free.
+    """
+    a_left = 0.5 * (ir[left[0]] + ir[left[1]])
+    a_right = 0.5 * (ir[right[0]] + ir[right[1]])
+    if a_left > threshold and a_right > threshold:
+        return vmax * (1.0 - max(a_left, a_right)), vmax
+    return vmax * (1.0 - a_right), vmax * (1.0 - a_left)
+
+
+@numba.njit(cache=True, inline="always")
+def noise_uniform(key: np.uint64, step: int, channel: int) -> float:
+    """U(-1, 1) noise for (trial key, step, channel): a splitmix64 hash, the same in every engine.
+
+    A counter-based generator needs no state, so engines that visit steps in different orders, or
+    evaluate trials in parallel, draw identical noise.
+    """
+    z = key + np.uint64(step) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(channel) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)) * (2.0 / 9007199254740992.0) - 1.0
+
+
+@numba.njit(cache=True, inline="always")
+def cell_index(x: float, y: float, arena_size: float, cells: int) -> int:
+    """Index in [0, cells**2) of the grid cell that holds (x, y)."""
+    i = min(max(int(x / arena_size * cells), 0), cells - 1)
+    j = min(max(int(y / arena_size * cells), 0), cells - 1)
+    return j * cells + i

@@ -1,0 +1,30 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>led_ros</name>
+  <version>0.1.0</version>
+  <description>
+    Learning by experience and demonstration for small robot controllers (Pagliuca and Nolfi 2015):
+    xNES, backprop on a demonstrator, and their integration (E and D), on fast compiled engines and a
+    pymunk simulation, with a ROS 2 node graph.
+  </description>
+  <maintainer email="maintainers@led-ros.org">led_ros maintainers</maintainer>
+  <license>MIT</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- numba and pymunk have no rosdep keys: install them with pip (see README). -->
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
