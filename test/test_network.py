@@ -3,16 +3,11 @@
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-# The package is not installed in the venv; make the source tree importable.
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from led_ros.core.network import (  # noqa: E402
+from led_ros.core.network import (
     NetworkShape,
     backprop_batch,
     backprop_online,

@@ -3,17 +3,13 @@
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.linalg
 
-# The package is not installed in the venv; make the source tree importable.
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from led_ros.core.xnes import (  # noqa: E402
+from led_ros.core.xnes import (
     XNES,
     EtaCov,
     SpecialRank,

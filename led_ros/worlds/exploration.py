@@ -37,6 +37,8 @@ __all__ = [
 
 WALL = 0
 CYLINDER = 1
+# Rejection sampling gives up after this many draws per object: the world is too crowded.
+_MAX_PLACEMENT_DRAWS = 10_000
 
 
 @dataclass(frozen=True)
@@ -144,7 +146,7 @@ class ExplorationConfig:
         for name in ("demonstrator_left_sensors", "demonstrator_right_sensors"):
             if any(not 0 <= i < self.n_sensors for i in getattr(self, name)):
                 raise ValueError(f"{name} must index the {self.n_sensors} IR sensors")
-        if 2 * (self.robot_radius + 2 * self.cylinder_radius) * (self.n_cylinders + 1) > 4 * self.arena_size:
+        if 2 * max(self.robot_radius, self.cylinder_radius) >= self.arena_size:
             raise ValueError("the arena is too small for the robot and cylinders")
 
     def as_dict(self) -> dict[str, Any]:
@@ -192,14 +194,19 @@ def make_trials(config: ExplorationConfig, seed: int | Sequence[int], n: int, fi
     for row, k in enumerate(range(first, first + n)):
         rng = np.random.default_rng(np.random.SeedSequence(key + [k]))
         placed: list[np.ndarray] = []
-        while len(placed) < config.n_cylinders:
-            c = rng.uniform(rc, size - rc, 2)
-            if all(np.hypot(*(c - p)) >= 2 * rc for p in placed):
-                placed.append(c)
-        while True:
-            p = rng.uniform(rr, size - rr, 2)
-            if all(np.hypot(*(p - c)) >= rr + rc for c in placed):
+        for _ in range(_MAX_PLACEMENT_DRAWS):
+            if len(placed) == config.n_cylinders:
                 break
+            c = rng.uniform(rc, size - rc, 2)
+            if all(np.hypot(*(c - q)) >= 2 * rc for q in placed):
+                placed.append(c)
+        for _ in range(_MAX_PLACEMENT_DRAWS):
+            p = rng.uniform(rr, size - rr, 2)
+            if len(placed) == config.n_cylinders and all(np.hypot(*(p - c)) >= rr + rc for c in placed):
+                break
+        else:
+            raise ValueError(f"cannot place {config.n_cylinders} cylinders and the robot in a "
+                             f"{size} m arena (trial {k} of set {key})")
         start[row] = (p[0], p[1], rng.uniform(-math.pi, math.pi))
         if placed:
             cylinders[row] = np.array(placed)
