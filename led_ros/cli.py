@@ -102,10 +102,10 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from led_ros.bench import run_bench
-
     if not args.seconds > 0:
         raise UsageError(f"--seconds must be > 0, got {args.seconds}")
+    from led_ros.bench import run_bench
+
     report = run_bench(args.seconds)
     if args.json:
         print(json.dumps(report))

@@ -198,7 +198,9 @@ def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
 def load_yaml(path: Path) -> dict[str, Any]:
     """A YAML mapping from ``path`` (safe loader: a config file never runs code)."""
     try:
-        text = Path(path).read_text()
+        text = Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise UsageError(f"config {path} is not UTF-8 text") from None
     except OSError as exc:
         raise UsageError(f"cannot read config {path}: {exc.strerror}") from None
     try:

@@ -33,7 +33,15 @@ def evaluate_controller(task: str, controller: str, trials: int, seed: int, engi
         loaded = load_controller(Path(controller))
         if loaded.task != task:
             raise UsageError(f"controller {controller} was trained on task {loaded.task!r}, not {task!r}")
-        world = from_dict(RunConfig, loaded.config).world
+        try:
+            run = from_dict(RunConfig, loaded.config)
+            run.validate()
+        except UsageError as exc:
+            raise UsageError(f"controller file {controller}: its config is invalid: {exc}") from None
+        world = run.world
+        if loaded.shape.n_inputs != world.network_inputs or loaded.shape.n_outputs != 2:
+            raise UsageError(f"controller file {controller} holds a {loaded.shape} network; the {task} "
+                             f"task needs {world.network_inputs}-H-2")
         params, shape, label = loaded.params, loaded.shape, controller
     trial_set = make_trials(world, seed, trials)
     if engine == "fast":

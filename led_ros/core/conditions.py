@@ -226,5 +226,10 @@ def make_condition(config: RunConfig, task: Task) -> Condition:
 
 
 def config_fingerprint(config: RunConfig) -> str:
-    """The run configuration as canonical JSON, to tell whether a checkpoint belongs to it."""
-    return json.dumps(config.resolved(), sort_keys=True)
+    """The run configuration as canonical JSON, to tell whether a checkpoint belongs to it.
+
+    ``threads`` is left out: results do not depend on it, so a run may resume with other threads.
+    """
+    resolved = config.resolved()
+    resolved.pop("threads")
+    return json.dumps(resolved, sort_keys=True)

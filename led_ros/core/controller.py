@@ -71,7 +71,10 @@ def load_controller(path: Path) -> Controller:
     if not path.is_file():
         raise UsageError(f"controller file {path} does not exist")
     try:
-        with np.load(path, allow_pickle=False) as data:
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise UsageError(f"controller file {path} is a single array, not an .npz from led-ros train")
+        with loaded as data:
             arrays = {k: data[k] for k in data.files}
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
         raise UsageError(f"controller file {path} is not a readable .npz ({exc})") from None
@@ -89,6 +92,9 @@ def load_controller(path: Path) -> Controller:
                          f"a {shape} network needs ({shape.n_params},)")
     if not np.all(np.isfinite(params)):
         raise UsageError(f"controller file {path}: params contain NaN or infinite values")
+    for key, kind in (("seed", "iu"), ("selection_fitness", "fiu")):
+        if arrays[key].shape != () or arrays[key].dtype.kind not in kind:
+            raise UsageError(f"controller file {path}: {key} must be a single number, got {arrays[key]!r}")
     try:
         config = yaml.safe_load(str(arrays["config"]))
     except yaml.YAMLError:

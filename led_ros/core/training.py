@@ -31,7 +31,7 @@ from typing import Callable
 import numpy as np
 import yaml
 
-from led_ros.config import RunConfig
+from led_ros.config import RunConfig, from_dict
 from led_ros.core.conditions import SELECTION_STREAM, IterationRecord, config_fingerprint, make_condition
 from led_ros.core.controller import Controller, atomic_savez, save_controller
 from led_ros.errors import UsageError
@@ -66,8 +66,8 @@ def _check_owner(out: Path, fingerprint: str) -> None:
     if not config_file.exists():
         return
     try:
-        theirs = json.dumps(yaml.safe_load(config_file.read_text()), sort_keys=True)
-    except yaml.YAMLError:
+        theirs = config_fingerprint(from_dict(RunConfig, yaml.safe_load(config_file.read_text())))
+    except (yaml.YAMLError, UsageError, TypeError, AttributeError):
         theirs = None
     if theirs != fingerprint:
         raise UsageError(f"{out} holds a run with a different configuration; choose another --out")
@@ -104,14 +104,17 @@ def train(config: RunConfig, out: Path, log: Callable[[str], None] = print) -> d
         elapsed = float(state["elapsed"])
         log(f"{label} resuming after iteration {len(rows)} of {config.iterations}")
     else:
-        out.mkdir(parents=True, exist_ok=True)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"cannot create --out {out}: {exc.strerror}") from None
         _atomic_write_text(out / "config.yaml", yaml.safe_dump(config.resolved(), sort_keys=False))
         log(f"{label} {task.shape} network, {n_params} parameters, {config.iterations} iterations")
         condition.start()
 
     def save_checkpoint() -> None:
         state = condition.state_dict()
-        state["rows"] = np.array([list(r) for r in rows], dtype=np.float64).reshape(len(rows), len(IterationRecord._fields))
+        state["rows"] = np.array(rows, dtype=np.float64).reshape(len(rows), len(IterationRecord._fields))
         state["archive"] = archive
         state["elapsed"] = np.array(elapsed + time.perf_counter() - started)
         atomic_savez(checkpoint, state)

@@ -1,0 +1,149 @@
+"""Shared fixtures for the CLI, config and training tests.
+
+* ``tiny_config``: a YAML file with a configuration small enough for a run to take well under a
+  second (3 iterations of 3 trials of 60 steps);
+* ``write_yaml``: write any YAML text (or mapping) to a file in ``tmp_path``;
+* ``run_cli`` / ``cli_command`` / ``cli_env``: run ``python -m led_ros`` in a subprocess, so exit
+  status and stderr are the real ones;
+* ``trained_run``: one tiny E&D run trained once per session (its directory must not be modified:
+  copy it with ``copy_run`` first);
+* ``snapshot``: the bytes and mtimes of every file under a directory, to prove nothing changed.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Callable
+
+import pytest
+import yaml
+
+TINY = {
+    "iterations": 3,
+    "xnes": {"initial_candidates": 8},
+    "selection": {"candidates": 3, "trials": 4},
+    "world": {"trial_steps": 60, "trials_per_evaluation": 3},
+}
+
+# The session run's command-line choices.
+TRAINED_CONDITION = "ed"
+TRAINED_SEED = 1
+
+
+def tiny(**overrides) -> dict:
+    """The tiny config with top-level keys replaced (nested mappings are merged one level)."""
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in TINY.items()}
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(data.get(key), dict):
+            data[key].update(value)
+        else:
+            data[key] = value
+    return data
+
+
+@pytest.fixture(name="tiny_data", scope="session")
+def tiny_data_fixture() -> Callable[..., dict]:
+    """``tiny_data(**overrides)``: the tiny config mapping with overrides (see ``tiny``)."""
+    return tiny
+
+
+@pytest.fixture
+def write_yaml(tmp_path: Path) -> Callable[..., Path]:
+    def write(name: str, content: str | dict) -> Path:
+        path = tmp_path / name
+        text = content if isinstance(content, str) else yaml.safe_dump(content, sort_keys=False)
+        path.write_text(text)
+        return path
+
+    return write
+
+
+@pytest.fixture
+def tiny_config(write_yaml) -> Path:
+    return write_yaml("tiny.yaml", TINY)
+
+
+@pytest.fixture
+def tiny_file(write_yaml) -> Callable[..., Path]:
+    """``tiny_file(name, **overrides)``: the tiny config with overrides, written to ``name``."""
+
+    def write(name: str, **overrides) -> Path:
+        return write_yaml(name, tiny(**overrides))
+
+    return write
+
+
+@pytest.fixture(scope="session")
+def cli_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.setdefault("ROS_DOMAIN_ID", str(17 + os.getpid() % 80))
+    env["PYTHONDONTWRITEBYTECODE"] = "1"
+    return env
+
+
+def cli_command(*args: object) -> list[str]:
+    return [sys.executable, "-m", "led_ros", *map(str, args)]
+
+
+@pytest.fixture(name="cli_command", scope="session")
+def cli_command_fixture() -> Callable[..., list[str]]:
+    """``cli_command(*args)``: the argv of ``python -m led_ros *args`` (for Popen)."""
+    return cli_command
+
+
+@pytest.fixture(scope="session")
+def run_cli(cli_env) -> Callable[..., subprocess.CompletedProcess]:
+    """Run ``python -m led_ros *args`` to completion; text stdout/stderr, never raises on status."""
+
+    def run(*args: object, cwd: Path | None = None, timeout: float = 60) -> subprocess.CompletedProcess:
+        return subprocess.run(cli_command(*args), capture_output=True, text=True, env=cli_env,
+                              cwd=cwd, timeout=timeout)
+
+    return run
+
+
+def snapshot(root: Path) -> dict[str, tuple[bytes, int]]:
+    """{relative path: (bytes, mtime_ns)} of every file under ``root`` (hidden files included)."""
+    return {str(p.relative_to(root)): (p.read_bytes(), p.stat().st_mtime_ns)
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(name="snapshot")
+def snapshot_fixture() -> Callable[[Path], dict[str, tuple[bytes, int]]]:
+    return snapshot
+
+
+@pytest.fixture(scope="session")
+def trained_run(tmp_path_factory) -> Path:
+    """A finished tiny E&D run (seed 1), trained in-process once per session.  Do not modify."""
+    from led_ros.cli import main
+
+    root = tmp_path_factory.mktemp("trained")
+    config = root / "tiny.yaml"
+    config.write_text(yaml.safe_dump(TINY, sort_keys=False))
+    out = root / "run"
+    status = main(["train", "--task", "exploration", "--condition", TRAINED_CONDITION, "--seed",
+                   str(TRAINED_SEED), "--config", str(config), "--out", str(out), "--quiet"])
+    assert status == 0
+    assert (out / "summary.json").is_file()
+    return out
+
+
+@pytest.fixture(scope="session")
+def trained_controller(trained_run) -> Path:
+    return trained_run / "best.npz"
+
+
+@pytest.fixture
+def copy_run(tmp_path: Path, trained_run: Path) -> Callable[[str], Path]:
+    """A private copy of the session run (mtimes kept), safe to train over."""
+
+    def copy(name: str = "run-copy") -> Path:
+        return Path(shutil.copytree(trained_run, tmp_path / name))
+
+    return copy

@@ -1,0 +1,257 @@
+"""Tests for the run configuration (led_ros.config): YAML loading, strict keys and types, validation."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+import yaml
+
+from led_ros.config import (
+    CONDITIONS,
+    TASKS,
+    EDConfig,
+    RunConfig,
+    SelectionConfig,
+    XNESConfig,
+    from_dict,
+    load_run_config,
+)
+from led_ros.errors import UsageError
+from led_ros.worlds.exploration import ExplorationConfig
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_YAML = REPO / "config" / "exploration.yaml"
+
+
+def field_names(cls) -> list[str]:
+    return [f.name for f in dataclasses.fields(cls)]
+
+
+# --- the shipped default file -------------------------------------------------------------------
+
+def test_default_yaml_is_the_paper_setup():
+    config = load_run_config(DEFAULT_YAML, {})
+    # The file documents the defaults: loading it changes nothing.
+    assert config == RunConfig()
+    assert config.task == "exploration"
+    assert config.iterations == 500
+    assert config.hidden == 6
+    assert config.world.trials_per_evaluation == 25
+    assert config.world.trial_steps == 1500
+    assert config.xnes.initial_candidates == 100
+    assert config.demonstration.learning_rate == 0.2
+    assert config.selection == SelectionConfig(candidates=10, trials=100)
+
+
+def test_choices_are_the_spec_ones():
+    assert TASKS == ("exploration",)
+    assert set(CONDITIONS) == {"e", "d-offline", "d-online", "ed"}
+
+
+# --- loading and overrides ----------------------------------------------------------------------
+
+def test_tiny_file_and_overrides(tiny_config):
+    config = load_run_config(tiny_config, {"condition": "d-online", "seed": 7, "iterations": None})
+    assert config.condition == "d-online"
+    assert config.seed == 7
+    assert config.iterations == 3  # None overrides nothing
+    assert config.xnes.initial_candidates == 8
+    assert config.xnes.eta_cov == XNESConfig().eta_cov  # unspecified nested keys keep defaults
+    assert config.world.trial_steps == 60
+    assert config.world.trials_per_evaluation == 3
+    assert config.world.n_cylinders == ExplorationConfig().n_cylinders
+    assert config.selection == SelectionConfig(candidates=3, trials=4)
+
+
+def test_command_line_overrides_beat_the_file(write_yaml):
+    path = write_yaml("c.yaml", {"seed": 3, "iterations": 9, "condition": "e"})
+    config = load_run_config(path, {"seed": 11, "iterations": 2})
+    assert (config.seed, config.iterations, config.condition) == (11, 2, "e")
+
+
+def test_no_file_gives_defaults_plus_overrides():
+    assert load_run_config(None, {"seed": 5}) == dataclasses.replace(RunConfig(), seed=5)
+
+
+def test_empty_file_gives_defaults(write_yaml):
+    assert load_run_config(write_yaml("empty.yaml", ""), {}) == RunConfig()
+
+
+def test_resolved_round_trips_through_yaml(write_yaml):
+    config = load_run_config(None, {"condition": "d-offline", "seed": 4, "hidden": 5})
+    resolved = config.resolved()
+    # Every field, nested ones included, is written out.
+    assert list(resolved) == field_names(RunConfig)
+    assert list(resolved["world"]) == field_names(ExplorationConfig)
+    assert list(resolved["ed"]) == field_names(EDConfig)
+    assert "wall_knots_mm" in resolved["world"]["ir"]
+    path = write_yaml("resolved.yaml", yaml.safe_dump(resolved, sort_keys=False))
+    again = load_run_config(path, {})
+    assert again == config  # lists come back as the tuples the dataclasses hold
+    assert isinstance(again.world.ir_angles_deg, tuple)
+    assert isinstance(again.world.ir.wall_knots_mm[0], tuple)
+
+
+def test_integral_float_is_an_int_and_numbers_are_floats(write_yaml):
+    config = load_run_config(write_yaml("c.yaml", {"iterations": 4.0, "demonstration": {"learning_rate": 1}}), {})
+    assert config.iterations == 4 and isinstance(config.iterations, int)
+    assert config.demonstration.learning_rate == 1.0 and isinstance(config.demonstration.learning_rate, float)
+
+
+@pytest.mark.parametrize("value", ["paper", "authors-code", 0.01, 0])
+def test_eta_cov_accepts_variants_and_numbers(write_yaml, value):
+    config = load_run_config(write_yaml("c.yaml", {"xnes": {"eta_cov": value}}), {})
+    assert config.xnes.eta_cov == value
+
+
+def test_config_is_frozen():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        RunConfig().seed = 3  # type: ignore[misc]
+
+
+# --- unknown keys ------------------------------------------------------------------------------
+
+def test_unknown_top_level_key_names_it_and_the_valid_keys(write_yaml):
+    with pytest.raises(UsageError) as info:
+        load_run_config(write_yaml("c.yaml", {"iterations": 2, "nope": 1}), {})
+    message = str(info.value)
+    assert "nope" in message
+    for name in field_names(RunConfig):
+        assert name in message
+    assert "\n" not in message
+
+
+@pytest.mark.parametrize("section, cls", [("xnes", XNESConfig), ("ed", EDConfig), ("selection", SelectionConfig),
+                                          ("world", ExplorationConfig)])
+def test_unknown_nested_key_names_its_path_and_the_valid_keys(write_yaml, section, cls):
+    with pytest.raises(UsageError) as info:
+        load_run_config(write_yaml("c.yaml", {section: {"nope": 1}}), {})
+    message = str(info.value)
+    assert f"{section}.nope" in message
+    for name in field_names(cls):
+        assert name in message
+
+
+def test_unknown_doubly_nested_key(write_yaml):
+    with pytest.raises(UsageError, match=r"world\.ir\.nope"):
+        load_run_config(write_yaml("c.yaml", {"world": {"ir": {"nope": 1}}}), {})
+
+
+# --- wrong types and values --------------------------------------------------------------------
+
+@pytest.mark.parametrize("data, key", [
+    ({"iterations": "abc"}, "iterations"),
+    ({"iterations": 2.5}, "iterations"),
+    ({"iterations": True}, "iterations"),
+    ({"seed": None}, "seed"),
+    ({"xnes": 5}, "xnes"),
+    ({"xnes": {"eta_ind": "fast"}}, "xnes.eta_ind"),
+    ({"world": {"ir_angles_deg": "left"}}, "world.ir_angles_deg"),
+    ({"world": {"demonstrator_left_sensors": [0, 1, 2]}}, "world.demonstrator_left_sensors"),
+    ({"ed": {"demonstration": 3}}, "ed.demonstration"),
+])
+def test_wrong_types_name_the_key(write_yaml, data, key):
+    with pytest.raises(UsageError) as info:
+        load_run_config(write_yaml("c.yaml", data), {})
+    assert key in str(info.value)
+
+
+@pytest.mark.parametrize("data, key, choices", [
+    ({"task": "foraging"}, "task", TASKS),
+    ({"condition": "x"}, "condition", CONDITIONS),
+    ({"ed": {"demonstration": "sideways"}}, "ed.demonstration", ("offline", "online")),
+    ({"ed": {"special": "bonus"}}, "ed.special", ("extra", "replace")),
+    ({"ed": {"special_rank": "first"}}, "ed.special_rank", ("always-second", "second-unless-first")),
+    ({"ed": {"accumulation": "max"}}, "ed.accumulation", ("trial-mean", "sum", "mean")),
+    ({"xnes": {"eta_cov": "huge"}}, "xnes.eta_cov", ("paper", "authors-code")),
+])
+def test_bad_choice_names_the_valid_choices(write_yaml, data, key, choices):
+    with pytest.raises(UsageError) as info:
+        load_run_config(write_yaml("c.yaml", data), {})
+    message = str(info.value)
+    assert key in message
+    for choice in choices:
+        assert choice in message
+
+
+@pytest.mark.parametrize("data, key", [
+    ({"iterations": 0}, "iterations"),
+    ({"iterations": -3}, "iterations"),
+    ({"hidden": 0}, "hidden"),
+    ({"threads": 0}, "threads"),
+    ({"xnes": {"initial_candidates": 0}}, "xnes.initial_candidates"),
+    ({"xnes": {"popsize": 1}}, "xnes.popsize"),
+    ({"xnes": {"popsize": -2}}, "xnes.popsize"),
+    ({"xnes": {"eta_ind": 0}}, "xnes.eta_ind"),
+    ({"xnes": {"eta_cov": -0.1}}, "xnes.eta_cov"),
+    ({"demonstration": {"learning_rate": 0}}, "demonstration.learning_rate"),
+    ({"selection": {"candidates": 0}}, "selection.candidates"),
+    ({"selection": {"trials": 0}}, "selection.trials"),
+    ({"world": {"trial_steps": 0}}, "trial_steps"),
+    ({"world": {"trials_per_evaluation": 0}}, "trials_per_evaluation"),
+    ({"world": {"sensor_noise": 2.0}}, "sensor_noise"),
+    ({"world": {"dt": 0}}, "dt"),
+])
+def test_out_of_range_values_name_the_key(write_yaml, data, key):
+    with pytest.raises(UsageError) as info:
+        load_run_config(write_yaml("c.yaml", data), {})
+    assert key in str(info.value)
+
+
+def test_override_values_are_validated_too():
+    with pytest.raises(UsageError, match="iterations"):
+        load_run_config(None, {"iterations": 0})
+    with pytest.raises(UsageError, match="condition"):
+        load_run_config(None, {"condition": "nope"})
+
+
+def test_from_dict_builds_nested_dataclasses():
+    config = from_dict(RunConfig, {"xnes": {"popsize": 20}, "world": {"ir": {"wall_exponent": 6}}})
+    assert isinstance(config.xnes, XNESConfig) and config.xnes.popsize == 20
+    assert config.world.ir.wall_exponent == 6
+    assert config.world.ir.cylinder_exponent == ExplorationConfig().ir.cylinder_exponent
+
+
+# --- files that are not good YAML mappings -------------------------------------------------------
+
+def test_missing_file(tmp_path):
+    with pytest.raises(UsageError, match="cannot read config"):
+        load_run_config(tmp_path / "absent.yaml", {})
+
+
+def test_directory_instead_of_file(tmp_path):
+    with pytest.raises(UsageError, match="cannot read config"):
+        load_run_config(tmp_path, {})
+
+
+def test_malformed_yaml(write_yaml):
+    path = write_yaml("bad.yaml", "iterations: [1, 2\nxnes: {\n")
+    with pytest.raises(UsageError) as info:
+        load_run_config(path, {})
+    assert "not valid YAML" in str(info.value)
+    assert str(path) in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("text", ["- 1\n- 2\n", "just a string\n", "42\n"])
+def test_yaml_that_is_not_a_mapping(write_yaml, text):
+    with pytest.raises(UsageError, match="must be a mapping"):
+        load_run_config(write_yaml("list.yaml", text), {})
+
+
+@pytest.mark.parametrize("tag", ["!!python/object/apply:os.system", "!!python/object/new:os.system"])
+def test_python_tags_are_refused_and_never_run(tmp_path, write_yaml, tag):
+    marker = tmp_path / "pwned"
+    for text in (f'{tag} ["touch {marker}"]\n', f'iterations: {tag} ["touch {marker}"]\n'):
+        with pytest.raises(UsageError, match="not valid YAML"):
+            load_run_config(write_yaml("evil.yaml", text), {})
+    assert not marker.exists()
+
+
+def test_binary_config_file_is_a_usage_error(tmp_path):
+    path = tmp_path / "binary.yaml"
+    path.write_bytes(bytes(range(256)))
+    with pytest.raises(UsageError, match="binary.yaml"):
+        load_run_config(path, {})

@@ -1,0 +1,373 @@
+"""Tests for training runs on disk (led_ros.core.training): files, determinism, checkpoints, resuming."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from led_ros.cli import main
+from led_ros.config import CONDITIONS, load_run_config
+from led_ros.core.conditions import SELECTION_STREAM, IterationRecord
+from led_ros.core.controller import load_controller
+from led_ros.core.training import RUN_FILES, train
+from led_ros.core.xnes import default_popsize
+from led_ros.errors import UsageError
+from led_ros.tasks import make_task
+
+CONTROLLER_KEYS = {"params", "shape", "task", "condition", "seed", "selection_fitness", "config"}
+SUMMARY_KEYS = {"task", "condition", "seed", "iterations", "evaluation_steps", "demonstration_steps",
+                "selection_steps", "best_fitness", "best_fitness_trials", "best_training_fitness",
+                "final_iteration_best", "wall_seconds"}
+
+
+def read_progress(out: Path) -> list[dict[str, str]]:
+    with open(out / "progress.csv", newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def load_npz(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path, allow_pickle=False) as data:
+        return {k: data[k] for k in data.files}
+
+
+def load_summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
+
+
+def assert_same_run(a: Path, b: Path) -> None:
+    """Bit-identical results: progress bytes, controller arrays, summary but for wall seconds."""
+    assert (a / "progress.csv").read_bytes() == (b / "progress.csv").read_bytes()
+    assert (a / "config.yaml").read_bytes() == (b / "config.yaml").read_bytes()
+    best_a, best_b = load_npz(a / "best.npz"), load_npz(b / "best.npz")
+    assert best_a.keys() == best_b.keys()
+    for key in best_a:
+        assert best_a[key].dtype == best_b[key].dtype, key
+        np.testing.assert_array_equal(best_a[key], best_b[key], err_msg=key)
+    assert best_a["params"].tobytes() == best_b["params"].tobytes()
+    sum_a, sum_b = load_summary(a), load_summary(b)
+    sum_a.pop("wall_seconds"), sum_b.pop("wall_seconds")
+    assert sum_a == sum_b
+
+
+def tiny_run_config(tiny_config: Path, condition: str, seed: int = 1, **overrides):
+    return load_run_config(tiny_config, {"condition": condition, "seed": seed, **overrides})
+
+
+# --- what a run writes ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("condition", CONDITIONS)
+def test_run_directory(tmp_path, tiny_config, condition):
+    config = tiny_run_config(tiny_config, condition, seed=2)
+    out = tmp_path / "run"
+    lines: list[str] = []
+    summary = train(config, out, log=lines.append)
+
+    assert sorted(p.name for p in out.iterdir()) == sorted(RUN_FILES)  # no temporary files left
+    # config.yaml: the full resolved configuration.
+    assert yaml.safe_load((out / "config.yaml").read_text()) == config.resolved()
+    assert load_run_config(out / "config.yaml", {}) == config
+
+    # progress.csv: one row per iteration, IterationRecord's columns.
+    with open(out / "progress.csv", newline="") as handle:
+        header = next(csv.reader(handle))
+    assert header == list(IterationRecord._fields)
+    rows = read_progress(out)
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
+    best = [float(r["best"]) for r in rows]
+    mean = [float(r["mean"]) for r in rows]
+    special = [float(r["special"]) for r in rows]
+    mse = [float(r["demo_mse"]) for r in rows]
+    assert all(b >= m for b, m in zip(best, mean))
+    assert all(v >= 0 for v in best + mean)
+    if condition == "ed":
+        assert all(math.isfinite(s) and s <= b for s, b in zip(special, best))
+    else:
+        assert all(math.isnan(s) for s in special)
+    if condition == "e":
+        assert all(math.isnan(v) for v in mse)
+    else:
+        assert all(math.isfinite(v) and v >= 0 for v in mse)
+    if condition.startswith("d-"):
+        assert best == mean  # D has one network per iteration
+
+    # Step accounting: cumulative columns end on the summary's totals.
+    steps, tpe = config.world.trial_steps, config.world.trials_per_evaluation
+    popsize = default_popsize(56)
+    per_iteration = {"e": popsize, "ed": popsize + 1, "d-offline": 1, "d-online": 1}[condition]
+    initial = config.xnes.initial_candidates if condition in ("e", "ed") else 0
+    eval_steps = [int(r["eval_steps"]) for r in rows]
+    demo_steps = [int(r["demo_steps"]) for r in rows]
+    assert eval_steps == [(initial + i * per_iteration) * tpe * steps for i in (1, 2, 3)]
+    assert demo_steps == [(0 if condition == "e" else i * tpe * steps) for i in (1, 2, 3)]
+
+    # summary.json
+    assert summary == load_summary(out)
+    assert set(summary) == SUMMARY_KEYS
+    assert (summary["task"], summary["condition"], summary["seed"], summary["iterations"]) == \
+        ("exploration", condition, 2, 3)
+    assert summary["evaluation_steps"] == eval_steps[-1]
+    assert summary["demonstration_steps"] == demo_steps[-1]
+    assert summary["selection_steps"] == (config.selection.candidates + 1) * config.selection.trials * steps
+    assert summary["best_fitness_trials"] == config.selection.trials
+    assert summary["best_training_fitness"] == max(best)
+    assert summary["final_iteration_best"] == best[-1]
+    assert isinstance(summary["wall_seconds"], float) and summary["wall_seconds"] > 0
+
+    # Progress lines: one per iteration naming it, its best and mean fitness (and S_d for ed).
+    iteration_lines = [line for line in lines if re.search(r"\biter\s+\d+/3\b", line)]
+    assert len(iteration_lines) == 3
+    for line, row in zip(iteration_lines, rows):
+        assert re.search(rf"iter\s+{row['iteration']}/3", line)
+        assert re.search(rf"best\s+{float(row['best']):.3f}", line)
+        assert re.search(rf"mean\s+{float(row['mean']):.3f}", line)
+        if condition == "ed":
+            assert re.search(rf"S_d\s+{float(row['special']):.3f}", line)
+        else:
+            assert "S_d" not in line
+    assert any(f"{summary['best_fitness']:.2f}" in line for line in lines[-1:])
+
+
+def test_best_controller_is_the_held_out_winner(trained_run):
+    """best.npz loads without pickle and holds the re-evaluation winner with its run's config."""
+    best = load_npz(trained_run / "best.npz")  # allow_pickle=False
+    assert set(best) == CONTROLLER_KEYS
+    assert all(a.dtype != object for a in best.values())
+    config = load_run_config(trained_run / "config.yaml", {})
+    assert yaml.safe_load(str(best["config"])) == yaml.safe_load((trained_run / "config.yaml").read_text())
+    assert best["params"].dtype == np.float64 and best["params"].shape == (56,)
+    assert best["shape"].tolist() == [6, 6, 2]
+    assert (str(best["task"]), str(best["condition"]), int(best["seed"])) == ("exploration", "ed", 1)
+    summary = load_summary(trained_run)
+    assert float(best["selection_fitness"]) == summary["best_fitness"]
+
+    controller = load_controller(trained_run / "best.npz")
+    np.testing.assert_array_equal(controller.params, best["params"])
+    assert controller.config == config.resolved()
+
+    # Redo the selection from the checkpoint: top candidates by training fitness plus the final centre,
+    # scored on the held-out trials keyed (seed, 2); the highest mean (earliest on ties) wins.
+    state = load_npz(trained_run / "checkpoint.npz")
+    order = np.argsort(-state["rows"][:, 1], kind="stable")[: config.selection.candidates]
+    candidates = np.vstack([state["archive"][order], state["xnes/ind"][None]])
+    task = make_task(config)
+    held_out = task.trials((config.seed, SELECTION_STREAM), config.selection.trials)
+    scores = task.engine.evaluate(candidates, held_out).mean(axis=1)
+    winner = int(np.argmax(scores))
+    np.testing.assert_array_equal(candidates[winner], best["params"])
+    assert scores[winner] == summary["best_fitness"]
+    assert summary["best_fitness"] == scores.max()
+
+
+def test_checkpoint_after_every_iteration(tmp_path, tiny_config):
+    """When iteration i is reported, checkpoint.npz and progress.csv already hold i iterations."""
+    config = tiny_run_config(tiny_config, "ed", iterations=4)
+    out = tmp_path / "run"
+    seen: list[tuple[int, int, int]] = []
+
+    def log(line: str) -> None:
+        match = re.search(r"iter\s+(\d+)/", line)
+        if match:
+            state = load_npz(out / "checkpoint.npz")
+            seen.append((int(match.group(1)), state["rows"].shape[0], len(read_progress(out))))
+            assert state["archive"].shape == (int(match.group(1)), 56)
+
+    train(config, out, log=log)
+    assert seen == [(i, i, i) for i in (1, 2, 3, 4)]
+
+
+# --- determinism ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("condition", CONDITIONS)
+def test_same_seed_same_results_other_seed_differs(tmp_path, tiny_config, condition):
+    quiet = lambda _line: None  # noqa: E731
+    train(tiny_run_config(tiny_config, condition, seed=5), tmp_path / "a", log=quiet)
+    train(tiny_run_config(tiny_config, condition, seed=5), tmp_path / "b", log=quiet)
+    assert_same_run(tmp_path / "a", tmp_path / "b")
+    ckpt_a, ckpt_b = load_npz(tmp_path / "a" / "checkpoint.npz"), load_npz(tmp_path / "b" / "checkpoint.npz")
+    assert ckpt_a.keys() == ckpt_b.keys()
+    for key in set(ckpt_a) - {"elapsed"}:
+        np.testing.assert_array_equal(ckpt_a[key], ckpt_b[key], err_msg=key)
+
+    train(tiny_run_config(tiny_config, condition, seed=6), tmp_path / "c", log=quiet)
+    assert (tmp_path / "c" / "progress.csv").read_bytes() != (tmp_path / "a" / "progress.csv").read_bytes()
+    assert not np.array_equal(load_npz(tmp_path / "c" / "best.npz")["params"],
+                              load_npz(tmp_path / "a" / "best.npz")["params"])
+
+
+def test_resolved_config_file_reproduces_the_run(tmp_path, trained_run):
+    """config.yaml says exactly what produced the run: training from it gives the same results."""
+    again = tmp_path / "again"
+    assert main(["train", "--config", str(trained_run / "config.yaml"), "--out", str(again), "--quiet"]) == 0
+    assert_same_run(trained_run, again)
+
+
+def test_cli_train_same_seed_bit_identical(tmp_path, tiny_config, capsys):
+    args = ["train", "--task", "exploration", "--condition", "d-online", "--seed", "9", "--iterations", "2",
+            "--config", str(tiny_config)]
+    assert main(args + ["--out", str(tmp_path / "a")]) == 0
+    assert main(args + ["--out", str(tmp_path / "b")]) == 0
+    assert_same_run(tmp_path / "a", tmp_path / "b")
+    assert len(read_progress(tmp_path / "a")) == 2  # --iterations overrides the file's 3
+    assert load_summary(tmp_path / "a")["iterations"] == 2
+    assert main(args[:-4] + ["--seed", "10"] + args[-4:] + ["--out", str(tmp_path / "c")]) == 0
+    assert (tmp_path / "c" / "progress.csv").read_bytes() != (tmp_path / "a" / "progress.csv").read_bytes()
+
+
+# --- resuming -------------------------------------------------------------------------------
+
+class Interrupt(Exception):
+    pass
+
+
+def interrupt_after(k: int):
+    def log(line: str) -> None:
+        if re.search(rf"iter\s+{k}/", line):
+            raise Interrupt
+
+    return log
+
+
+@pytest.mark.parametrize("condition", CONDITIONS)
+def test_interrupted_run_resumes_bit_identical(tmp_path, tiny_config, condition):
+    config = tiny_run_config(tiny_config, condition, iterations=5)
+    quiet = lambda _line: None  # noqa: E731
+    train(config, tmp_path / "whole", log=quiet)
+
+    out = tmp_path / "resumed"
+    with pytest.raises(Interrupt):
+        train(config, out, log=interrupt_after(2))
+    assert not (out / "summary.json").exists() and not (out / "best.npz").exists()
+    assert len(read_progress(out)) == 2
+    lines: list[str] = []
+    train(config, out, log=lines.append)
+    assert any("resuming after iteration 2 of 5" in line for line in lines)
+    assert not any(re.search(r"iter\s+[12]/5", line) for line in lines)  # done iterations are not redone
+    assert_same_run(tmp_path / "whole", out)
+
+
+def test_resume_rewrites_a_lagging_progress_file(tmp_path, tiny_config):
+    """A kill between the checkpoint and progress.csv leaves the csv one row short: resume repairs it."""
+    config = tiny_run_config(tiny_config, "e", iterations=4)
+    train(config, tmp_path / "whole", log=lambda _l: None)
+    out = tmp_path / "resumed"
+    with pytest.raises(Interrupt):
+        train(config, out, log=interrupt_after(3))
+    lines = (out / "progress.csv").read_text().splitlines(keepends=True)
+    (out / "progress.csv").write_text("".join(lines[:-1]))
+    train(config, out, log=lambda _l: None)
+    assert_same_run(tmp_path / "whole", out)
+
+
+def test_finished_run_is_not_redone(copy_run, snapshot):
+    out = copy_run()
+    before = snapshot(out)
+    config = load_run_config(out / "config.yaml", {})
+    lines: list[str] = []
+    summary = train(config, out, log=lines.append)
+    assert summary == load_summary(out)
+    assert any("already complete" in line for line in lines)
+    assert snapshot(out) == before
+
+
+def test_cli_finished_run_reports_already_complete(copy_run, snapshot, run_cli):
+    out = copy_run()
+    before = snapshot(out)
+    result = run_cli("train", "--config", out / "config.yaml", "--out", out)
+    assert result.returncode == 0, result.stderr
+    assert "already complete" in result.stdout
+    assert result.stderr == ""
+    assert snapshot(out) == before
+
+
+@pytest.mark.parametrize("change", [{"seed": 2}, {"condition": "e"}, {"iterations": 4}])
+def test_directory_of_another_config_is_refused(copy_run, snapshot, tiny_config, change):
+    out = copy_run()
+    before = snapshot(out)
+    config = load_run_config(tiny_config, {"condition": "ed", "seed": 1, **change})
+    with pytest.raises(UsageError, match="different configuration"):
+        train(config, out, log=lambda _l: None)
+    assert snapshot(out) == before
+
+
+def test_partial_run_of_another_config_is_refused(tmp_path, tiny_config, tiny_file, snapshot):
+    out = tmp_path / "run"
+    with pytest.raises(Interrupt):
+        train(tiny_run_config(tiny_config, "ed", iterations=5), out, log=interrupt_after(2))
+    before = snapshot(out)
+    other = load_run_config(tiny_file("other.yaml", world={"trial_steps": 61}), {"condition": "ed", "seed": 1,
+                                                                              "iterations": 5})
+    with pytest.raises(UsageError, match="different configuration"):
+        train(other, out, log=lambda _l: None)
+    assert snapshot(out) == before
+
+
+def test_out_that_is_a_file_is_refused(tmp_path, tiny_config):
+    target = tmp_path / "file"
+    target.write_text("keep me")
+    with pytest.raises(UsageError, match="not a directory"):
+        train(tiny_run_config(tiny_config, "e"), target, log=lambda _l: None)
+    assert target.read_text() == "keep me"
+
+
+# --- kill -9 -------------------------------------------------------------------------------
+
+def progress_rows(out: Path) -> int:
+    try:
+        return max(0, len((out / "progress.csv").read_text().splitlines()) - 1)
+    except FileNotFoundError:
+        return 0
+
+
+def kill_after(command: list[str], env: dict, out: Path, rows: int, timeout: float = 60.0) -> int:
+    """Start ``command``, SIGKILL it once progress.csv shows ``rows`` iterations; return the rows then."""
+    proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + timeout
+    try:
+        while progress_rows(out) < rows:
+            if proc.poll() is not None:
+                pytest.fail(f"training ended (status {proc.returncode}) before it could be killed: "
+                            f"{proc.stderr.read().decode()[-500:]}")
+            if time.monotonic() > deadline:
+                pytest.fail(f"no {rows} iterations within {timeout} s")
+            time.sleep(0.005)
+        proc.kill()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(timeout=30)
+        proc.stderr.close()
+    assert proc.returncode == -9  # killed, not finished
+    return progress_rows(out)
+
+
+@pytest.mark.parametrize("condition, iterations, kills", [("ed", 40, (4, 12)), ("d-offline", 80, (6,))])
+def test_kill9_resume_is_bit_identical(tmp_path, tiny_file, cli_env, cli_command, capsys,
+                                       condition, iterations, kills):
+    config = tiny_file("long.yaml", iterations=iterations)
+    args = ["train", "--task", "exploration", "--condition", condition, "--seed", "3", "--config", config]
+    whole = tmp_path / "whole"
+    assert main([str(a) for a in args] + ["--out", str(whole), "--quiet"]) == 0
+
+    out = tmp_path / "killed"
+    done = 0
+    for at in kills:
+        done = kill_after(cli_command(*args, "--out", out), cli_env, out, max(at, done + 2))
+        assert 0 < done < iterations
+        assert not (out / "summary.json").exists() and not (out / "best.npz").exists()
+        state = load_npz(out / "checkpoint.npz")  # the checkpoint is whole whatever the moment of the kill
+        assert state["rows"].shape[0] >= done
+    capsys.readouterr()
+    assert main([str(a) for a in args] + ["--out", str(out)]) == 0
+    resumed = re.search(r"resuming after iteration (\d+) of (\d+)", capsys.readouterr().out)
+    assert resumed and int(resumed.group(1)) >= done and int(resumed.group(2)) == iterations
+    assert_same_run(whole, out)
+    assert len(read_progress(out)) == iterations
