@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Sequence
 
 from led_ros.config import CONDITIONS, TASKS, load_run_config
+from led_ros.evaluation import PROTOCOLS
 from led_ros.errors import UsageError
 
 __all__ = ["main"]
@@ -62,7 +63,10 @@ def _build_parser() -> _Parser:
     evaluate = sub.add_parser("evaluate", help="score a controller or the demonstrator")
     evaluate.add_argument("--task", choices=TASKS, default="exploration")
     evaluate.add_argument("--controller", required=True, help="'demonstrator' or a best.npz path")
-    evaluate.add_argument("--trials", type=_positive, default=100)
+    evaluate.add_argument("--trials", type=_positive,
+                          help="number of trials (default 100 random, 180 systematic)")
+    evaluate.add_argument("--protocol", choices=PROTOCOLS, default="random",
+                          help="random trials, or the paper's systematic post-evaluation (positioning)")
     evaluate.add_argument("--seed", type=_seed, default=0)
     evaluate.add_argument("--engine", choices=("fast", "pymunk"), default="fast")
     evaluate.add_argument("--json", action="store_true", help="print JSON with per-trial values")
@@ -90,14 +94,18 @@ def _train(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     from led_ros.evaluation import evaluate_controller
 
-    result = evaluate_controller(args.task, args.controller, args.trials, args.seed, args.engine)
+    result = evaluate_controller(args.task, args.controller, args.trials, args.seed, args.engine, args.protocol)
     if args.json:
         print(json.dumps(result))
     else:
         s = result["summary"]
-        print(f"{result['controller']} on {result['trials']} {args.task} trials (seed {args.seed}, "
+        print(f"{result['controller']} on {result['trials']} {args.protocol} {args.task} trials (seed {args.seed}, "
               f"{args.engine} engine): mean {s['mean']:.3f}  median {s['median']:.3f}  "
-              f"quartiles {s['q1']:.3f} .. {s['q3']:.3f}  min {s['min']:.3f}  max {s['max']:.3f}")
+              f"quartiles {s['q1']:.3f} .. {s['q3']:.3f}  min {s['min']:.3f}  max {s['max']:.3f}  "
+              f"action difference from the demonstrator {result['action_difference']:.4f}")
+        if "demonstrator_random_500" in result:
+            print(f"the demonstrator scores {result['demonstrator_random_500']:.3f} over "
+                  f"500 random trials (seed {args.seed}; the paper reports 0.79)")
     return 0
 
 

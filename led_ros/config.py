@@ -18,6 +18,7 @@ import yaml
 
 from led_ros.errors import UsageError
 from led_ros.worlds.exploration import ExplorationConfig
+from led_ros.worlds.positioning import PositioningConfig
 
 __all__ = [
     "CONDITIONS",
@@ -31,7 +32,9 @@ __all__ = [
     "load_run_config",
 ]
 
-TASKS = ("exploration",)
+# Each task's world configuration class: the `world` section of a config is read with it.
+WORLD_CONFIGS: dict[str, type] = {"exploration": ExplorationConfig, "positioning": PositioningConfig}
+TASKS = tuple(WORLD_CONFIGS)
 CONDITIONS = ("e", "d-offline", "d-online", "ed")
 ETA_COV_VARIANTS = ("paper", "authors-code")
 
@@ -69,6 +72,9 @@ class EDConfig:
     # trials, each trial's mean change (one batch update per trial, as Algorithm 2's loop reads);
     # "sum" adds every pattern's change; "mean" averages over all patterns.
     accumulation: str = "trial-mean"
+    # Learning rate of that batch pass.  The paper gives 0.2 for D; the scale of w in E&D is
+    # exactly what it leaves open (see docs/choices.md for what this value does to the results).
+    learning_rate: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -87,15 +93,22 @@ class RunConfig:
     iterations: int = 500
     hidden: int = 6
     threads: int = 1  # numba threads for evaluation; results do not depend on it
-    world: ExplorationConfig = field(default_factory=ExplorationConfig)
+    # The task's world; None means its defaults (filled in by __post_init__).
+    world: Union[ExplorationConfig, PositioningConfig, None] = None
     xnes: XNESConfig = field(default_factory=XNESConfig)
     demonstration: DemonstrationConfig = field(default_factory=DemonstrationConfig)
     ed: EDConfig = field(default_factory=EDConfig)
     selection: SelectionConfig = field(default_factory=SelectionConfig)
 
+    def __post_init__(self) -> None:
+        if self.world is None and self.task in WORLD_CONFIGS:
+            object.__setattr__(self, "world", WORLD_CONFIGS[self.task]())
+
     def validate(self) -> None:
         """Raise UsageError for the first value that cannot run."""
         _choice("task", self.task, TASKS)
+        if not isinstance(self.world, WORLD_CONFIGS[self.task]):
+            raise UsageError(f"the world section does not describe the {self.task} task")
         _choice("condition", self.condition, CONDITIONS)
         _choice("ed.demonstration", self.ed.demonstration, ("offline", "online"))
         _choice("ed.special", self.ed.special, ("extra", "replace"))
@@ -116,7 +129,8 @@ class RunConfig:
         if self.xnes.popsize < 0 or self.xnes.popsize == 1:
             raise UsageError(f"xnes.popsize must be 0 (automatic) or >= 2, got {self.xnes.popsize}")
         for name, value in (("xnes.eta_ind", self.xnes.eta_ind),
-                            ("demonstration.learning_rate", self.demonstration.learning_rate)):
+                            ("demonstration.learning_rate", self.demonstration.learning_rate),
+                            ("ed.learning_rate", self.ed.learning_rate)):
             if not value > 0:
                 raise UsageError(f"{name} must be > 0, got {value}")
         try:
@@ -186,8 +200,16 @@ def _coerce(path: str, value: Any, hint: Any) -> Any:
 
 
 def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
-    """Build the dataclass ``cls`` from ``data``; every key must be one of its fields."""
+    """Build the dataclass ``cls`` from ``data``; every key must be one of its fields.
+
+    A RunConfig's ``world`` section is read with the world class of its ``task``.
+    """
     hints = typing.get_type_hints(cls)
+    if cls is RunConfig:
+        task = data.get("task", RunConfig.task)
+        if not isinstance(task, str) or task not in WORLD_CONFIGS:
+            raise UsageError(f"unknown task {task!r}; valid choices: {', '.join(TASKS)}")
+        hints["world"] = WORLD_CONFIGS[task]
     names = [f.name for f in dataclasses.fields(cls)]
     unknown = [k for k in data if k not in names]
     if unknown:

@@ -1,4 +1,12 @@
-"""Scoring a controller, or the demonstrator, on a seeded trial set with either engine."""
+"""Scoring a controller, or the demonstrator, on a seeded trial set with either engine.
+
+Protocols: ``random`` draws trials from the task's generator (set key (seed,)); ``systematic`` is
+the paper's post-evaluation of the positioning task (180 trials, robot-blue distance varied over
+[0.625, 3.0] m; see ``led_ros.worlds.positioning.make_post_trials``).  Every evaluation also
+reports the action difference from the demonstrator (the paper's Figure 6, see
+``led_ros.analysis``), and a systematic one the demonstrator's own score over 500 random trials,
+the figure the paper quotes (0.79).
+"""
 
 from __future__ import annotations
 
@@ -6,13 +14,17 @@ from pathlib import Path
 
 import numpy as np
 
+from led_ros.analysis import action_difference
 from led_ros.config import RunConfig, from_dict
 from led_ros.core.controller import load_controller
 from led_ros.core.network import NetworkShape
 from led_ros.errors import UsageError
-from led_ros.worlds.exploration import ExplorationConfig, make_trials
+from led_ros.tasks import TASK_SPECS
 
-__all__ = ["evaluate_controller", "summarize"]
+__all__ = ["PROTOCOLS", "evaluate_controller", "summarize"]
+
+PROTOCOLS = ("random", "systematic")
+DEMONSTRATOR_REFERENCE_TRIALS = 500
 
 
 def summarize(values: np.ndarray) -> dict[str, float]:
@@ -22,36 +34,57 @@ def summarize(values: np.ndarray) -> dict[str, float]:
             "min": float(values.min()), "max": float(values.max())}
 
 
-def evaluate_controller(task: str, controller: str, trials: int, seed: int, engine: str) -> dict:
-    """Per-trial fitness of ``controller`` ('demonstrator' or a controller file) on trial set (seed,).
+def _controller_world(task: str, controller: str):
+    """(world, params or None, network shape, label) for 'demonstrator' or a controller file.
 
     A controller is evaluated in the world it was trained in (its own resolved config).
     """
     if controller == "demonstrator":
-        world, params, shape, label = ExplorationConfig(), None, NetworkShape(6, 6, 2), "demonstrator"
+        world = RunConfig(task=task).world
+        return world, None, NetworkShape(world.network_inputs, 6, 2), "demonstrator"
+    loaded = load_controller(Path(controller))
+    if loaded.task != task:
+        raise UsageError(f"controller {controller} was trained on task {loaded.task!r}, not {task!r}")
+    try:
+        run = from_dict(RunConfig, loaded.config)
+        run.validate()
+    except UsageError as exc:
+        raise UsageError(f"controller file {controller}: its config is invalid: {exc}") from None
+    if loaded.shape.n_inputs != run.world.network_inputs or loaded.shape.n_outputs != 2:
+        raise UsageError(f"controller file {controller} holds a {loaded.shape} network; the {task} "
+                         f"task needs {run.world.network_inputs}-H-2")
+    return run.world, loaded.params, loaded.shape, controller
+
+
+def evaluate_controller(task: str, controller: str, trials: int | None, seed: int, engine: str,
+                        protocol: str = "random") -> dict:
+    """Per-trial fitness and the action difference of ``controller`` on the chosen trial set."""
+    spec = TASK_SPECS[task]
+    if protocol == "systematic" and spec.post_trials is None:
+        raise UsageError(f"the {task} task has no systematic protocol; valid protocols: random")
+    world, params, shape, label = _controller_world(task, controller)
+    if protocol == "systematic":
+        trial_set = spec.post_trials(world, seed) if trials is None else spec.post_trials(world, seed, trials)
     else:
-        loaded = load_controller(Path(controller))
-        if loaded.task != task:
-            raise UsageError(f"controller {controller} was trained on task {loaded.task!r}, not {task!r}")
-        try:
-            run = from_dict(RunConfig, loaded.config)
-            run.validate()
-        except UsageError as exc:
-            raise UsageError(f"controller file {controller}: its config is invalid: {exc}") from None
-        world = run.world
-        if loaded.shape.n_inputs != world.network_inputs or loaded.shape.n_outputs != 2:
-            raise UsageError(f"controller file {controller} holds a {loaded.shape} network; the {task} "
-                             f"task needs {world.network_inputs}-H-2")
-        params, shape, label = loaded.params, loaded.shape, controller
-    trial_set = make_trials(world, seed, trials)
+        trial_set = spec.make_trials(world, seed, 100 if trials is None else trials)
     if engine == "fast":
-        from led_ros.engines.fast_exploration import FastExplorationEngine
-
-        fast = FastExplorationEngine(world, shape)
-        values = fast.evaluate_demonstrator(trial_set) if params is None else fast.evaluate(params[None], trial_set)[0]
+        fast = spec.fast_engine(world, shape)
+        rollout = fast.rollout(params, trial_set)
+        values, speeds, teaching = rollout.fitness, rollout.speeds, rollout.teaching
     else:
-        from led_ros.engines.pymunk_exploration import PymunkExplorationEngine
+        from led_ros.engines.pymunk_exploration import NetworkPolicy
 
-        values = PymunkExplorationEngine(world).evaluate(params, shape, trial_set)
-    return {"task": task, "controller": label, "engine": engine, "seed": seed, "trials": trials,
-            "summary": summarize(values), "per_trial": [float(v) for v in values]}
+        slow = spec.pymunk_engine_class()(world)
+        policy = None if params is None else NetworkPolicy(shape, params)
+        episodes = [slow.run_episode(policy, trial_set, k) for k in range(len(trial_set))]
+        values = np.array([e.fitness for e in episodes])
+        speeds = np.concatenate([e.speeds for e in episodes])
+        teaching = np.concatenate([e.teaching for e in episodes])
+    result = {"task": task, "controller": label, "engine": engine, "protocol": protocol, "seed": seed,
+              "trials": len(trial_set), "summary": summarize(values),
+              "action_difference": action_difference(speeds, teaching, world.max_wheel_speed),
+              "per_trial": [float(v) for v in values]}
+    if protocol == "systematic":
+        reference = spec.make_trials(world, seed, DEMONSTRATOR_REFERENCE_TRIALS)
+        result["demonstrator_random_500"] = float(spec.fast_engine(world, shape).evaluate_demonstrator(reference).mean())
+    return result

@@ -1,41 +1,68 @@
 """The task interface that the learning conditions run on, and the registry of tasks.
 
-A ``Task`` bundles a world configuration, the network shape it needs, its seeded trial generator and
-its fast engine.  Conditions only talk to this interface, so a new task is a new world module, a
-new engine and one entry in ``make_task``.
+A ``Task`` bundles a world configuration, the network shape it needs, its seeded trial generator
+and its fast engine.  Conditions and tools only talk to this interface, so a new task is a world
+module, a fast and a pymunk engine, and one ``TaskSpec`` in ``TASK_SPECS``.
 """
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Callable, Sequence
 
 from led_ros.config import RunConfig
 from led_ros.core.network import NetworkShape
 from led_ros.engines.fast_exploration import FastExplorationEngine
-from led_ros.worlds.exploration import ExplorationConfig, Trials, make_trials
+from led_ros.engines.fast_positioning import FastPositioningEngine
+from led_ros.worlds import exploration, positioning
 
-__all__ = ["Task", "make_task"]
+__all__ = ["TASK_SPECS", "Task", "TaskSpec", "make_task"]
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """What a task is made of."""
+
+    make_trials: Callable[..., Any]  # (world, key, n) -> trials; trial k from SeedSequence(key + [k])
+    fast_engine: type
+    pymunk_engine: str  # "module:Class", imported on demand: training never needs pymunk
+    # The paper's post-evaluation protocol: (world, key) -> trials, or None for random trials.
+    post_trials: Callable[..., Any] | None = None
+
+    def pymunk_engine_class(self) -> type:
+        module, name = self.pymunk_engine.split(":")
+        return getattr(importlib.import_module(module), name)
+
+
+TASK_SPECS: dict[str, TaskSpec] = {
+    "exploration": TaskSpec(exploration.make_trials, FastExplorationEngine,
+                            "led_ros.engines.pymunk_exploration:PymunkExplorationEngine"),
+    "positioning": TaskSpec(positioning.make_trials, FastPositioningEngine,
+                            "led_ros.engines.pymunk_positioning:PymunkPositioningEngine",
+                            post_trials=positioning.make_post_trials),
+}
 
 
 @dataclass(frozen=True)
 class Task:
     name: str
-    world: ExplorationConfig
+    world: Any  # the task's world configuration
     shape: NetworkShape
-    engine: FastExplorationEngine
+    engine: Any  # the task's fast engine
+    spec: TaskSpec
 
     @property
     def trials_per_evaluation(self) -> int:
         return self.world.trials_per_evaluation
 
-    def trials(self, key: int | Sequence[int], n: int) -> Trials:
+    def trials(self, key: int | Sequence[int], n: int) -> Any:
         """The first ``n`` trials of the set ``key`` (see the world's seeding contract)."""
-        return make_trials(self.world, key, n)
+        return self.spec.make_trials(self.world, key, n)
 
 
 def make_task(config: RunConfig) -> Task:
     """The task a run configuration names, with its fast engine."""
+    spec = TASK_SPECS[config.task]
     shape = NetworkShape(config.world.network_inputs, config.hidden, 2)
-    engine = FastExplorationEngine(config.world, shape, threads=config.threads)
-    return Task(config.task, config.world, shape, engine)
+    return Task(config.task, config.world, shape, spec.fast_engine(config.world, shape, threads=config.threads), spec)

@@ -458,12 +458,16 @@ def test_evaluate_pymunk_close_to_fast(capsys, trained_controller):
 
 def test_bench_json(run_cli):
     pytest.importorskip(PYMUNK_ENGINE)
+    pytest.importorskip("led_ros.engines.pymunk_positioning")
     result = run_cli("bench", "--json", "--seconds", "0.2")
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
-    for key in ("fast_steps_per_s", "pymunk_steps_per_s", "fast_over_pymunk"):
-        assert isinstance(report[key], float) and np.isfinite(report[key]) and report[key] > 0, key
-    assert report["fast_over_pymunk"] == pytest.approx(report["fast_steps_per_s"] / report["pymunk_steps_per_s"])
+    for task in ("exploration", "positioning"):
+        figures = report[task]
+        for key in ("fast_steps_per_s", "pymunk_steps_per_s", "fast_over_pymunk", "fast_generation_seconds"):
+            assert isinstance(figures[key], float) and np.isfinite(figures[key]) and figures[key] > 0, key
+        assert figures["fast_over_pymunk"] == pytest.approx(figures["fast_steps_per_s"] / figures["pymunk_steps_per_s"])
+    assert len(report["lines"]) == 5
 
 
 @pytest.mark.parametrize("seconds", ["0", "-1", "nan", "abc"])

@@ -46,7 +46,7 @@ def test_default_yaml_is_the_paper_setup():
 
 
 def test_choices_are_the_spec_ones():
-    assert TASKS == ("exploration",)
+    assert TASKS == ("exploration", "positioning")
     assert set(CONDITIONS) == {"e", "d-offline", "d-online", "ed"}
 
 

@@ -68,8 +68,8 @@ class Condition(abc.ABC):
 
     def evaluate(self, params: np.ndarray, trials) -> np.ndarray:
         """Mean fitness (P,) of params (P, n) over the trials, counting the steps."""
-        fitness = self.task.engine.evaluate(params, trials)
-        self.eval_steps += fitness.size * self.task.engine.steps_per_trial
+        fitness, steps = self.task.engine.evaluate_with_steps(params, trials)
+        self.eval_steps += int(steps.sum())
         return fitness.mean(axis=1)
 
     @abc.abstractmethod
@@ -154,7 +154,7 @@ class ExperienceAndDemonstration(Experience):
         ed = self.config.ed
         driver = Driver.DEMONSTRATOR if ed.demonstration == "offline" else Driver.NETWORK
         ind = self.optimizer.mean
-        result = self.task.engine.batch_updates(ind, trials, self.config.demonstration.learning_rate, driver)
+        result = self.task.engine.batch_updates(ind, trials, ed.learning_rate, driver)
         self.demo_steps += int(result.steps.sum())
         if ed.accumulation == "trial-mean":
             w = (result.params / result.steps[:, None]).sum(axis=0)

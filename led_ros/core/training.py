@@ -133,8 +133,9 @@ def train(config: RunConfig, out: Path, log: Callable[[str], None] = print) -> d
     order = np.argsort([-r.best for r in rows], kind="stable")[: config.selection.candidates]
     candidates = np.vstack([archive[order], condition.final()[None]])
     held_out = task.trials((config.seed, SELECTION_STREAM), config.selection.trials)
-    scores = task.engine.evaluate(candidates, held_out).mean(axis=1)
-    selection_steps = candidates.shape[0] * len(held_out) * task.engine.steps_per_trial
+    scores, steps = task.engine.evaluate_with_steps(candidates, held_out)
+    scores = scores.mean(axis=1)
+    selection_steps = int(steps.sum())
     winner = int(np.argmax(scores))
     save_controller(out / "best.npz", Controller(candidates[winner], task.shape, config.task, config.condition,
                                                  config.seed, float(scores[winner]), config.resolved()))

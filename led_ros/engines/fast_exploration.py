@@ -179,6 +179,7 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
     ux = np.empty(n_sens)
     uy = np.empty(n_sens)
     hidden = np.empty(n_hidden)
+    nonzero = np.empty(n_sens, dtype=np.int64)
     out = np.empty(2)
     target = np.empty(2)
     d_out = np.empty(2)
@@ -199,7 +200,7 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
         else:
             demo_l, demo_r = 0.0, 0.0
         if driver == 0 or learn != 0:
-            forward_into(params, ir, hidden, out)
+            forward_into(params, ir, hidden, out, nonzero)
         if driver == 0:
             v_l = output_to_speed(out[0], w.vmax)
             v_r = output_to_speed(out[1], w.vmax)
@@ -285,12 +286,13 @@ def _record_trials(w, params, n_hidden, driver, cyl, start, keys, rec_ir, rec_sp
 def _train_patterns(params, inputs, targets, lr, n_hidden):
     """Per-pattern backprop over recorded (N, I) inputs and (N, O) targets, in order; returns SSE."""
     hidden = np.empty(n_hidden)
+    nonzero = np.empty(inputs.shape[1], dtype=np.int64)
     out = np.empty(targets.shape[1])
     d_out = np.empty(targets.shape[1])
     d_hid = np.empty(n_hidden)
     sq = 0.0
     for k in range(inputs.shape[0]):
-        forward_into(params, inputs[k], hidden, out)
+        forward_into(params, inputs[k], hidden, out, nonzero)
         sq += add_delta_rule(params, inputs[k], hidden, out, targets[k], lr, params, d_out, d_hid)
     return sq
 
@@ -340,6 +342,11 @@ class FastExplorationEngine:
         if not np.all(np.isfinite(params)):
             raise ValueError("params contain NaN or infinite values")
         return params
+
+    def evaluate_with_steps(self, params: np.ndarray, trials: Trials) -> tuple[np.ndarray, np.ndarray]:
+        """(cells visited (P, T), steps simulated (P, T)); exploration trials always run to the end."""
+        fitness = self.evaluate(params, trials)
+        return fitness, np.full(fitness.shape, self.steps_per_trial, dtype=np.int64)
 
     def evaluate(self, params: np.ndarray, trials: Trials) -> np.ndarray:
         """Cells visited, (P, T), by each of the P networks params (P, n_params) on each trial."""

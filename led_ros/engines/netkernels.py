@@ -14,18 +14,32 @@ import numpy as np
 
 
 @numba.njit(cache=True, inline="always")
-def forward_into(params: np.ndarray, x: np.ndarray, hidden: np.ndarray, out: np.ndarray) -> None:
-    """Write the hidden (H,) and output (O,) logistic activations of input x (I,)."""
+def forward_into(params: np.ndarray, x: np.ndarray, hidden: np.ndarray, out: np.ndarray,
+                 nonzero: np.ndarray) -> None:
+    """Write the hidden (H,) and output (O,) logistic activations of input x (I,).
+
+    Sensor inputs are mostly zero (nothing in range), so only the nonzero ones are visited.  Each
+    hidden sum is still bias + w_0 x_0 + w_1 x_1 + ... in input order, and a skipped term would add
+    exactly 0, so the result is the dense one bit for bit.  ``nonzero`` (I,) int64 is scratch.
+    """
     n_in, n_hid, n_out = x.shape[0], hidden.shape[0], out.shape[0]
     b1 = n_hid * n_in
     w2 = b1 + n_hid
     b2 = w2 + n_out * n_hid
+    m = 0
+    for i in range(n_in):
+        if x[i] != 0.0:
+            nonzero[m] = i
+            m += 1
     for h in range(n_hid):
-        acc = params[b1 + h]
-        row = h * n_in
-        for i in range(n_in):
-            acc += params[row + i] * x[i]
-        hidden[h] = 1.0 / (1.0 + math.exp(-acc))
+        hidden[h] = params[b1 + h]
+    for k in range(m):
+        i = nonzero[k]
+        xi = x[i]
+        for h in range(n_hid):
+            hidden[h] += params[h * n_in + i] * xi
+    for h in range(n_hid):
+        hidden[h] = 1.0 / (1.0 + math.exp(-hidden[h]))
     for o in range(n_out):
         acc = params[b2 + o]
         row = w2 + o * n_hid

@@ -1,0 +1,23 @@
+# Default configuration of the positioning-with-heading experiment (sections 4-5 of the paper).
+# Every key of led_ros.config.RunConfig may appear here (the world section takes the keys of
+# led_ros.worlds.positioning.PositioningConfig); `led-ros train` writes the resolved configuration.
+task: positioning
+iterations: 500          # the paper's budget
+hidden: 6                # a 32-6-2 network: 212 parameters, lambda = 20
+xnes:
+  eta_cov: authors-code  # 0.5 * min(0.25, 1/p) = 0.0024
+demonstration:
+  learning_rate: 0.2
+ed:
+  demonstration: online    # the learner drives while w accumulates (online was D's better mode here)
+  special: extra
+  special_rank: always-second
+  accumulation: trial-mean
+  learning_rate: 0.2
+selection:
+  candidates: 10
+  trials: 99               # 11 trials of each of the 9 area pairs
+world:
+  trials_per_evaluation: 9
+  trial_steps: 1000        # 50 s
+  position_norm: initial

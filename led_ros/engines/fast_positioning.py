@@ -1,0 +1,498 @@
+"""The fast positioning engine: whole generations of marXbot episodes in compiled loops.
+
+The same design as ``led_ros.engines.fast_exploration``: one numba episode kernel runs a (sample,
+trial) episode to its end, no Python per step, and also drives demonstration learning (offline:
+the demonstrator drives and per-pattern backprop learns its pairs; online: the learner drives and
+the demonstrator's action at the learner's pose is the teaching input; batch: the accumulated
+weight change of E&D).  Geometry is closed form: the walls are the lines x = 0, L and y = 0, L, red
+and blue are circles.  IR is 10 cm long in a 5 m arena, so each object is first tested against its
+range and the per-sensor work is done only for the few in reach; the camera computes the two
+cylinders' bearings and half-widths once per step (``camera_view``).
+
+Episodes have variable length: a trial ends when the robot touches red (see the world module).
+``LearnResult.steps`` and ``Rollout.steps`` hold the real step counts, and
+``evaluate_with_steps`` returns the steps simulated beside the fitness, as both engines do.
+
+Rollout arrays are sized for the longest trial (``trial_steps``); the rows of trial t from
+``steps[t]`` on (``steps[t] + 1`` on for ``poses``) are NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from led_ros.core.network import NetworkShape
+from led_ros.engines.fast_exploration import Driver, LearnResult, train_patterns
+from led_ros.engines.netkernels import add_delta_rule, forward_into
+from led_ros.worlds.drive import body_velocity, output_to_speed, speed_to_target
+from led_ros.worlds.exploration import CYLINDER, WALL, ir_contribution, noise_uniform
+from led_ros.worlds.positioning import (
+    BLUE,
+    CAMERA_NOISE_CHANNEL,
+    MOTOR_NOISE_CHANNEL,
+    RED,
+    PositioningConfig,
+    Trials,
+    camera_view,
+    demonstrator_speeds,
+    positioning_fitness,
+)
+
+__all__ = ["Driver", "FastPositioningEngine", "LearnResult", "Rollout", "train_patterns"]
+
+_LEARN_NONE, _LEARN_ONLINE, _LEARN_BATCH = 0, 1, 2
+
+
+class _World(NamedTuple):
+    """The world as the kernels see it: plain arrays and scalars."""
+
+    table: np.ndarray  # (2, n) IR strengths, see IRModel.strength_table
+    table_step: float  # m
+    sensor_cos: np.ndarray  # (24,) cos of each IR sensor's offset from the heading
+    sensor_sin: np.ndarray
+    group_size: int
+    wall_exp: int
+    cyl_exp: int
+    wall_range: float  # m of body distance
+    cyl_range: float
+    arena: float
+    robot_r: float
+    red_r: float
+    blue_r: float
+    axle: float
+    vmax: float
+    dt: float
+    steps: int
+    sectors: int
+    first_sector_centre: float  # rad
+    camera_range: float
+    norm_fixed: bool
+    position_scale: float
+    demo_k: float
+    demo_vmax: float
+    demo_vmin: float
+    demo_left_positive: bool
+    sensor_noise: float
+    motor_noise: float
+
+
+class Rollout(NamedTuple):
+    """Everything that happened in a set of recorded episodes (T trials of at most N steps).
+
+    ir: (T, N, 32) the network's inputs (8 IR groups, 12 red, 12 blue); speeds: (T, N, 2) wheel
+    speeds applied, m/s; teaching: (T, N, 2) the demonstrator's speeds at the same state, m/s;
+    poses: (T, N + 1, 3) x, y, heading before each step and after the last; fitness: (T,);
+    steps: (T,) steps each episode ran; terminated: (T,) whether it ended by touching red.
+    Rows past a trial's end are NaN.
+    """
+
+    ir: np.ndarray
+    speeds: np.ndarray
+    teaching: np.ndarray
+    poses: np.ndarray
+    fitness: np.ndarray
+    steps: np.ndarray
+    terminated: np.ndarray
+
+    @property
+    def inputs(self) -> np.ndarray:
+        return self.ir
+
+    def patterns(self, t: int) -> tuple[np.ndarray, np.ndarray]:
+        """Trial t's (inputs (n, 32), demonstrator speeds (n, 2)) for its n real steps."""
+        n = int(self.steps[t])
+        return self.ir[t, :n], self.teaching[t, :n]
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _read_inputs(w: _World, x: float, y: float, th: float, c: float, s: float, cyl: np.ndarray,
+                 key: np.uint64, step: int, ir: np.ndarray, inp: np.ndarray) -> None:
+    """Write the 32 network inputs at pose (x, y, th) into ``inp``.
+
+    ``ir`` (24,) receives the unclipped sensor sums when an object is within IR range (or noise is
+    on); otherwise it is left as it was.
+    """
+    n = ir.shape[0]
+    n_groups = n // w.group_size
+    # Most of the time nothing is within IR range: then the 8 group inputs are 0 (or noise).
+    near = (x - w.robot_r < w.wall_range or w.arena - x - w.robot_r < w.wall_range
+            or y - w.robot_r < w.wall_range or w.arena - y - w.robot_r < w.wall_range)
+    for k in range(2):
+        r = w.red_r if k == RED else w.blue_r
+        dx = cyl[k, 0] - x
+        dy = cyl[k, 1] - y
+        reach = w.robot_r + r + w.cyl_range
+        if dx * dx + dy * dy < reach * reach:
+            near = True
+    if near or w.sensor_noise > 0.0:
+        for i in range(n):
+            ir[i] = 0.0
+    if near:
+        for wall in range(4):
+            if wall == 0:
+                d, nx, ny = x - w.robot_r, -1.0, 0.0
+            elif wall == 1:
+                d, nx, ny = w.arena - x - w.robot_r, 1.0, 0.0
+            elif wall == 2:
+                d, nx, ny = y - w.robot_r, 0.0, -1.0
+            else:
+                d, nx, ny = w.arena - y - w.robot_r, 0.0, 1.0
+            if d >= w.wall_range:
+                continue
+            # Cosine and sine of the wall normal's angle from the heading, rotated to each sensor.
+            ch = c * nx + s * ny
+            sh = c * ny - s * nx
+            for i in range(n):
+                ir[i] += ir_contribution(w.table, w.table_step, WALL, d,
+                                         ch * w.sensor_cos[i] + sh * w.sensor_sin[i], w.wall_exp)
+        for k in range(2):
+            r = w.red_r if k == RED else w.blue_r
+            dx = cyl[k, 0] - x
+            dy = cyl[k, 1] - y
+            reach = w.robot_r + r + w.cyl_range
+            dist2 = dx * dx + dy * dy
+            if dist2 >= reach * reach:
+                continue
+            dist = math.sqrt(dist2)
+            d = dist - w.robot_r - r
+            ch = (c * dx + s * dy) / dist
+            sh = (c * dy - s * dx) / dist
+            for i in range(n):
+                ir[i] += ir_contribution(w.table, w.table_step, CYLINDER, d,
+                                         ch * w.sensor_cos[i] + sh * w.sensor_sin[i], w.cyl_exp)
+    if near or w.sensor_noise > 0.0:
+        for g in range(n_groups):
+            acc = 0.0
+            for j in range(g * w.group_size, (g + 1) * w.group_size):
+                v = ir[j]
+                if w.sensor_noise > 0.0:
+                    v += w.sensor_noise * noise_uniform(key, step, j)
+                acc += min(max(v, 0.0), 1.0)
+            inp[g] = acc / w.group_size
+    else:
+        for g in range(n_groups):
+            inp[g] = 0.0
+    camera_view(x, y, c, s, cyl[RED, 0], cyl[RED, 1], cyl[BLUE, 0], cyl[BLUE, 1], w.red_r, w.blue_r,
+                w.sectors, w.first_sector_centre, w.camera_range, inp, n_groups)
+    if w.sensor_noise > 0.0:
+        for j in range(2 * w.sectors):
+            v = inp[n_groups + j] + w.sensor_noise * noise_uniform(key, step, CAMERA_NOISE_CHANNEL + j)
+            inp[n_groups + j] = min(max(v, 0.0), 1.0)
+
+
+@numba.njit(cache=True, inline="always")
+def _touches_red(w: _World, x: float, y: float, cyl: np.ndarray) -> bool:
+    dx = cyl[RED, 0] - x
+    dy = cyl[RED, 1] - y
+    limit = w.robot_r + w.red_r
+    return dx * dx + dy * dy < limit * limit
+
+
+@numba.njit(cache=True, inline="always")
+def _blocked(w: _World, x: float, y: float, cyl: np.ndarray) -> bool:
+    """Whether a robot centred at (x, y) overlaps a wall or blue."""
+    r = w.robot_r
+    if x < r or y < r or x > w.arena - r or y > w.arena - r:
+        return True
+    dx = cyl[BLUE, 0] - x
+    dy = cyl[BLUE, 1] - y
+    limit = r + w.blue_r
+    return dx * dx + dy * dy < limit * limit
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: int, lr: float,
+             grad: np.ndarray, cyl: np.ndarray, start: np.ndarray, key: np.uint64,
+             rec_ir: np.ndarray, rec_speeds: np.ndarray, rec_teach: np.ndarray,
+             rec_pose: np.ndarray) -> tuple[float, float, int, bool]:
+    """Run one episode; return (fitness, summed squared teaching error, steps, touched red).
+
+    ``learn`` ONLINE updates ``params`` in place after every step; BATCH adds each step's weight
+    change to ``grad``.  The rec_* arrays are filled when they have room for the longest episode
+    (pass zero-length arrays not to record).
+    """
+    n_ir = w.sensor_cos.shape[0]
+    n_in = n_ir // w.group_size + 2 * w.sectors
+    ir = np.empty(n_ir)
+    inp = np.empty(n_in)
+    hidden = np.empty(n_hidden)
+    nonzero = np.empty(n_in, dtype=np.int64)
+    out = np.empty(2)
+    target = np.empty(2)
+    d_out = np.empty(2)
+    d_hid = np.empty(n_hidden)
+    record = rec_pose.shape[0] > w.steps
+    rx, ry, bx, by = cyl[RED, 0], cyl[RED, 1], cyl[BLUE, 0], cyl[BLUE, 1]
+    x, y, th = start[0], start[1], start[2]
+    sq_error = 0.0
+    touched = False
+    steps = 0
+    use_demo = driver == 1 or learn != 0
+    for t in range(w.steps):
+        c = math.cos(th)
+        s = math.sin(th)
+        _read_inputs(w, x, y, th, c, s, cyl, key, t, ir, inp)
+        if use_demo or record:
+            demo_l, demo_r = demonstrator_speeds(x, y, th, rx, ry, bx, by, w.demo_k, w.demo_vmax,
+                                                 w.demo_vmin, w.demo_left_positive)
+        else:
+            demo_l, demo_r = 0.0, 0.0
+        if driver == 0 or learn != 0:
+            forward_into(params, inp, hidden, out, nonzero)
+        if driver == 0:
+            v_l = output_to_speed(out[0], w.vmax)
+            v_r = output_to_speed(out[1], w.vmax)
+        else:
+            v_l, v_r = demo_l, demo_r
+        if learn != 0:
+            target[0] = speed_to_target(demo_l, w.vmax)
+            target[1] = speed_to_target(demo_r, w.vmax)
+            dest = params if learn == 1 else grad
+            sq_error += add_delta_rule(params, inp, hidden, out, target, lr, dest, d_out, d_hid)
+        if w.motor_noise > 0.0:
+            v_l += w.motor_noise * w.vmax * noise_uniform(key, t, MOTOR_NOISE_CHANNEL)
+            v_r += w.motor_noise * w.vmax * noise_uniform(key, t, MOTOR_NOISE_CHANNEL + 1)
+        if record:
+            rec_pose[t, 0], rec_pose[t, 1], rec_pose[t, 2] = x, y, th
+            for i in range(n_in):
+                rec_ir[t, i] = inp[i]
+            rec_speeds[t, 0], rec_speeds[t, 1] = v_l, v_r
+            rec_teach[t, 0], rec_teach[t, 1] = demo_l, demo_r
+        v, omega = body_velocity(v_l, v_r, w.axle)
+        nx = x + v * c * w.dt
+        ny = y + v * s * w.dt
+        th = th + omega * w.dt
+        steps = t + 1
+        # A move onto red is a touch: undone, the turn kept, and the trial ends.  A move onto a
+        # wall or blue is undone, the turn kept (the exploration rule).
+        if _touches_red(w, nx, ny, cyl):
+            touched = True
+            break
+        if not _blocked(w, nx, ny, cyl):
+            x, y = nx, ny
+    if record:
+        rec_pose[steps, 0], rec_pose[steps, 1], rec_pose[steps, 2] = x, y, th
+    fitness = positioning_fitness(x, y, th, start[0], start[1], rx, ry, bx, by, w.robot_r, w.red_r,
+                                  w.norm_fixed, w.position_scale)
+    return fitness, sq_error, steps, touched
+
+
+def _evaluate_all(w, params, n_hidden, driver, cyl, start, keys, fitness, steps):
+    """Fill fitness and steps (P, T) with every (sample, trial) episode."""
+    n_trials = start.shape[0]
+    no_rec2 = np.empty((0, 2))
+    no_ir = np.empty((0, 1))
+    no_pose = np.empty((0, 3))
+    no_grad = np.empty(0)
+    for job in numba.prange(fitness.shape[0] * n_trials):
+        p = job // n_trials
+        t = job % n_trials
+        result = _episode(w, params[p], n_hidden, driver, _LEARN_NONE, 0.0, no_grad, cyl[t], start[t],
+                          keys[t], no_ir, no_rec2, no_rec2, no_pose)
+        fitness[p, t] = result[0]
+        steps[p, t] = result[2]
+
+
+_evaluate_serial = numba.njit(cache=True)(_evaluate_all)
+_evaluate_parallel = numba.njit(cache=True, parallel=True)(_evaluate_all)
+
+
+@numba.njit(cache=True)
+def _learn_trials(w, params, n_hidden, driver, learn, lr, cyl, start, keys, grads, fitness, errors, steps):
+    """Run the trials in order, learning from the demonstrator; per-trial results into the outputs."""
+    no_rec2 = np.empty((0, 2))
+    no_ir = np.empty((0, 1))
+    no_pose = np.empty((0, 3))
+    for t in range(start.shape[0]):
+        result = _episode(w, params, n_hidden, driver, learn, lr, grads[t], cyl[t], start[t], keys[t],
+                          no_ir, no_rec2, no_rec2, no_pose)
+        fitness[t] = result[0]
+        errors[t] = result[1]
+        steps[t] = result[2]
+
+
+@numba.njit(cache=True)
+def _record_trials(w, params, n_hidden, driver, cyl, start, keys, rec_ir, rec_speeds, rec_teach,
+                   rec_pose, fitness, steps, terminated):
+    no_grad = np.empty(0)
+    for t in range(start.shape[0]):
+        result = _episode(w, params, n_hidden, driver, _LEARN_NONE, 0.0, no_grad, cyl[t], start[t],
+                          keys[t], rec_ir[t], rec_speeds[t], rec_teach[t], rec_pose[t])
+        fitness[t] = result[0]
+        steps[t] = result[2]
+        terminated[t] = result[3]
+
+
+@numba.njit(cache=True)
+def _inputs_batch(w, poses, cylinders, out, raw):
+    ir = np.empty(w.sensor_cos.shape[0])
+    for k in range(poses.shape[0]):
+        th = poses[k, 2]
+        ir[:] = 0.0  # _read_inputs leaves the scratch untouched when nothing is in range
+        _read_inputs(w, poses[k, 0], poses[k, 1], th, math.cos(th), math.sin(th), cylinders[k],
+                     np.uint64(0), 0, ir, out[k])
+        for i in range(ir.shape[0]):
+            raw[k, i] = min(max(ir[i], 0.0), 1.0)
+
+
+@numba.njit(cache=True)
+def _demo_batch(w, poses, cylinders, out):
+    for k in range(poses.shape[0]):
+        out[k, 0], out[k, 1] = demonstrator_speeds(
+            poses[k, 0], poses[k, 1], poses[k, 2], cylinders[k, RED, 0], cylinders[k, RED, 1],
+            cylinders[k, BLUE, 0], cylinders[k, BLUE, 1], w.demo_k, w.demo_vmax, w.demo_vmin,
+            w.demo_left_positive)
+
+
+class FastPositioningEngine:
+    """Batched, compiled evaluation and demonstration learning for the positioning task.
+
+    The same methods and return types as ``FastExplorationEngine``; ``threads`` > 1 spreads the
+    (sample, trial) episodes of ``evaluate`` over numba threads without changing the results.
+    """
+
+    def __init__(self, config: PositioningConfig, shape: NetworkShape, threads: int = 1) -> None:
+        config.validate()
+        if shape.n_inputs != config.network_inputs or shape.n_outputs != 2:
+            raise ValueError(f"positioning needs a {config.network_inputs}-H-2 network, got {shape}")
+        if threads < 1:
+            raise ValueError(f"threads must be >= 1, got {threads}")
+        self.config = config
+        self.shape = shape
+        self.threads = threads
+        offsets = np.radians(config.ir_first_angle_deg + np.arange(config.n_ir) * 360.0 / config.n_ir)
+        ir = config.ir
+        self._world = _World(
+            table=ir.strength_table(), table_step=ir.table_step_mm / 1000.0,
+            sensor_cos=np.cos(offsets), sensor_sin=np.sin(offsets), group_size=int(config.ir_group_size),
+            wall_exp=int(ir.wall_exponent), cyl_exp=int(ir.cylinder_exponent),
+            wall_range=ir.range_m(WALL), cyl_range=ir.range_m(CYLINDER),
+            arena=float(config.arena_size), robot_r=float(config.robot_radius),
+            red_r=float(config.red_radius), blue_r=float(config.blue_radius), axle=float(config.axle),
+            vmax=float(config.max_wheel_speed), dt=float(config.dt), steps=int(config.trial_steps),
+            sectors=int(config.camera_sectors),
+            first_sector_centre=math.radians(config.camera_first_sector_centre_deg),
+            camera_range=float(config.camera_range), norm_fixed=config.position_norm == "fixed",
+            position_scale=float(config.position_scale), demo_k=float(config.demonstrator_k),
+            demo_vmax=float(config.demonstrator_vmax), demo_vmin=float(config.demonstrator_vmin),
+            demo_left_positive=config.demonstrator_theta == "left-positive",
+            sensor_noise=float(config.sensor_noise), motor_noise=float(config.motor_noise),
+        )
+
+    @property
+    def steps_per_trial(self) -> int:
+        """The longest a trial can run; episodes that touch red end sooner (see ``evaluate_with_steps``)."""
+        return self.config.trial_steps
+
+    def _params(self, params: np.ndarray, batched: bool) -> np.ndarray:
+        params = np.ascontiguousarray(params, dtype=np.float64)
+        want = 2 if batched else 1
+        if params.ndim != want or params.shape[-1] != self.shape.n_params:
+            raise ValueError(f"params must have shape {'(P, ' if batched else '('}{self.shape.n_params}), got {params.shape}")
+        if not np.all(np.isfinite(params)):
+            raise ValueError("params contain NaN or infinite values")
+        return params
+
+    @staticmethod
+    def _arrays(trials: Trials) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return (np.ascontiguousarray(trials.cylinders, dtype=np.float64),
+                np.ascontiguousarray(trials.start, dtype=np.float64),
+                np.ascontiguousarray(trials.noise_key, dtype=np.uint64))
+
+    def evaluate_with_steps(self, params: np.ndarray, trials: Trials) -> tuple[np.ndarray, np.ndarray]:
+        """(fitness (P, T), steps simulated (P, T) int64) of the P networks on each trial."""
+        params = self._params(params, batched=True)
+        fitness = np.empty((params.shape[0], len(trials)))
+        steps = np.empty((params.shape[0], len(trials)), dtype=np.int64)
+        kernel = _evaluate_serial
+        if self.threads > 1:
+            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+            kernel = _evaluate_parallel
+        kernel(self._world, params, self.shape.n_hidden, int(Driver.NETWORK), *self._arrays(trials),
+               fitness, steps)
+        return fitness, steps
+
+    def evaluate(self, params: np.ndarray, trials: Trials) -> np.ndarray:
+        """Fitness (P, T) of each of the P networks params (P, n_params) on each trial."""
+        return self.evaluate_with_steps(params, trials)[0]
+
+    def evaluate_demonstrator(self, trials: Trials) -> np.ndarray:
+        """Fitness (T,) of the hand-designed demonstrator."""
+        dummy = np.zeros((1, self.shape.n_params))
+        fitness = np.empty((1, len(trials)))
+        steps = np.empty((1, len(trials)), dtype=np.int64)
+        _evaluate_serial(self._world, dummy, self.shape.n_hidden, int(Driver.DEMONSTRATOR),
+                         *self._arrays(trials), fitness, steps)
+        return fitness[0]
+
+    def train_online(self, params: np.ndarray, trials: Trials, lr: float, driver: Driver) -> LearnResult:
+        """Per-pattern backprop on the demonstrator's teaching inputs, trial after trial.
+
+        ``Driver.DEMONSTRATOR``: offline learning (the demonstrator drives); ``Driver.NETWORK``:
+        online (the learner drives while it learns).
+        """
+        new = self._params(params, batched=False).copy()
+        n = len(trials)
+        fitness, errors, steps = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
+        _learn_trials(self._world, new, self.shape.n_hidden, int(driver), _LEARN_ONLINE, lr,
+                      *self._arrays(trials), np.empty((n, 0)), fitness, errors, steps)
+        return self._learn_result(new, fitness, errors, steps)
+
+    def batch_updates(self, params: np.ndarray, trials: Trials, lr: float, driver: Driver) -> LearnResult:
+        """Batch backprop: each trial's accumulated weight change (T, n), not applied."""
+        params = self._params(params, batched=False)
+        n = len(trials)
+        grads = np.zeros((n, self.shape.n_params))
+        fitness, errors, steps = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
+        _learn_trials(self._world, params, self.shape.n_hidden, int(driver), _LEARN_BATCH, lr,
+                      *self._arrays(trials), grads, fitness, errors, steps)
+        return self._learn_result(grads, fitness, errors, steps)
+
+    @staticmethod
+    def _learn_result(params: np.ndarray, fitness: np.ndarray, errors: np.ndarray,
+                      steps: np.ndarray) -> LearnResult:
+        return LearnResult(params, fitness, float(errors.sum() / (2 * max(int(steps.sum()), 1))), steps)
+
+    def rollout(self, params: np.ndarray | None, trials: Trials) -> Rollout:
+        """Record every step of each trial; ``params`` None means the demonstrator drives."""
+        driver = Driver.DEMONSTRATOR if params is None else Driver.NETWORK
+        params = np.zeros(self.shape.n_params) if params is None else self._params(params, batched=False)
+        n_t, n = len(trials), self.steps_per_trial
+        ir = np.full((n_t, n, self.config.network_inputs), np.nan)
+        speeds = np.full((n_t, n, 2), np.nan)
+        teach = np.full((n_t, n, 2), np.nan)
+        poses = np.full((n_t, n + 1, 3), np.nan)
+        fitness = np.empty(n_t)
+        steps = np.empty(n_t, dtype=np.int64)
+        terminated = np.empty(n_t, dtype=np.bool_)
+        _record_trials(self._world, params, self.shape.n_hidden, int(driver), *self._arrays(trials),
+                       ir, speeds, teach, poses, fitness, steps, terminated)
+        return Rollout(ir, speeds, teach, poses, fitness, steps, terminated)
+
+    def _poses(self, poses: np.ndarray, cylinders: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, 3)
+        cylinders = np.ascontiguousarray(np.broadcast_to(cylinders, (poses.shape[0], 2, 2)), dtype=np.float64)
+        return poses, cylinders
+
+    def ir_readings(self, poses: np.ndarray, cylinders: np.ndarray) -> np.ndarray:
+        """Network inputs (N, 32) of robots at poses (N, 3) with cylinders (N, 2, 2) [red, blue], no noise."""
+        return self.sensor_readings(poses, cylinders)[0]
+
+    def sensor_readings(self, poses: np.ndarray, cylinders: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(network inputs (N, 32), the 24 individual IR sensors (N, 24)), without noise."""
+        poses, cylinders = self._poses(poses, cylinders)
+        out = np.empty((poses.shape[0], self.config.network_inputs))
+        raw = np.empty((poses.shape[0], self.config.n_ir))
+        _inputs_batch(self._world._replace(sensor_noise=0.0), poses, cylinders, out, raw)
+        return out, raw
+
+    def demonstrator_actions(self, poses: np.ndarray, cylinders: np.ndarray) -> np.ndarray:
+        """The demonstrator's (left, right) wheel speeds (N, 2), m/s, at poses (N, 3)."""
+        poses, cylinders = self._poses(poses, cylinders)
+        out = np.empty((poses.shape[0], 2))
+        _demo_batch(self._world, poses, cylinders, out)
+        return out
