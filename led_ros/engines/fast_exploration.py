@@ -22,8 +22,17 @@ import numba
 import numpy as np
 
 from led_ros.core.network import NetworkShape
-from led_ros.engines.netkernels import add_delta_rule, forward_into
-from led_ros.worlds.drive import body_velocity, output_to_speed, speed_to_target
+from led_ros.engines.netkernels import (
+    DRIVER_DEMONSTRATOR,
+    DRIVER_NETWORK,
+    LEARN_BATCH,
+    LEARN_NONE,
+    LEARN_ONLINE,
+    add_delta_rule,
+    controller_step,
+    forward_into,
+)
+from led_ros.worlds.drive import body_velocity
 from led_ros.worlds.exploration import (
     CYLINDER,
     WALL,
@@ -41,12 +50,10 @@ __all__ = ["Driver", "FastExplorationEngine", "LearnResult", "Rollout", "train_p
 class Driver(enum.IntEnum):
     """Who sets the wheel speeds during an episode."""
 
-    NETWORK = 0
-    DEMONSTRATOR = 1
+    NETWORK = DRIVER_NETWORK
+    DEMONSTRATOR = DRIVER_DEMONSTRATOR
 
 
-# How the network learns from the teaching input during an episode.
-_LEARN_NONE, _LEARN_ONLINE, _LEARN_BATCH = 0, 1, 2
 
 
 class _World(NamedTuple):
@@ -178,12 +185,8 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
     ir = np.empty(n_sens)
     ux = np.empty(n_sens)
     uy = np.empty(n_sens)
-    hidden = np.empty(n_hidden)
-    nonzero = np.empty(n_sens, dtype=np.int64)
-    out = np.empty(2)
-    target = np.empty(2)
-    d_out = np.empty(2)
-    d_hid = np.empty(n_hidden)
+    scratch = (np.empty(n_hidden), np.empty(2), np.empty(n_sens, dtype=np.int64), np.empty(2), np.empty(2),
+               np.empty(n_hidden))
     visited = np.zeros(w.cells * w.cells, dtype=np.bool_)
     record = rec_pose.shape[0] > w.steps
     x, y, th = start[0], start[1], start[2]
@@ -194,36 +197,19 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
         c = math.cos(th)
         s = math.sin(th)
         _read_ir(w, x, y, c, s, cyl, key, t, ir, ux, uy)
-        use_demo = driver == 1 or learn != 0
-        if use_demo:
+        if driver == DRIVER_DEMONSTRATOR or learn != LEARN_NONE or record:
             demo_l, demo_r = demonstrator_speeds(ir, w.demo_left, w.demo_right, w.demo_threshold, w.vmax)
         else:
             demo_l, demo_r = 0.0, 0.0
-        if driver == 0 or learn != 0:
-            forward_into(params, ir, hidden, out, nonzero)
-        if driver == 0:
-            v_l = output_to_speed(out[0], w.vmax)
-            v_r = output_to_speed(out[1], w.vmax)
-        else:
-            v_l, v_r = demo_l, demo_r
-        if learn != 0:
-            target[0] = speed_to_target(demo_l, w.vmax)
-            target[1] = speed_to_target(demo_r, w.vmax)
-            dest = params if learn == 1 else grad
-            sq_error += add_delta_rule(params, ir, hidden, out, target, lr, dest, d_out, d_hid)
-        if w.motor_noise > 0.0:
-            v_l += w.motor_noise * w.vmax * noise_uniform(key, t, n_sens)
-            v_r += w.motor_noise * w.vmax * noise_uniform(key, t, n_sens + 1)
+        v_l, v_r, sq = controller_step(params, ir, demo_l, demo_r, driver, learn, lr, grad, w.vmax,
+                                       w.motor_noise, key, t, n_sens, scratch)
+        sq_error += sq
         if record:
             rec_pose[t, 0], rec_pose[t, 1], rec_pose[t, 2] = x, y, th
             for i in range(n_sens):
                 rec_ir[t, i] = ir[i]
             rec_speeds[t, 0], rec_speeds[t, 1] = v_l, v_r
-            if use_demo:
-                rec_teach[t, 0], rec_teach[t, 1] = demo_l, demo_r
-            else:
-                d_l, d_r = demonstrator_speeds(ir, w.demo_left, w.demo_right, w.demo_threshold, w.vmax)
-                rec_teach[t, 0], rec_teach[t, 1] = d_l, d_r
+            rec_teach[t, 0], rec_teach[t, 1] = demo_l, demo_r
         v, omega = body_velocity(v_l, v_r, w.axle)
         nx = x + v * c * w.dt
         ny = y + v * s * w.dt
@@ -250,7 +236,7 @@ def _evaluate_all(w, params, n_hidden, driver, cyl, start, keys, fitness):
     for job in numba.prange(fitness.shape[0] * n_trials):
         p = job // n_trials
         t = job % n_trials
-        fitness[p, t] = _episode(w, params[p], n_hidden, driver, _LEARN_NONE, 0.0, no_grad, cyl[t],
+        fitness[p, t] = _episode(w, params[p], n_hidden, driver, LEARN_NONE, 0.0, no_grad, cyl[t],
                                  start[t], keys[t], no_ir, no_rec2, no_rec2, no_pose)[0]
 
 
@@ -278,7 +264,7 @@ def _record_trials(w, params, n_hidden, driver, cyl, start, keys, rec_ir, rec_sp
                    rec_pose, fitness):
     no_grad = np.empty(0)
     for t in range(start.shape[0]):
-        fitness[t] = _episode(w, params, n_hidden, driver, _LEARN_NONE, 0.0, no_grad, cyl[t], start[t],
+        fitness[t] = _episode(w, params, n_hidden, driver, LEARN_NONE, 0.0, no_grad, cyl[t], start[t],
                               keys[t], rec_ir[t], rec_speeds[t], rec_teach[t], rec_pose[t])[0]
 
 
@@ -377,7 +363,7 @@ class FastExplorationEngine:
         new = self._params(params, batched=False).copy()
         fitness = np.empty(len(trials))
         errors = np.empty(len(trials))
-        _learn_trials(self._world, new, self.shape.n_hidden, int(driver), _LEARN_ONLINE, lr,
+        _learn_trials(self._world, new, self.shape.n_hidden, int(driver), LEARN_ONLINE, lr,
                       trials.cylinders, trials.start, trials.noise_key, np.empty((len(trials), 0)),
                       fitness, errors)
         return self._learn_result(new, fitness, errors)
@@ -388,7 +374,7 @@ class FastExplorationEngine:
         grads = np.zeros((len(trials), self.shape.n_params))
         fitness = np.empty(len(trials))
         errors = np.empty(len(trials))
-        _learn_trials(self._world, params, self.shape.n_hidden, int(driver), _LEARN_BATCH, lr,
+        _learn_trials(self._world, params, self.shape.n_hidden, int(driver), LEARN_BATCH, lr,
                       trials.cylinders, trials.start, trials.noise_key, grads, fitness, errors)
         return self._learn_result(grads, fitness, errors)
 

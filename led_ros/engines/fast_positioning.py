@@ -27,8 +27,8 @@ import numpy as np
 
 from led_ros.core.network import NetworkShape
 from led_ros.engines.fast_exploration import Driver, LearnResult, train_patterns
-from led_ros.engines.netkernels import add_delta_rule, forward_into
-from led_ros.worlds.drive import body_velocity, output_to_speed, speed_to_target
+from led_ros.engines.netkernels import DRIVER_DEMONSTRATOR, LEARN_BATCH, LEARN_NONE, LEARN_ONLINE, controller_step
+from led_ros.worlds.drive import body_velocity
 from led_ros.worlds.exploration import CYLINDER, WALL, ir_contribution, noise_uniform
 from led_ros.worlds.positioning import (
     BLUE,
@@ -44,7 +44,6 @@ from led_ros.worlds.positioning import (
 
 __all__ = ["Driver", "FastPositioningEngine", "LearnResult", "Rollout", "train_patterns"]
 
-_LEARN_NONE, _LEARN_ONLINE, _LEARN_BATCH = 0, 1, 2
 
 
 class _World(NamedTuple):
@@ -219,19 +218,15 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
     n_in = n_ir // w.group_size + 2 * w.sectors
     ir = np.empty(n_ir)
     inp = np.empty(n_in)
-    hidden = np.empty(n_hidden)
-    nonzero = np.empty(n_in, dtype=np.int64)
-    out = np.empty(2)
-    target = np.empty(2)
-    d_out = np.empty(2)
-    d_hid = np.empty(n_hidden)
+    scratch = (np.empty(n_hidden), np.empty(2), np.empty(n_in, dtype=np.int64), np.empty(2), np.empty(2),
+               np.empty(n_hidden))
     record = rec_pose.shape[0] > w.steps
     rx, ry, bx, by = cyl[RED, 0], cyl[RED, 1], cyl[BLUE, 0], cyl[BLUE, 1]
     x, y, th = start[0], start[1], start[2]
     sq_error = 0.0
     touched = False
     steps = 0
-    use_demo = driver == 1 or learn != 0
+    use_demo = driver == DRIVER_DEMONSTRATOR or learn != LEARN_NONE
     for t in range(w.steps):
         c = math.cos(th)
         s = math.sin(th)
@@ -241,21 +236,9 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
                                                  w.demo_vmin, w.demo_left_positive)
         else:
             demo_l, demo_r = 0.0, 0.0
-        if driver == 0 or learn != 0:
-            forward_into(params, inp, hidden, out, nonzero)
-        if driver == 0:
-            v_l = output_to_speed(out[0], w.vmax)
-            v_r = output_to_speed(out[1], w.vmax)
-        else:
-            v_l, v_r = demo_l, demo_r
-        if learn != 0:
-            target[0] = speed_to_target(demo_l, w.vmax)
-            target[1] = speed_to_target(demo_r, w.vmax)
-            dest = params if learn == 1 else grad
-            sq_error += add_delta_rule(params, inp, hidden, out, target, lr, dest, d_out, d_hid)
-        if w.motor_noise > 0.0:
-            v_l += w.motor_noise * w.vmax * noise_uniform(key, t, MOTOR_NOISE_CHANNEL)
-            v_r += w.motor_noise * w.vmax * noise_uniform(key, t, MOTOR_NOISE_CHANNEL + 1)
+        v_l, v_r, sq = controller_step(params, inp, demo_l, demo_r, driver, learn, lr, grad, w.vmax,
+                                       w.motor_noise, key, t, MOTOR_NOISE_CHANNEL, scratch)
+        sq_error += sq
         if record:
             rec_pose[t, 0], rec_pose[t, 1], rec_pose[t, 2] = x, y, th
             for i in range(n_in):
@@ -291,7 +274,7 @@ def _evaluate_all(w, params, n_hidden, driver, cyl, start, keys, fitness, steps)
     for job in numba.prange(fitness.shape[0] * n_trials):
         p = job // n_trials
         t = job % n_trials
-        result = _episode(w, params[p], n_hidden, driver, _LEARN_NONE, 0.0, no_grad, cyl[t], start[t],
+        result = _episode(w, params[p], n_hidden, driver, LEARN_NONE, 0.0, no_grad, cyl[t], start[t],
                           keys[t], no_ir, no_rec2, no_rec2, no_pose)
         fitness[p, t] = result[0]
         steps[p, t] = result[2]
@@ -320,7 +303,7 @@ def _record_trials(w, params, n_hidden, driver, cyl, start, keys, rec_ir, rec_sp
                    rec_pose, fitness, steps, terminated):
     no_grad = np.empty(0)
     for t in range(start.shape[0]):
-        result = _episode(w, params, n_hidden, driver, _LEARN_NONE, 0.0, no_grad, cyl[t], start[t],
+        result = _episode(w, params, n_hidden, driver, LEARN_NONE, 0.0, no_grad, cyl[t], start[t],
                           keys[t], rec_ir[t], rec_speeds[t], rec_teach[t], rec_pose[t])
         fitness[t] = result[0]
         steps[t] = result[2]
@@ -438,7 +421,7 @@ class FastPositioningEngine:
         new = self._params(params, batched=False).copy()
         n = len(trials)
         fitness, errors, steps = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
-        _learn_trials(self._world, new, self.shape.n_hidden, int(driver), _LEARN_ONLINE, lr,
+        _learn_trials(self._world, new, self.shape.n_hidden, int(driver), LEARN_ONLINE, lr,
                       *self._arrays(trials), np.empty((n, 0)), fitness, errors, steps)
         return self._learn_result(new, fitness, errors, steps)
 
@@ -448,7 +431,7 @@ class FastPositioningEngine:
         n = len(trials)
         grads = np.zeros((n, self.shape.n_params))
         fitness, errors, steps = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
-        _learn_trials(self._world, params, self.shape.n_hidden, int(driver), _LEARN_BATCH, lr,
+        _learn_trials(self._world, params, self.shape.n_hidden, int(driver), LEARN_BATCH, lr,
                       *self._arrays(trials), grads, fitness, errors, steps)
         return self._learn_result(grads, fitness, errors, steps)
 
