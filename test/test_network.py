@@ -280,3 +280,14 @@ def test_pack_rejects_bad_shapes() -> None:
         KHEPERA.pack(W1, b1, W2.T, b2)
     with pytest.raises(ValueError, match="b1 has batch shape"):
         KHEPERA.pack(W1, np.zeros((3, 6)), W2, b2)
+
+
+def test_checked_params_names_the_expected_shape():
+    shape = NetworkShape(6, 6, 2)
+    assert shape.checked_params(np.zeros((3, 56), dtype=np.float32), batched=True).dtype == np.float64
+    with pytest.raises(ValueError, match=r"\(P, 56\) for network 6-6-2, got \(56,\)"):
+        shape.checked_params(np.zeros(56), batched=True)
+    with pytest.raises(ValueError, match=r"\(56,\)"):
+        shape.checked_params(np.zeros((1, 56)), batched=False)
+    with pytest.raises(ValueError, match="NaN"):
+        shape.checked_params(np.full(56, np.inf), batched=False)

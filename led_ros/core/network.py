@@ -86,6 +86,19 @@ class NetworkShape:
         """Length of the flat parameter vector."""
         return self.n_hidden * (self.n_inputs + 1) + self.n_outputs * (self.n_hidden + 1)
 
+    def checked_params(self, params: ArrayLike, batched: bool) -> np.ndarray:
+        """``params`` as a contiguous float64 array, (P, n_params) if ``batched`` else (n_params,).
+
+        Raises ValueError for another shape or for NaN or infinite values.
+        """
+        params = np.ascontiguousarray(params, dtype=np.float64)
+        if params.ndim != (2 if batched else 1) or params.shape[-1] != self.n_params:
+            want = f"(P, {self.n_params})" if batched else f"({self.n_params},)"
+            raise ValueError(f"params must have shape {want} for network {self}, got {params.shape}")
+        if not np.all(np.isfinite(params)):
+            raise ValueError("params contain NaN or infinite values")
+        return params
+
     def unpack(
         self, params: ArrayLike
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

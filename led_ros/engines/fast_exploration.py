@@ -320,15 +320,6 @@ class FastExplorationEngine:
     def steps_per_trial(self) -> int:
         return self.config.trial_steps
 
-    def _params(self, params: np.ndarray, batched: bool) -> np.ndarray:
-        params = np.ascontiguousarray(params, dtype=np.float64)
-        want = 2 if batched else 1
-        if params.ndim != want or params.shape[-1] != self.shape.n_params:
-            raise ValueError(f"params must have shape {'(P, ' if batched else '('}{self.shape.n_params}), got {params.shape}")
-        if not np.all(np.isfinite(params)):
-            raise ValueError("params contain NaN or infinite values")
-        return params
-
     def evaluate_with_steps(self, params: np.ndarray, trials: Trials) -> tuple[np.ndarray, np.ndarray]:
         """(cells visited (P, T), steps simulated (P, T)); exploration trials always run to the end."""
         fitness = self.evaluate(params, trials)
@@ -336,7 +327,7 @@ class FastExplorationEngine:
 
     def evaluate(self, params: np.ndarray, trials: Trials) -> np.ndarray:
         """Cells visited, (P, T), by each of the P networks params (P, n_params) on each trial."""
-        params = self._params(params, batched=True)
+        params = self.shape.checked_params(params, batched=True)
         fitness = np.empty((params.shape[0], len(trials)))
         kernel = _evaluate_serial
         if self.threads > 1:
@@ -360,7 +351,7 @@ class FastExplorationEngine:
         With ``Driver.DEMONSTRATOR`` the demonstrator drives (offline learning: the pairs are the
         ones it experiences); with ``Driver.NETWORK`` the learner drives while it learns (online).
         """
-        new = self._params(params, batched=False).copy()
+        new = self.shape.checked_params(params, batched=False).copy()
         fitness = np.empty(len(trials))
         errors = np.empty(len(trials))
         _learn_trials(self._world, new, self.shape.n_hidden, int(driver), LEARN_ONLINE, lr,
@@ -370,7 +361,7 @@ class FastExplorationEngine:
 
     def batch_updates(self, params: np.ndarray, trials: Trials, lr: float, driver: Driver) -> LearnResult:
         """Batch backprop: each trial's accumulated weight change (T, n), not applied."""
-        params = self._params(params, batched=False)
+        params = self.shape.checked_params(params, batched=False)
         grads = np.zeros((len(trials), self.shape.n_params))
         fitness = np.empty(len(trials))
         errors = np.empty(len(trials))
@@ -385,7 +376,7 @@ class FastExplorationEngine:
     def rollout(self, params: np.ndarray | None, trials: Trials) -> Rollout:
         """Record every step of each trial; ``params`` None means the demonstrator drives."""
         driver = Driver.DEMONSTRATOR if params is None else Driver.NETWORK
-        params = np.zeros(self.shape.n_params) if params is None else self._params(params, batched=False)
+        params = np.zeros(self.shape.n_params) if params is None else self.shape.checked_params(params, batched=False)
         n_t, n = len(trials), self.steps_per_trial
         ir = np.empty((n_t, n, self.config.n_sensors))
         speeds = np.empty((n_t, n, 2))

@@ -371,15 +371,6 @@ class FastPositioningEngine:
         """The longest a trial can run; episodes that touch red end sooner (see ``evaluate_with_steps``)."""
         return self.config.trial_steps
 
-    def _params(self, params: np.ndarray, batched: bool) -> np.ndarray:
-        params = np.ascontiguousarray(params, dtype=np.float64)
-        want = 2 if batched else 1
-        if params.ndim != want or params.shape[-1] != self.shape.n_params:
-            raise ValueError(f"params must have shape {'(P, ' if batched else '('}{self.shape.n_params}), got {params.shape}")
-        if not np.all(np.isfinite(params)):
-            raise ValueError("params contain NaN or infinite values")
-        return params
-
     @staticmethod
     def _arrays(trials: Trials) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return (np.ascontiguousarray(trials.cylinders, dtype=np.float64),
@@ -388,7 +379,7 @@ class FastPositioningEngine:
 
     def evaluate_with_steps(self, params: np.ndarray, trials: Trials) -> tuple[np.ndarray, np.ndarray]:
         """(fitness (P, T), steps simulated (P, T) int64) of the P networks on each trial."""
-        params = self._params(params, batched=True)
+        params = self.shape.checked_params(params, batched=True)
         fitness = np.empty((params.shape[0], len(trials)))
         steps = np.empty((params.shape[0], len(trials)), dtype=np.int64)
         kernel = _evaluate_serial
@@ -418,7 +409,7 @@ class FastPositioningEngine:
         ``Driver.DEMONSTRATOR``: offline learning (the demonstrator drives); ``Driver.NETWORK``:
         online (the learner drives while it learns).
         """
-        new = self._params(params, batched=False).copy()
+        new = self.shape.checked_params(params, batched=False).copy()
         n = len(trials)
         fitness, errors, steps = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
         _learn_trials(self._world, new, self.shape.n_hidden, int(driver), LEARN_ONLINE, lr,
@@ -427,7 +418,7 @@ class FastPositioningEngine:
 
     def batch_updates(self, params: np.ndarray, trials: Trials, lr: float, driver: Driver) -> LearnResult:
         """Batch backprop: each trial's accumulated weight change (T, n), not applied."""
-        params = self._params(params, batched=False)
+        params = self.shape.checked_params(params, batched=False)
         n = len(trials)
         grads = np.zeros((n, self.shape.n_params))
         fitness, errors, steps = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
@@ -443,7 +434,7 @@ class FastPositioningEngine:
     def rollout(self, params: np.ndarray | None, trials: Trials) -> Rollout:
         """Record every step of each trial; ``params`` None means the demonstrator drives."""
         driver = Driver.DEMONSTRATOR if params is None else Driver.NETWORK
-        params = np.zeros(self.shape.n_params) if params is None else self._params(params, batched=False)
+        params = np.zeros(self.shape.n_params) if params is None else self.shape.checked_params(params, batched=False)
         n_t, n = len(trials), self.steps_per_trial
         ir = np.full((n_t, n, self.config.network_inputs), np.nan)
         speeds = np.full((n_t, n, 2), np.nan)
