@@ -11,17 +11,18 @@ __version__ = "0.1.0"
 
 
 def _key_numba_cache_by_source() -> None:
-    """Point numba's on-disk cache at a directory named by a hash of this package's sources.
+    """Point numba's on-disk cache at a directory named by a hash of the compiled code's sources.
 
     numba revalidates a cached kernel by the timestamp of the file that defines it, not of the
     modules whose compiled functions it inlines (the world rules), so editing a world module could
-    silently run stale machine code.  A directory per source hash makes that impossible.  A
-    NUMBA_CACHE_DIR set by the user wins.
+    silently run stale machine code.  A directory per hash of ``worlds/`` and ``engines/``, where
+    every compiled function lives, makes that impossible.  A NUMBA_CACHE_DIR set by the user wins.
     """
     if os.environ.get("NUMBA_CACHE_DIR"):
         return
     digest = hashlib.sha256()
-    for path in sorted(Path(__file__).parent.rglob("*.py")):
+    package = Path(__file__).parent
+    for path in sorted([*package.glob("worlds/*.py"), *package.glob("engines/*.py")]):
         digest.update(path.read_bytes())
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
     cache = str(base / "led_ros" / "numba" / digest.hexdigest()[:16])

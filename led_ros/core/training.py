@@ -30,6 +30,7 @@ from typing import Callable
 
 import numpy as np
 import yaml
+from threadpoolctl import threadpool_limits
 
 from led_ros.config import RunConfig, from_dict
 from led_ros.core.conditions import SELECTION_STREAM, IterationRecord, config_fingerprint, make_condition
@@ -75,6 +76,14 @@ def _check_owner(out: Path, fingerprint: str) -> None:
 
 def train(config: RunConfig, out: Path, log: Callable[[str], None] = print) -> dict:
     """Run (or resume, or report) the training that ``config`` describes in directory ``out``."""
+    # xNES decomposes a p x p covariance every iteration.  Multithreaded BLAS on so small a matrix
+    # only fights the evaluation (and parallel runs) for the cores: 0.66 s instead of 8 ms for
+    # p = 212 on a loaded 2-core machine.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _train(config, out, log)
+
+
+def _train(config: RunConfig, out: Path, log: Callable[[str], None]) -> dict:
     config.validate()
     out = Path(out)
     fingerprint = config_fingerprint(config)

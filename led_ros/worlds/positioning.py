@@ -123,6 +123,7 @@ __all__ = [
     "target_pose",
     "turning_angle_deg",
     "wheel_speeds_from_theta",
+    "wrap_angle",
 ]
 
 RED = 0  # row of red in Trials.cylinders
