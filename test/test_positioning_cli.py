@@ -87,3 +87,41 @@ def test_a_controller_of_the_other_task_is_refused(capsys, positioning_runs):
     assert main(["evaluate", "--task", "exploration", "--controller",
                  str(positioning_runs["e"] / "best.npz")]) == 2
     assert "trained on task 'positioning'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("condition", ["ed", "d-online"])
+def test_positioning_runs_are_deterministic_and_resume_bit_identical(tmp_path, condition):
+    from led_ros.core.training import train
+
+    config = load_run_config(None, {**TINY_POSITIONING, "condition": condition, "iterations": 4})
+    quiet = lambda _line: None  # noqa: E731
+    train(config, tmp_path / "whole", log=quiet)
+    train(config, tmp_path / "again", log=quiet)
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_two(line: str) -> None:
+        if "iter    2/4" in line:
+            raise Stop
+
+    with pytest.raises(Stop):
+        train(config, tmp_path / "resumed", log=stop_after_two)
+    train(config, tmp_path / "resumed", log=quiet)
+    for other in ("again", "resumed"):
+        assert (tmp_path / other / "progress.csv").read_bytes() == (tmp_path / "whole" / "progress.csv").read_bytes()
+        with np.load(tmp_path / other / "best.npz") as a, np.load(tmp_path / "whole" / "best.npz") as b:
+            np.testing.assert_array_equal(a["params"], b["params"])
+
+
+def test_pymunk_engine_evaluates_positioning_like_the_fast_one(capsys, positioning_runs):
+    controller = str(positioning_runs["ed"] / "best.npz")
+    results = {}
+    for engine in ("fast", "pymunk"):
+        assert main(["evaluate", "--task", "positioning", "--controller", controller, "--trials", "9",
+                     "--engine", engine, "--json"]) == 0
+        results[engine] = json.loads(capsys.readouterr().out)
+    # The engines agree to ~1e-14 per step (test_positioning_parity); over whole episodes a fitness
+    # may move by rounding only.
+    np.testing.assert_allclose(results["pymunk"]["per_trial"], results["fast"]["per_trial"], atol=1e-9)
+    assert results["pymunk"]["action_difference"] == pytest.approx(results["fast"]["action_difference"], abs=1e-9)
