@@ -29,10 +29,9 @@ from led_ros.engines.netkernels import (
     LEARN_NONE,
     LEARN_ONLINE,
     add_delta_rule,
-    controller_step,
     forward_into,
 )
-from led_ros.worlds.drive import body_velocity
+from led_ros.worlds.drive import body_velocity, output_to_speed, speed_to_target
 from led_ros.worlds.exploration import (
     CYLINDER,
     WALL,
@@ -185,8 +184,12 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
     ir = np.empty(n_sens)
     ux = np.empty(n_sens)
     uy = np.empty(n_sens)
-    scratch = (np.empty(n_hidden), np.empty(2), np.empty(n_sens, dtype=np.int64), np.empty(2), np.empty(2),
-               np.empty(n_hidden))
+    hidden = np.empty(n_hidden)
+    out = np.empty(2)
+    nonzero = np.empty(n_sens, dtype=np.int64)
+    target = np.empty(2)
+    d_out = np.empty(2)
+    d_hid = np.empty(n_hidden)
     visited = np.zeros(w.cells * w.cells, dtype=np.bool_)
     record = rec_pose.shape[0] > w.steps
     x, y, th = start[0], start[1], start[2]
@@ -201,9 +204,23 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
             demo_l, demo_r = demonstrator_speeds(ir, w.demo_left, w.demo_right, w.demo_threshold, w.vmax)
         else:
             demo_l, demo_r = 0.0, 0.0
-        v_l, v_r, sq = controller_step(params, ir, demo_l, demo_r, driver, learn, lr, grad, w.vmax,
-                                       w.motor_noise, key, t, n_sens, scratch)
-        sq_error += sq
+        # Written out here rather than shared with the other engine: as a common inlined function
+        # this block measured 8.2 -> 3.9 M robot-steps/s (numba does not optimise it as well).
+        if driver == DRIVER_NETWORK or learn != LEARN_NONE:
+            forward_into(params, ir, hidden, out, nonzero)
+        if driver == DRIVER_NETWORK:
+            v_l = output_to_speed(out[0], w.vmax)
+            v_r = output_to_speed(out[1], w.vmax)
+        else:
+            v_l, v_r = demo_l, demo_r
+        if learn != LEARN_NONE:
+            target[0] = speed_to_target(demo_l, w.vmax)
+            target[1] = speed_to_target(demo_r, w.vmax)
+            dest = params if learn == LEARN_ONLINE else grad
+            sq_error += add_delta_rule(params, ir, hidden, out, target, lr, dest, d_out, d_hid)
+        if w.motor_noise > 0.0:
+            v_l += w.motor_noise * w.vmax * noise_uniform(key, t, n_sens)
+            v_r += w.motor_noise * w.vmax * noise_uniform(key, t, n_sens + 1)
         if record:
             rec_pose[t, 0], rec_pose[t, 1], rec_pose[t, 2] = x, y, th
             for i in range(n_sens):

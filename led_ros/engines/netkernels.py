@@ -12,9 +12,6 @@ import math
 import numba
 import numpy as np
 
-from led_ros.worlds.drive import output_to_speed, speed_to_target
-from led_ros.worlds.exploration import noise_uniform
-
 # Who drives an episode, and how the network learns from the teaching input meanwhile.
 DRIVER_NETWORK, DRIVER_DEMONSTRATOR = 0, 1
 LEARN_NONE, LEARN_ONLINE, LEARN_BATCH = 0, 1, 2
@@ -93,33 +90,3 @@ def add_delta_rule(params: np.ndarray, x: np.ndarray, hidden: np.ndarray, out: n
         dest[b1 + h] += step
     return sq
 
-
-@numba.njit(cache=True, inline="always")
-def controller_step(params: np.ndarray, inputs: np.ndarray, demo_l: float, demo_r: float, driver: int,
-                    learn: int, lr: float, grad: np.ndarray, vmax: float, motor_noise: float,
-                    key: np.uint64, step: int, motor_channel: int, scratch: tuple) -> tuple[float, float, float]:
-    """One step of whoever drives: (left, right) wheel speeds in m/s and the squared teaching error.
-
-    The network runs when it drives or learns.  With ``learn`` ONLINE the demonstrator's speeds
-    (demo_l, demo_r) train ``params`` in place; with BATCH the change is added to ``grad``.  Motor
-    noise uses channels ``motor_channel`` and ``motor_channel + 1`` of the trial's noise stream.
-    ``scratch`` is (hidden (H,), out (2,), nonzero (I,) int64, target (2,), d_out (2,), d_hid (H,)).
-    """
-    hidden, out, nonzero, target, d_out, d_hid = scratch
-    sq_error = 0.0
-    if driver == DRIVER_NETWORK or learn != LEARN_NONE:
-        forward_into(params, inputs, hidden, out, nonzero)
-    if driver == DRIVER_NETWORK:
-        v_l = output_to_speed(out[0], vmax)
-        v_r = output_to_speed(out[1], vmax)
-    else:
-        v_l, v_r = demo_l, demo_r
-    if learn != LEARN_NONE:
-        target[0] = speed_to_target(demo_l, vmax)
-        target[1] = speed_to_target(demo_r, vmax)
-        dest = params if learn == LEARN_ONLINE else grad
-        sq_error = add_delta_rule(params, inputs, hidden, out, target, lr, dest, d_out, d_hid)
-    if motor_noise > 0.0:
-        v_l += motor_noise * vmax * noise_uniform(key, step, motor_channel)
-        v_r += motor_noise * vmax * noise_uniform(key, step, motor_channel + 1)
-    return v_l, v_r, sq_error
