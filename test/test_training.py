@@ -371,3 +371,16 @@ def test_kill9_resume_is_bit_identical(tmp_path, tiny_file, cli_env, cli_command
     assert resumed and int(resumed.group(1)) >= done and int(resumed.group(2)) == iterations
     assert_same_run(whole, out)
     assert len(read_progress(out)) == iterations
+
+
+def test_on_iteration_sees_every_record_after_its_checkpoint(tmp_path, tiny_config):
+    seen = []
+
+    def on_iteration(record, best_params):
+        rows = read_progress(tmp_path / "run")
+        seen.append((record.iteration, len(rows), best_params.shape))
+
+    train(tiny_run_config(tiny_config, "ed"), tmp_path / "run", log=lambda _l: None, on_iteration=on_iteration)
+    assert [s[0] for s in seen] == [1, 2, 3]
+    assert all(iteration == rows for iteration, rows, _ in seen)  # checkpoint and csv written first
+    assert all(shape == (56,) for _, _, shape in seen)

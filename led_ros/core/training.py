@@ -74,16 +74,22 @@ def _check_owner(out: Path, fingerprint: str) -> None:
         raise UsageError(f"{out} holds a run with a different configuration; choose another --out")
 
 
-def train(config: RunConfig, out: Path, log: Callable[[str], None] = print) -> dict:
-    """Run (or resume, or report) the training that ``config`` describes in directory ``out``."""
+def train(config: RunConfig, out: Path, log: Callable[[str], None] = print,
+          on_iteration: Callable[[IterationRecord, np.ndarray], None] | None = None) -> dict:
+    """Run (or resume, or report) the training that ``config`` describes in directory ``out``.
+
+    ``log`` receives the progress lines; ``on_iteration``, if given, each iteration's record and
+    best parameters after its checkpoint is written (the learner node publishes them).
+    """
     # xNES decomposes a p x p covariance every iteration.  Multithreaded BLAS on so small a matrix
     # only fights the evaluation (and parallel runs) for the cores: 0.66 s instead of 8 ms for
     # p = 212 on a loaded 2-core machine.
     with threadpool_limits(limits=1, user_api="blas"):
-        return _train(config, out, log)
+        return _train(config, out, log, on_iteration)
 
 
-def _train(config: RunConfig, out: Path, log: Callable[[str], None]) -> dict:
+def _train(config: RunConfig, out: Path, log: Callable[[str], None],
+           on_iteration: Callable[[IterationRecord, np.ndarray], None] | None) -> dict:
     config.validate()
     out = Path(out)
     fingerprint = config_fingerprint(config)
@@ -137,6 +143,8 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None]) -> dict:
         archive = np.vstack([archive, best_params[None]])
         save_checkpoint()
         log(_progress_line(label, record, config.iterations, elapsed + time.perf_counter() - started))
+        if on_iteration is not None:
+            on_iteration(record, best_params)
 
     # Selection of the best controller on held-out trials.
     order = np.argsort([-r.best for r in rows], kind="stable")[: config.selection.candidates]
