@@ -1,10 +1,44 @@
 """ament_python package led_ros; also installs with plain pip (see README)."""
 
+import os
 from glob import glob
 
 from setuptools import find_packages, setup
 
 package_name = "led_ros"
+executables = ["sim", "demonstrator", "policy"]
+
+# `ros2 run led_ros <exe>` runs <prefix>/lib/led_ros/<exe>.  colcon puts the real console scripts
+# there (setup.cfg's install_scripts / script_dir); plain pip puts them in <prefix>/bin and ignores
+# setup.cfg's script locations, so for pip, lib_wrappers/<exe> (a two-line sh script that execs
+# <prefix>/bin/<exe>) is installed there as data (pip keeps the run bit).  Under colcon the
+# wrappers would overwrite its real scripts, so they are left out: colcon-core sets COLCON=1 in
+# its environment, which every build subprocess inherits (colcon_core/command.py), and it puts its
+# colcon_distutils_commands directory on PYTHONPATH for `setup.py` (colcon_core/task/python/build.py).
+_under_colcon = os.environ.get("COLCON") == "1" or any(
+    part.rstrip("/").endswith("colcon_distutils_commands")
+    for part in os.environ.get("PYTHONPATH", "").split(os.pathsep))
+_wrappers = [] if _under_colcon else [
+    ("lib/" + package_name, ["lib_wrappers/" + exe for exe in ["led-ros"] + executables])]
+
+# setuptools' editable wheels (pip install -e, which scripts/env.sh uses) skip data_files: its
+# editable_wheel asks the distribution for has_data(), which does not exist (the method is
+# has_data_files(); pypa/setuptools#3399).  Without them <prefix>/share/ament_index would not list
+# led_ros and `ros2 run` could not find it, so install_data is run here too.  run_command runs a
+# command at most once, so this stays correct if setuptools fixes its check.
+cmdclass = {}
+try:
+    from setuptools.command.editable_wheel import editable_wheel as _editable_wheel
+except ImportError:  # setuptools < 64: `pip install -e` runs `setup.py develop`
+    pass
+else:
+    class editable_wheel(_editable_wheel):  # noqa: N801 (the command's own name)
+        def _run_install(self, category):
+            super()._run_install(category)
+            if category == "data" and self.distribution.has_data_files():
+                self.run_command("install_data")
+
+    cmdclass["editable_wheel"] = editable_wheel
 
 setup(
     name=package_name,
@@ -15,7 +49,8 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/msg_docs", glob("msg_docs/*.md")),
-    ],
+    ] + _wrappers,
+    cmdclass=cmdclass,
     python_requires=">=3.10",
     install_requires=[
         "numpy>=1.26",
@@ -37,6 +72,8 @@ setup(
     entry_points={
         "console_scripts": [
             "led-ros = led_ros.cli:main",
+        ] + [
+            f"{exe} = led_ros.nodes.{exe}:main" for exe in executables
         ],
     },
 )

@@ -1,0 +1,420 @@
+"""Conversions between the core's numpy arrays and the ROS messages of the node graph.
+
+Nothing here creates a node or touches the ROS graph, and no function has side effects beyond
+rewriting a message passed as ``out=``; all are tested on their own (``test/test_nodes.py``).  The
+layouts, units, frames, topic names and QoS are those documented in ``msg_docs/topics.md``; this
+module is their single implementation.
+
+Conventions (REP-103): metres, radians, seconds; heading counter-clockwise from +x.
+
+* Time.  The sim keeps its clock in integer nanoseconds.  Step ``k`` of an episode is stamped
+  ``start + k * dt`` where ``start`` is the stamp of the episode's step-0 observation, so
+  ``k = (stamp - start) / dt`` exactly (``step_from_stamp``).
+* Wheels and twists.  ``v = (v_l + v_r) / 2``, ``w = (v_r - v_l) / axle``; the inverse is
+  ``v_l = v - w * axle / 2``, ``v_r = v + w * axle / 2``, each clipped to +-max_wheel_speed.
+* IR as ``sensor_msgs/LaserScan``.  The network's IR inputs in [0, 1] are the ``intensities``,
+  beam i = sensor i of the world; ``ranges`` are NaN (not measured: REP-117's "invalid").
+  ``intensities`` is float32 on the wire, so a reading crosses the graph rounded to float32
+  (relative error <= 6e-8).
+"""
+
+from __future__ import annotations
+
+import array
+import json
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Quaternion, Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import ColorRGBA, String
+from visualization_msgs.msg import Marker, MarkerArray
+
+__all__ = [
+    "BASE_FRAME",
+    "ODOM_FRAME",
+    "MalformedMessage",
+    "QOS_CLOCK",
+    "QOS_LATCHED",
+    "QOS_STREAM",
+    "SERVICE_END",
+    "SERVICE_RESET",
+    "SERVICE_STATUS",
+    "TOPIC_CLOCK",
+    "TOPIC_CMD_VEL",
+    "TOPIC_IR",
+    "TOPIC_MARKERS",
+    "TOPIC_ODOM",
+    "TOPIC_RESULT",
+    "TOPIC_TEACHING",
+    "ScanLayout",
+    "arena_markers",
+    "clock_msg",
+    "dt_ns",
+    "exploration_scan_layout",
+    "fast_publisher_events",
+    "fast_subscription_events",
+    "ir_from_scan",
+    "ir_scan",
+    "ns_from_time",
+    "odometry",
+    "pose_from_odometry",
+    "quaternion_from_yaw",
+    "result_json",
+    "result_msg",
+    "scan_layout",
+    "step_from_stamp",
+    "stamp_for_step",
+    "time_from_ns",
+    "twist_from_msg",
+    "twist_msg",
+    "twist_stamped",
+    "twist_to_wheels",
+    "wheels_to_twist",
+    "yaw_from_quaternion",
+]
+
+BASE_FRAME = "base_link"
+ODOM_FRAME = "odom"
+_NS = 1_000_000_000
+
+
+class MalformedMessage(ValueError):
+    """A received message that cannot be used: wrong size, NaN or out-of-range values."""
+
+
+# --- Time ------------------------------------------------------------------------------------
+
+
+def dt_ns(dt: float) -> int:
+    """A control period (s) in integer nanoseconds (0.05 s -> 50_000_000)."""
+    ns = round(dt * _NS)
+    if ns <= 0:
+        raise ValueError(f"dt must be > 0, got {dt}")
+    return ns
+
+
+def time_from_ns(ns: int) -> Time:
+    """builtin_interfaces/Time of a non-negative time in nanoseconds."""
+    if ns < 0:
+        raise ValueError(f"time must be >= 0 ns, got {ns}")
+    sec, nanosec = divmod(int(ns), _NS)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def ns_from_time(stamp: Time) -> int:
+    return int(stamp.sec) * _NS + int(stamp.nanosec)
+
+
+def stamp_for_step(start_ns: int, step: int, dt: float) -> Time:
+    """The stamp of step ``step`` of an episode whose step 0 is stamped ``start_ns``."""
+    return time_from_ns(start_ns + step * dt_ns(dt))
+
+
+def step_from_stamp(stamp: Time | int, start: Time | int, dt: float) -> int:
+    """The step index of a message stamped ``stamp`` in the episode whose step 0 is ``start``.
+
+    ``start`` is the stamp of the episode's first observation (also ``start_stamp`` in the reset
+    response and in the episode result).  Raises ValueError for a stamp off the episode's grid.
+    """
+    t = stamp if isinstance(stamp, int) else ns_from_time(stamp)
+    t0 = start if isinstance(start, int) else ns_from_time(start)
+    step, rest = divmod(t - t0, dt_ns(dt))
+    if rest or step < 0:
+        raise ValueError(f"stamp {t} ns is not a step of the episode starting at {t0} ns")
+    return step
+
+
+def clock_msg(ns: int) -> Clock:
+    return Clock(clock=time_from_ns(ns))
+
+
+# --- Wheels and twists -----------------------------------------------------------------------
+
+
+def twist_to_wheels(linear_x: float, angular_z: float, axle: float, max_wheel_speed: float) -> tuple[float, float]:
+    """(left, right) wheel speeds (m/s) of a body twist, each clipped to +-max_wheel_speed.
+
+    ``v_l = v - w * axle / 2``, ``v_r = v + w * axle / 2``; raises MalformedMessage for a
+    non-finite input.
+    """
+    v, w = float(linear_x), float(angular_z)
+    if not (math.isfinite(v) and math.isfinite(w)):
+        raise MalformedMessage(f"twist has non-finite values (linear.x={v}, angular.z={w})")
+    half = w * axle / 2.0
+    return (min(max(v - half, -max_wheel_speed), max_wheel_speed),
+            min(max(v + half, -max_wheel_speed), max_wheel_speed))
+
+
+def wheels_to_twist(v_left: float, v_right: float, axle: float) -> tuple[float, float]:
+    """(linear.x m/s, angular.z rad/s) of wheel speeds; the rule of ``led_ros.worlds.drive``."""
+    v_left, v_right = float(v_left), float(v_right)
+    return 0.5 * (v_left + v_right), (v_right - v_left) / axle
+
+
+def twist_msg(linear_x: float, angular_z: float) -> Twist:
+    msg = Twist()
+    msg.linear.x = float(linear_x)
+    msg.angular.z = float(angular_z)
+    return msg
+
+
+def twist_stamped(linear_x: float, angular_z: float, stamp: Time, frame_id: str = BASE_FRAME) -> TwistStamped:
+    msg = TwistStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.twist.linear.x = float(linear_x)
+    msg.twist.angular.z = float(angular_z)
+    return msg
+
+
+def twist_from_msg(msg: Twist) -> tuple[float, float]:
+    """(linear.x, angular.z) of a Twist; MalformedMessage if any field is NaN or infinite.
+
+    A differential drive cannot follow the other four components; they are ignored.
+    """
+    values = (msg.linear.x, msg.linear.y, msg.linear.z, msg.angular.x, msg.angular.y, msg.angular.z)
+    if not all(math.isfinite(v) for v in values):
+        raise MalformedMessage(f"twist has non-finite values {values}")
+    return float(msg.linear.x), float(msg.angular.z)
+
+
+# --- IR as LaserScan --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ScanLayout:
+    """How a task's IR sensors map onto a LaserScan: beam i is sensor i.
+
+    Angles in rad in ``base_link``; ``range_max`` (m, from base_link's origin) is how far from the
+    robot's centre an object can still be sensed; ``scan_time`` is the control period.
+    """
+
+    n: int
+    angle_min: float
+    angle_increment: float
+    angle_max: float
+    range_max: float
+    scan_time: float
+
+
+def scan_layout(angles_deg: Sequence[float], range_max: float, scan_time: float) -> ScanLayout:
+    """The layout of sensors at evenly spaced ``angles_deg`` (listed in sensor order)."""
+    angles = [math.radians(a) for a in angles_deg]
+    if not angles:
+        raise ValueError("a scan needs at least one sensor")
+    step = angles[1] - angles[0] if len(angles) > 1 else 0.0
+    if any(abs(b - a - step) > 1e-9 for a, b in zip(angles, angles[1:])):
+        raise ValueError(f"sensor angles {tuple(angles_deg)} are not evenly spaced: not a LaserScan")
+    return ScanLayout(len(angles), angles[0], step, angles[-1], float(range_max), float(scan_time))
+
+
+def exploration_scan_layout(config: Any) -> ScanLayout:
+    """The Khepera's 6 IR sensors: +60 deg down to -60 deg in steps of -24 deg.
+
+    ``range_max`` is the robot radius plus the IR model's longest reach (walls, 40 mm from the
+    body), since LaserScan ranges are measured from the frame's origin, the robot's centre.
+    """
+    reach = max(config.ir.range_m(0), config.ir.range_m(1))
+    return scan_layout(config.ir_angles_deg, config.robot_radius + reach, config.dt)
+
+
+def ir_scan(ir: np.ndarray, layout: ScanLayout, stamp: Time, frame_id: str = BASE_FRAME,
+            out: LaserScan | None = None) -> LaserScan:
+    """A LaserScan carrying the readings ``ir`` (n,) in [0, 1] as intensities.
+
+    With ``out``, a scan this function made earlier for the same layout and frame, only its stamp
+    and intensities are rewritten and ``out`` is returned (the sim reuses one message per topic:
+    building a message field by field costs more than publishing it).
+    """
+    if out is not None:
+        out.header.stamp = stamp
+        out.intensities = array.array("f", np.asarray(ir, dtype=np.float64).tolist())
+        return out
+    msg = LaserScan()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.angle_min = layout.angle_min
+    msg.angle_max = layout.angle_max
+    msg.angle_increment = layout.angle_increment
+    msg.time_increment = 0.0
+    msg.scan_time = layout.scan_time
+    msg.range_min = 0.0
+    msg.range_max = layout.range_max
+    msg.ranges = array.array("f", [math.nan] * layout.n)
+    msg.intensities = array.array("f", np.asarray(ir, dtype=np.float64).tolist())
+    return msg
+
+
+def ir_from_scan(msg: LaserScan, n: int) -> np.ndarray:
+    """(n,) float64 readings from a LaserScan's intensities; MalformedMessage if unusable.
+
+    Unusable: not exactly ``n`` intensities, or any of them NaN, infinite or outside [0, 1].
+    """
+    raw = msg.intensities
+    values = (np.frombuffer(raw, dtype=np.float32) if isinstance(raw, array.array) and raw.typecode == "f"
+              else np.asarray(raw, dtype=np.float32)).astype(np.float64)
+    if values.shape != (n,):
+        raise MalformedMessage(f"scan has {values.size} intensities, expected {n}")
+    if not ((values >= 0.0) & (values <= 1.0)).all():  # NaN fails both comparisons
+        if not np.all(np.isfinite(values)):
+            raise MalformedMessage("scan intensities contain NaN or infinite values")
+        raise MalformedMessage("scan intensities must lie in [0, 1]")
+    return values
+
+
+# --- Odometry ---------------------------------------------------------------------------------
+
+
+def quaternion_from_yaw(yaw: float) -> Quaternion:
+    """The rotation by ``yaw`` rad about +z (w >= 0 for yaw in [-pi, pi])."""
+    half = 0.5 * math.remainder(float(yaw), 2.0 * math.pi)
+    return Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half))
+
+
+def yaw_from_quaternion(q: Quaternion) -> float:
+    """Yaw in (-pi, pi] of a quaternion (any rotation; roll and pitch are ignored)."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def odometry(pose: Sequence[float], linear_x: float, angular_z: float, stamp: Time,
+             out: Odometry | None = None) -> Odometry:
+    """Odometry of the robot at ``pose`` (x, y, heading) moving with the given body twist.
+
+    With ``out``, an Odometry this function made earlier, its fields are rewritten in place and
+    ``out`` is returned.
+    """
+    msg = out
+    if msg is None:
+        msg = Odometry()
+        msg.header.frame_id = ODOM_FRAME
+        msg.child_frame_id = BASE_FRAME
+    msg.header.stamp = stamp
+    p = msg.pose.pose
+    p.position.x = float(pose[0])
+    p.position.y = float(pose[1])
+    half = 0.5 * math.remainder(float(pose[2]), 2.0 * math.pi)
+    p.orientation.z = math.sin(half)
+    p.orientation.w = math.cos(half)
+    msg.twist.twist.linear.x = float(linear_x)
+    msg.twist.twist.angular.z = float(angular_z)
+    return msg
+
+
+def pose_from_odometry(msg: Odometry) -> np.ndarray:
+    """(3,) x, y (m) and yaw in (-pi, pi] of an Odometry; MalformedMessage if non-finite."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    values = (p.x, p.y, q.x, q.y, q.z, q.w)
+    if not all(math.isfinite(v) for v in values):
+        raise MalformedMessage("odometry pose contains NaN or infinite values")
+    return np.array([p.x, p.y, yaw_from_quaternion(q)])
+
+
+# --- Markers ----------------------------------------------------------------------------------
+
+_WALL_COLOUR = ColorRGBA(r=0.6, g=0.6, b=0.6, a=1.0)
+_CYLINDER_COLOUR = ColorRGBA(r=0.8, g=0.5, b=0.2, a=1.0)
+
+
+def arena_markers(arena_size: float, cylinders: np.ndarray, cylinder_radius: float, stamp: Time,
+                  cylinder_height: float = 0.05, wall_width: float = 0.005) -> MarkerArray:
+    """The arena in ``odom``: a DELETEALL, then the walls and one CYLINDER per cylinder.
+
+    Namespace ``walls`` id 0: a closed LINE_STRIP on the border of [0, arena_size]^2.  Namespace
+    ``cylinders`` id i: cylinder i, centred at its (x, y) and half its height above z = 0.
+    """
+    out = MarkerArray()
+    clear = Marker()
+    clear.header.stamp = stamp
+    clear.header.frame_id = ODOM_FRAME
+    clear.action = Marker.DELETEALL
+    out.markers.append(clear)
+    walls = Marker()
+    walls.header.stamp = stamp
+    walls.header.frame_id = ODOM_FRAME
+    walls.ns, walls.id = "walls", 0
+    walls.type, walls.action = Marker.LINE_STRIP, Marker.ADD
+    walls.pose.orientation.w = 1.0
+    walls.scale.x = wall_width
+    walls.color = _WALL_COLOUR
+    s = float(arena_size)
+    walls.points = [Point(x=x, y=y, z=0.0) for x, y in ((0.0, 0.0), (s, 0.0), (s, s), (0.0, s), (0.0, 0.0))]
+    out.markers.append(walls)
+    for i, (cx, cy) in enumerate(np.asarray(cylinders, dtype=float).reshape(-1, 2)):
+        m = Marker()
+        m.header.stamp = stamp
+        m.header.frame_id = ODOM_FRAME
+        m.ns, m.id = "cylinders", i
+        m.type, m.action = Marker.CYLINDER, Marker.ADD
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = float(cx), float(cy), cylinder_height / 2
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = 2.0 * float(cylinder_radius)
+        m.scale.z = cylinder_height
+        m.color = _CYLINDER_COLOUR
+        out.markers.append(m)
+    return out
+
+
+# --- Episode results --------------------------------------------------------------------------
+
+
+def result_json(*, task: str, trial_seed: int, trial: int, fitness: float, steps: int, reason: str,
+                start_ns: int) -> str:
+    """The JSON of an episode's result (see msg_docs/topics.md, ``episode/result``)."""
+    return json.dumps({
+        "task": task, "trial_seed": int(trial_seed), "trial": int(trial),
+        "fitness": float(fitness), "steps": int(steps), "reason": reason,
+        "start_stamp": {"sec": int(start_ns // _NS), "nanosec": int(start_ns % _NS)},
+    })
+
+
+def result_msg(text: str) -> String:
+    return String(data=text)
+
+
+# --- Topic names and QoS ------------------------------------------------------------------------
+# Relative names (a namespace moves the whole graph), except /clock.
+
+TOPIC_IR = "ir"
+TOPIC_ODOM = "odom"
+TOPIC_CMD_VEL = "cmd_vel"
+TOPIC_MARKERS = "markers"
+TOPIC_CLOCK = "/clock"
+TOPIC_TEACHING = "teaching_input"
+TOPIC_RESULT = "episode/result"
+SERVICE_RESET = "reset"
+SERVICE_END = "end_episode"
+SERVICE_STATUS = "episode_status"
+
+# Sensors, odometry, commands, teaching inputs and results: reliable, volatile, keep-last 10.
+QOS_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+# Markers: reliable, transient-local, keep-last 1, so a late subscriber still gets the arena.
+QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# /clock: the profile rclpy's TimeSource subscribes with (best-effort, keep-last 1).
+QOS_CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+
+
+def fast_publisher_events() -> PublisherEventCallbacks:
+    """No QoS event handlers, for the per-step publishers (ir, odom, /clock, cmd_vel, teaching_input).
+
+    By default rclpy gives every publisher and subscription handlers that log an incompatible QoS
+    or type, and the executor rebuilds its wait set with each of them before every callback; on the
+    per-step topics that costs a large share of a lockstep step.  ``ros2 topic info -v`` still shows
+    every endpoint's QoS.  The low-rate topics (markers, episode/result) keep the handlers.
+    """
+    return PublisherEventCallbacks(use_default_callbacks=False)
+
+
+def fast_subscription_events() -> SubscriptionEventCallbacks:
+    """No QoS event handlers, for the per-step subscriptions (see ``fast_publisher_events``)."""
+    return SubscriptionEventCallbacks(use_default_callbacks=False)

@@ -1,0 +1,401 @@
+"""The simulator node: a pymunk engine behind ROS topics and services (msg_docs/topics.md).
+
+``ros2 run led_ros sim [--ros-args -p mode:=realtime ...]``
+
+The node wraps one robot of a task's pymunk engine (``reset`` / ``step``).  It publishes the robot's
+observations (``ir``, ``odom``, ``/clock``), the arena (``markers``) and the result of each episode
+(``episode/result``), takes wheel commands on ``cmd_vel``, and starts and ends episodes through the
+``reset``, ``end_episode`` and ``episode_status`` services.
+
+Two modes:
+
+* ``lockstep``: each ``cmd_vel`` advances exactly one control period (50 ms of sim time) and then the
+  new observations are published, so a controller in the loop alternates with the sim.  After a
+  reset the step-0 observations are published so that the controller can answer.  While the sim
+  waits for a command it republishes the current observations (same stamps) every
+  ``resend_period`` s of wall time, so a controller that started late, or a lost message, does not
+  stall the loop; the led_ros controllers answer each stamp once.
+* ``realtime``: a 20 Hz wall-clock timer advances one step with the latest command (zero until one
+  arrives; a command holds until the next), so ``ros2 topic pub`` or a teleop node can drive it.
+
+At the end of an episode (truncated or terminated) the sim publishes the result and stops stepping
+until the next ``reset``; commands that arrive meanwhile are ignored.  It never resets by itself,
+except once at start-up when ``autostart`` is true.
+
+Tasks plug in through ``SIM_TASKS``: a task name mapped to its pymunk engine class, world config,
+trial generator, IR scan layout and markers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
+from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from led_ros.engines.pymunk_exploration import PymunkExplorationEngine
+from led_ros.errors import UsageError
+from led_ros.nodes import messages as m
+from led_ros.nodes._ros import run
+from led_ros.worlds import exploration
+
+__all__ = ["SIM_TASKS", "SimNode", "SimSettings", "SimTask", "check_parameter", "main", "settings_from_parameters"]
+
+
+@dataclass(frozen=True)
+class SimTask:
+    """What the sim needs of a task.
+
+    engine: the pymunk engine class, ``engine(world)`` with ``reset(trials, index) -> observation``,
+    ``step(wheel_speeds) -> StepResult``, ``pose``, ``observation``, ``fitness``, ``cylinders``;
+    world: the world config class (its defaults are the task's world; it has ``trial_steps``,
+    ``dt``, ``axle``, ``max_wheel_speed``); make_trials: ``(world, seed, n, first) -> Trials``;
+    scan: the IR LaserScan layout of a world; markers: ``(world, engine, stamp) -> MarkerArray``.
+    """
+
+    engine: type
+    world: Callable[[], Any]
+    make_trials: Callable[..., Any]
+    scan: Callable[[Any], m.ScanLayout]
+    markers: Callable[[Any, Any, Any], MarkerArray]
+
+
+def _exploration_markers(world: exploration.ExplorationConfig, engine: PymunkExplorationEngine, stamp) -> MarkerArray:
+    return m.arena_markers(world.arena_size, engine.cylinders, world.cylinder_radius, stamp)
+
+
+# A second task adds one entry here (its engine, world, trials, scan layout and markers).
+SIM_TASKS: dict[str, SimTask] = {
+    "exploration": SimTask(PymunkExplorationEngine, exploration.ExplorationConfig, exploration.make_trials,
+                           m.exploration_scan_layout, _exploration_markers),
+}
+
+MODES = ("lockstep", "realtime")
+REALTIME_PERIOD = 0.05  # s of wall time per step in realtime mode (20 Hz)
+
+# name: (default, description).  Types follow the defaults.
+PARAMETERS: dict[str, tuple[Any, str]] = {
+    "task": ("exploration", "the task to simulate: " + ", ".join(SIM_TASKS)),
+    "mode": ("lockstep", "lockstep (one step per cmd_vel) or realtime (20 Hz wall-clock timer)"),
+    "trial_seed": (0, "int >= 0: the trial set (S,), as led-ros evaluate --seed S"),
+    "trial_index": (0, "int >= 0: the trial of that set the next reset starts"),
+    "trial_steps": (0, "int >= 0: steps per episode; 0 = the task's own (1500 for exploration)"),
+    "resend_period": (1.0, "s >= 0 of wall time: lockstep republishes the waiting observation; 0 = never"),
+    "autostart": (True, "bool: start an episode on the configured trial at start-up"),
+}
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """The sim's parameters, checked and converted once into the core's terms."""
+
+    task: str
+    mode: str
+    trial_seed: int
+    trial_index: int
+    trial_steps: int
+    resend_period: float
+    autostart: bool
+    world: Any
+
+
+def check_parameter(name: str, value: Any) -> None:
+    """ValueError if ``value`` is not a valid value of the sim's parameter ``name``."""
+    if name == "task" and value not in SIM_TASKS:
+        raise ValueError(f"unknown task {value!r}; valid tasks: {', '.join(SIM_TASKS)}")
+    if name == "mode" and value not in MODES:
+        raise ValueError(f"unknown mode {value!r}; valid modes: {', '.join(MODES)}")
+    if name in ("trial_seed", "trial_index", "trial_steps") and value < 0:
+        raise ValueError(f"{name} must be >= 0, got {value}")
+    if name == "resend_period" and not value >= 0.0:
+        raise ValueError(f"resend_period must be >= 0 s, got {value}")
+
+
+def settings_from_parameters(values: dict[str, Any]) -> SimSettings:
+    """SimSettings from parameter values; ValueError naming the first invalid one."""
+    for name in PARAMETERS:
+        check_parameter(name, values[name])
+    world = SIM_TASKS[values["task"]].world()
+    if values["trial_steps"]:
+        world = dataclasses.replace(world, trial_steps=int(values["trial_steps"]))
+    world.validate()
+    return SimSettings(values["task"], values["mode"], int(values["trial_seed"]), int(values["trial_index"]),
+                       int(values["trial_steps"]), float(values["resend_period"]), bool(values["autostart"]),
+                       world)
+
+
+class SimNode(Node):
+    """One simulated robot: observations out, wheel commands in, episodes through services."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("sim", **kwargs)
+        try:
+            for name, (default, text) in PARAMETERS.items():
+                self.declare_parameter(name, default, ParameterDescriptor(description=text))
+        except InvalidParameterTypeException as exc:
+            raise UsageError(str(exc)) from None
+        self._settings: SimSettings | None = None
+        self._settings_error = ""
+        try:
+            self._settings = settings_from_parameters(self._parameter_values())
+        except ValueError as exc:
+            self._settings_error = str(exc)
+            self.get_logger().error(f"invalid parameters: {exc}; reset will fail until they are fixed")
+        if self.get_parameter("use_sim_time").value:
+            self.get_logger().warn("use_sim_time is true, but the sim is the clock source: it has no effect on "
+                                   "stepping or stamps")
+        self._pending: tuple[SimSettings | None, str] | None = None
+        self.add_on_set_parameters_callback(self.parameters_callback)
+        self.add_post_set_parameters_callback(self.parameters_set_callback)
+
+        qos = m.QOS_STREAM
+        fast = {"event_callbacks": m.fast_publisher_events()}
+        self._ir_pub = self.create_publisher(LaserScan, m.TOPIC_IR, qos, **fast)
+        self._odom_pub = self.create_publisher(Odometry, m.TOPIC_ODOM, qos, **fast)
+        self._clock_pub = self.create_publisher(ClockMsg, m.TOPIC_CLOCK, m.QOS_CLOCK, **fast)
+        self._markers_pub = self.create_publisher(MarkerArray, m.TOPIC_MARKERS, m.QOS_LATCHED)
+        self._result_pub = self.create_publisher(String, m.TOPIC_RESULT, qos)
+        self.create_subscription(Twist, m.TOPIC_CMD_VEL, self.cmd_vel_callback, qos,
+                                 event_callbacks=m.fast_subscription_events())
+        self.create_service(Trigger, m.SERVICE_RESET, self.reset_callback)
+        self.create_service(Trigger, m.SERVICE_END, self.end_episode_callback)
+        self.create_service(Trigger, m.SERVICE_STATUS, self.episode_status_callback)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._realtime_timer = self.create_timer(REALTIME_PERIOD, self.realtime_callback, clock=steady,
+                                                 autostart=False)
+        self._resend_timer = self.create_timer(0.1, self.resend_callback, clock=steady, autostart=False)
+        self._mode, self._resend_period = "lockstep", 0.0  # set from valid settings by _apply_mode
+
+        # Episode state.
+        self._engine: Any = None
+        self._engine_world: Any = None
+        self._episode: SimSettings | None = None  # the settings the current episode started with
+        self._layout: m.ScanLayout | None = None
+        self._running = False
+        self._result: str | None = None
+        self._start_ns = 0
+        self._stamp_ns = 0  # stamp of the latest observation
+        self._next_start_ns = 0
+        self._command = (0.0, 0.0)  # wheels, m/s (realtime mode)
+        self._twist = (0.0, 0.0)  # body twist of the last applied step
+        self._last_publish = 0.0  # time.monotonic() of the last observation set
+        # One message per per-step topic, rewritten every step (see messages.ir_scan).
+        self._clock_msg = ClockMsg()
+        self._odom_msg: Odometry | None = None
+        self._scan_msg: LaserScan | None = None
+
+        self._apply_mode()
+        if self._settings is not None and self._settings.autostart:
+            ok, text = self.start_episode()
+            if not ok:
+                self.get_logger().error(f"autostart failed: {text}")
+
+    # --- parameters ---------------------------------------------------------------------------
+
+    def _parameter_values(self, changes: list[Parameter] = ()) -> dict[str, Any]:
+        values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        values.update({p.name: p.value for p in changes if p.name in PARAMETERS})
+        return values
+
+    def parameters_callback(self, params: list[Parameter]) -> SetParametersResult:
+        """Refuse an invalid value, with the reason; convert a valid set once into SimSettings.
+
+        Each changed value is checked on its own, so that parameters that were invalid at start-up
+        can be fixed one at a time; the settings are rebuilt from the whole set.
+        """
+        for p in params:
+            if p.name == "use_sim_time" and p.value:
+                return SetParametersResult(successful=False,
+                                           reason="the sim is the clock source; use_sim_time must stay false")
+            if p.name in PARAMETERS:
+                try:
+                    check_parameter(p.name, p.value)
+                except ValueError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+        try:
+            self._pending = (settings_from_parameters(self._parameter_values(params)), "")
+        except ValueError as exc:  # another parameter is still invalid
+            self._pending = (None, str(exc))
+        return SetParametersResult(successful=True)
+
+    def parameters_set_callback(self, params: list[Parameter]) -> None:
+        if self._pending is not None:
+            (self._settings, self._settings_error), self._pending = self._pending, None
+            self._apply_mode()
+
+    def _apply_mode(self) -> None:
+        """Switch the timers to the mode and resend period of valid settings (at once, mid-episode too)."""
+        settings = self._settings
+        if settings is None:
+            return
+        self._mode, self._resend_period = settings.mode, settings.resend_period
+        if self._mode == "realtime":
+            self._resend_timer.cancel()
+            if self._realtime_timer.is_canceled():
+                self._realtime_timer.reset()
+        else:
+            self._realtime_timer.cancel()
+            if self._resend_period > 0:
+                if self._resend_timer.is_canceled():
+                    self._resend_timer.reset()
+            else:
+                self._resend_timer.cancel()
+
+    # --- episodes -----------------------------------------------------------------------------
+
+    def start_episode(self) -> tuple[bool, str]:
+        """Start an episode on the configured trial: (success, initial state JSON or the reason)."""
+        if self._running:
+            self.finish_episode("ended")
+        settings = self._settings
+        if settings is None:
+            return False, self._settings_error
+        task = SIM_TASKS[settings.task]
+        try:
+            trials = task.make_trials(settings.world, settings.trial_seed, 1, settings.trial_index)
+            if self._engine is None or self._engine_world != settings.world:
+                self._engine, self._engine_world = task.engine(settings.world), settings.world
+            observation = self._engine.reset(trials, 0)
+            layout = task.scan(settings.world)
+        except (ValueError, IndexError, OverflowError) as exc:
+            return False, f"cannot start trial {settings.trial_index} of set ({settings.trial_seed},): {exc}"
+        if layout != self._layout:
+            self._scan_msg = None
+        self._episode, self._layout = settings, layout
+        self._running, self._result = True, None
+        self._start_ns = self._stamp_ns = self._next_start_ns
+        self._twist = (0.0, 0.0)
+        self._command = (0.0, 0.0)
+        stamp = m.time_from_ns(self._start_ns)
+        self._markers_pub.publish(task.markers(settings.world, self._engine, stamp))
+        self.publish_observation()
+        state = {
+            "task": settings.task, "trial_seed": settings.trial_seed, "trial": settings.trial_index,
+            "trial_steps": settings.world.trial_steps, "dt": settings.world.dt, "mode": settings.mode,
+            "start_stamp": {"sec": stamp.sec, "nanosec": stamp.nanosec},
+            "pose": [float(v) for v in self._engine.pose],
+            "cylinders": self._engine.cylinders.tolist(),
+            "observation": [float(v) for v in observation],
+        }
+        self.get_logger().info(f"episode started: task {settings.task}, trial {settings.trial_index} of set "
+                               f"({settings.trial_seed},), {settings.world.trial_steps} steps, {settings.mode}")
+        return True, json.dumps(state)
+
+    def finish_episode(self, reason: str) -> None:
+        """End the running episode with ``reason`` and publish its result."""
+        self._running = False
+        self._result = self.result(reason)
+        self._next_start_ns = self._stamp_ns + m.dt_ns(self._episode.world.dt)
+        self._result_pub.publish(m.result_msg(self._result))
+        self.get_logger().info(f"episode {reason}: {self._result}")
+
+    def result(self, reason: str) -> str:
+        ep = self._episode
+        return m.result_json(task=ep.task, trial_seed=ep.trial_seed, trial=ep.trial_index,
+                             fitness=self._engine.fitness, steps=self._engine.steps, reason=reason,
+                             start_ns=self._start_ns)
+
+    def advance(self, wheels: tuple[float, float]) -> None:
+        """One step of the running episode with wheel speeds (m/s), then the new observations."""
+        outcome = self._engine.step(wheels)
+        applied = outcome.info["wheel_speeds"]
+        self._twist = m.wheels_to_twist(applied[0], applied[1], self._episode.world.axle)
+        self._stamp_ns = self._start_ns + outcome.info["step"] * m.dt_ns(self._episode.world.dt)
+        over = outcome.terminated or outcome.truncated
+        self.publish_observation(sensors=not over)
+        if over:
+            self.finish_episode("terminated" if outcome.terminated else "truncated")
+
+    def publish_observation(self, sensors: bool = True) -> None:
+        """The observation set of the current step: ir first (the lockstep controller answers it
+        while the sim publishes the rest), then /clock and odom.
+
+        The final state of an episode gets no ``ir`` (``sensors`` False): no action is taken
+        there, so controllers are not asked for one.  A controller thus sends exactly one command
+        per step, and none is left in flight to act on the next episode's first step.
+        """
+        stamp = m.time_from_ns(self._stamp_ns)
+        if sensors:
+            self._scan_msg = m.ir_scan(self._engine.observation, self._layout, stamp, out=self._scan_msg)
+            self._ir_pub.publish(self._scan_msg)
+        self._clock_msg.clock = stamp
+        self._clock_pub.publish(self._clock_msg)
+        self._odom_msg = m.odometry(self._engine.pose, self._twist[0], self._twist[1], stamp, out=self._odom_msg)
+        self._odom_pub.publish(self._odom_msg)
+        self._last_publish = time.monotonic()
+
+    # --- callbacks ----------------------------------------------------------------------------
+
+    def cmd_vel_callback(self, msg: Twist) -> None:
+        try:
+            v, w = m.twist_from_msg(msg)
+        except m.MalformedMessage as exc:
+            self.get_logger().warn(f"dropped cmd_vel: {exc}", throttle_duration_sec=2.0)
+            return
+        if not self._running:
+            self.get_logger().debug("cmd_vel ignored: no episode running")
+            return
+        world = self._episode.world
+        wheels = m.twist_to_wheels(v, w, world.axle, world.max_wheel_speed)
+        if self._mode == "lockstep":
+            self.advance(wheels)
+        else:
+            self._command = wheels
+
+    def realtime_callback(self) -> None:
+        if self._running and self._mode == "realtime":
+            self.advance(self._command)
+
+    def resend_callback(self) -> None:
+        if (self._running and self._mode == "lockstep"
+                and time.monotonic() - self._last_publish >= self._resend_period):
+            self.publish_observation()
+
+    def reset_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        response.success, response.message = self.start_episode()
+        return response
+
+    def end_episode_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self._running:
+            self.finish_episode("ended")
+        if self._result is None:
+            response.success, response.message = False, "no episode has been started"
+        else:
+            response.success, response.message = True, self._result
+        return response
+
+    def episode_status_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self._running:
+            response.success, response.message = True, self.result("running")
+        elif self._result is not None:
+            response.success, response.message = True, self._result
+        else:
+            response.success, response.message = False, "no episode has been started"
+        return response
+
+
+HELP_PARAMETERS = "parameters:\n" + "\n".join(
+    f"  {name} (default {default!r}): {text}" for name, (default, text) in PARAMETERS.items())
+
+
+def main(args=None):
+    return run(SimNode, args, prog="sim", description=__doc__.split("\n\n")[0], parameters=HELP_PARAMETERS)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
