@@ -7,6 +7,8 @@ module, a fast and a pymunk engine, and one ``TaskSpec`` in ``TASK_SPECS``.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import importlib
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
@@ -17,7 +19,7 @@ from led_ros.engines.fast_exploration import FastExplorationEngine
 from led_ros.engines.fast_positioning import FastPositioningEngine
 from led_ros.worlds import exploration, positioning
 
-__all__ = ["TASK_SPECS", "Task", "TaskSpec", "make_task"]
+__all__ = ["TASK_SPECS", "Task", "TaskSpec", "make_task", "tasks_wrapped"]
 
 
 @dataclass(frozen=True)
@@ -61,8 +63,29 @@ class Task:
         return self.spec.make_trials(self.world, key, n)
 
 
+# The hook of ``tasks_wrapped``: a function every Task that make_task builds goes through.
+_TASK_WRAPPER: contextvars.ContextVar[Callable[[Task], Task] | None] = contextvars.ContextVar(
+    "led_ros_task_wrapper", default=None)
+
+
+@contextlib.contextmanager
+def tasks_wrapped(wrap: Callable[[Task], Task]):
+    """Within the block, in this thread only, ``make_task`` returns ``wrap(task)``.
+
+    This is how the learner node's ``backend:=graph`` puts its graph engine under ``train``, which
+    builds its task itself (``led_ros.nodes.graph_episodes.graph_task``).
+    """
+    token = _TASK_WRAPPER.set(wrap)
+    try:
+        yield
+    finally:
+        _TASK_WRAPPER.reset(token)
+
+
 def make_task(config: RunConfig) -> Task:
-    """The task a run configuration names, with its fast engine."""
+    """The task a run configuration names, with its fast engine (see ``tasks_wrapped``)."""
     spec = TASK_SPECS[config.task]
     shape = NetworkShape(config.world.network_inputs, config.hidden, 2)
-    return Task(config.task, config.world, shape, spec.fast_engine(config.world, shape, threads=config.threads), spec)
+    task = Task(config.task, config.world, shape, spec.fast_engine(config.world, shape, threads=config.threads), spec)
+    wrap = _TASK_WRAPPER.get()
+    return task if wrap is None else wrap(task)
