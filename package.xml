@@ -24,11 +24,13 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-threadpoolctl</exec_depend>
-  <!-- numba and pymunk have no rosdep keys: install them with pip (see README). -->
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- numba, pymunk, mcap and mcap-ros2-support have no rosdep keys: install them with pip
+       (see README). -->
 
   <test_depend>ament_index_python</test_depend>
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-scipy</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -6,7 +6,7 @@ from glob import glob
 from setuptools import find_packages, setup
 
 package_name = "led_ros"
-executables = ["sim", "demonstrator", "policy"]
+executables = ["sim", "demonstrator", "policy", "learner", "record", "replay"]
 
 # `ros2 run led_ros <exe>` runs <prefix>/lib/led_ros/<exe>.  colcon puts the real console scripts
 # there (setup.cfg's install_scripts / script_dir); plain pip puts them in <prefix>/bin and ignores
@@ -58,11 +58,19 @@ setup(
         "pymunk>=7.0",
         "PyYAML>=6.0",
         "threadpoolctl>=3.1",
+        "scipy>=1.11",  # Mann-Whitney tests of led-ros reproduce
+        "matplotlib>=3.7",  # its figures
+        # MCAP recordings (led_ros.bags): writing, and decoding without ROS.
+        "mcap>=1.6",
+        "mcap-ros2-support>=0.6",
     ],
     extras_require={
         # The ROS 2 Jazzy wheels, for machines without a ROS install (cp311).
         "ros": ["ros-jazzy-rclpy[fastrtps]>=7.1", "ros-jazzy-common-interfaces>=5.3", "ros-jazzy-std-srvs>=5.3"],
-        "test": ["pytest>=8.0", "pytest-timeout>=2.3", "scipy>=1.11"],
+        # led-ros reproduce --executor ray.
+        "ray": ["ray>=2.9"],
+        # rosbags: the second, independent reader the recording tests check led_ros's files with.
+        "test": ["pytest>=8.0", "pytest-timeout>=2.3", "ray>=2.9", "rosbags>=0.11"],
     },
     zip_safe=True,
     maintainer="led_ros maintainers",

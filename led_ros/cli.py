@@ -1,4 +1,4 @@
-"""The ``led-ros`` command line: train, evaluate and bench.
+"""The ``led-ros`` command line: train, evaluate, reproduce, bench and plot-bag.
 
 Bad input (an unknown choice, a non-positive count, a missing or corrupt file, an unknown config
 key) is reported as one line on stderr with exit status 2, before anything is written.
@@ -59,6 +59,9 @@ def _build_parser() -> _Parser:
     train.add_argument("--config", type=Path, help="YAML file of RunConfig keys")
     train.add_argument("--out", type=Path, help="run directory (default runs/<task>-<condition>-seed<N>)")
     train.add_argument("--quiet", action="store_true", help="no per-iteration progress lines")
+    train.add_argument("--demonstrations", type=Path, metavar="DIR_OR_FILE",
+                       help="a recording (bag directory or .mcap) whose (ir, cmd_vel) pairs d-offline and "
+                            "E&D's special sample learn from, instead of the built-in demonstrator")
 
     evaluate = sub.add_parser("evaluate", help="score a controller or the demonstrator")
     evaluate.add_argument("--task", choices=TASKS, default="exploration")
@@ -70,10 +73,25 @@ def _build_parser() -> _Parser:
     evaluate.add_argument("--seed", type=_seed, default=0)
     evaluate.add_argument("--engine", choices=("fast", "pymunk"), default="fast")
     evaluate.add_argument("--json", action="store_true", help="print JSON with per-trial values")
+    evaluate.add_argument("--record", type=Path, metavar="DIR",
+                          help="also write the episodes as a recording of the node graph (MCAP bag directory)")
+    evaluate.add_argument("--force", action="store_true", help="let --record overwrite an existing recording")
+
+    reproduce = sub.add_parser("reproduce", help="run the paper's whole study and write REPORT.md")
+    reproduce.add_argument("--out", type=Path, default=Path("runs/reproduce"))
+    reproduce.add_argument("--quick", action="store_true", help="a reduced budget of a few minutes")
+    reproduce.add_argument("--executor", choices=("local", "ray"), default="local")
+    reproduce.add_argument("--jobs", type=_positive, default=2, help="parallel runs (default 2)")
+    reproduce.add_argument("--address", help="Ray cluster address (--executor ray); default: a local Ray")
 
     bench = sub.add_parser("bench", help="robot-steps per second of the engines")
     bench.add_argument("--seconds", type=float, default=2.0, help="minimum timing per figure")
     bench.add_argument("--json", action="store_true")
+
+    plot = sub.add_parser("plot-bag", help="draw a recording's trajectories, arena and objects as a PNG")
+    plot.add_argument("file", type=Path, metavar="FILE", help="a bag directory or .mcap file")
+    plot.add_argument("--out", type=Path, metavar="PNG", help="output (default <bag>.png beside the bag)")
+    plot.add_argument("--namespace", help="the robot's namespace, if the recording holds several robots")
     return parser
 
 
@@ -82,6 +100,8 @@ def _train(args: argparse.Namespace) -> int:
 
     overrides = {"task": args.task, "condition": args.condition, "seed": args.seed,
                  "iterations": args.iterations, "threads": args.threads}
+    if args.demonstrations is not None:
+        overrides["demonstration.recording"] = str(args.demonstrations)
     config = load_run_config(args.config, overrides)
     out = args.out or Path("runs") / f"{config.task}-{config.condition}-seed{config.seed}"
     log = (lambda _line: None) if args.quiet else (lambda line: print(line, flush=True))
@@ -94,7 +114,10 @@ def _train(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     from led_ros.evaluation import evaluate_controller
 
-    result = evaluate_controller(args.task, args.controller, args.trials, args.seed, args.engine, args.protocol)
+    if args.force and args.record is None:
+        raise UsageError("--force only applies with --record")
+    result = evaluate_controller(args.task, args.controller, args.trials, args.seed, args.engine, args.protocol,
+                                 record=args.record, force=args.force)
     if args.json:
         print(json.dumps(result))
     else:
@@ -106,6 +129,18 @@ def _evaluate(args: argparse.Namespace) -> int:
         if "demonstrator_random_500" in result:
             print(f"the demonstrator scores {result['demonstrator_random_500']:.3f} over "
                   f"500 random trials (seed {args.seed}; the paper reports 0.79)")
+        if "recording" in result:
+            print(f"recorded {result['trials']} episodes -> {result['recording']}")
+    return 0
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from led_ros.reproduce.command import reproduce
+
+    if args.address and args.executor != "ray":
+        raise UsageError("--address needs --executor ray")
+    reproduce(args.out, quick=args.quick, executor=args.executor, workers=args.jobs, address=args.address,
+              log=lambda line: print(line, flush=True))
     return 0
 
 
@@ -123,8 +158,17 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _plot_bag(args: argparse.Namespace) -> int:
+    from led_ros.bags.plot import plot_bag
+
+    warn = lambda line: print(f"led-ros: warning: {line}", file=sys.stderr)  # noqa: E731
+    print(plot_bag(args.file, args.out, namespace=args.namespace, warn=warn))
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    commands = {"train": _train, "evaluate": _evaluate, "bench": _bench}
+    commands = {"train": _train, "evaluate": _evaluate, "reproduce": _reproduce, "bench": _bench,
+                "plot-bag": _plot_bag}
     try:
         args = _build_parser().parse_args(argv)
         return commands[args.command](args)

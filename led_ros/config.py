@@ -55,6 +55,10 @@ class DemonstrationConfig:
 
     learning_rate: float = 0.2
     # D's budget is iterations x trials_per_evaluation x trial_steps: 500 x 25 x 1500 = 1.875e7 steps.
+    # A recording (bag directory or .mcap file, `led-ros train --demonstrations`) whose (ir, cmd_vel)
+    # pairs d-offline and E&D's special sample learn from instead of the built-in demonstrator: one
+    # pass over all its pairs per iteration (msg_docs/recording.md).  Empty: the built-in demonstrator.
+    recording: str = ""
 
 
 @dataclass(frozen=True)
@@ -128,6 +132,11 @@ class RunConfig:
                 raise UsageError(f"{name} must be a positive integer, got {value}")
         if self.xnes.popsize < 0 or self.xnes.popsize == 1:
             raise UsageError(f"xnes.popsize must be 0 (automatic) or >= 2, got {self.xnes.popsize}")
+        if self.demonstration.recording:
+            if self.condition not in ("d-offline", "ed") or (self.condition == "ed" and self.ed.demonstration != "offline"):
+                raise UsageError("demonstration.recording (--demonstrations) applies to d-offline and to ed with "
+                                 f"ed.demonstration offline, not to condition {self.condition}"
+                                 + (" with ed.demonstration online" if self.condition == "ed" else ""))
         for name, value in (("xnes.eta_ind", self.xnes.eta_ind),
                             ("demonstration.learning_rate", self.demonstration.learning_rate),
                             ("ed.learning_rate", self.ed.learning_rate)):
@@ -239,7 +248,15 @@ def load_yaml(path: Path) -> dict[str, Any]:
 def load_run_config(path: Path | None, overrides: dict[str, Any]) -> RunConfig:
     """The run configuration from an optional YAML file, with command-line ``overrides`` on top."""
     data = load_yaml(path) if path is not None else {}
-    data.update({k: v for k, v in overrides.items() if v is not None})
+    for key, value in overrides.items():
+        if value is None:
+            continue
+        if "." in key:  # a nested key, "section.name"
+            section, name = key.split(".", 1)
+            nested = data.get(section)
+            data[section] = {**(nested if isinstance(nested, dict) else {}), name: value}
+        else:
+            data[key] = value
     config = from_dict(RunConfig, data)
     config.validate()
     return config

@@ -6,6 +6,10 @@ the paper's post-evaluation of the positioning task (180 trials, robot-blue dist
 reports the action difference from the demonstrator (the paper's Figure 6, see
 ``led_ros.analysis``), and a systematic one the demonstrator's own score over 500 random trials,
 the figure the paper quotes (0.79).
+
+With ``record``, the evaluated episodes are also written as a recording of the node graph
+(``led_ros.bags.rollouts``): one bag directory, the trials one after the other.  An existing
+recording there is refused before anything runs, unless ``force``.
 """
 
 from __future__ import annotations
@@ -57,20 +61,32 @@ def _controller_world(task: str, controller: str):
 
 
 def evaluate_controller(task: str, controller: str, trials: int | None, seed: int, engine: str,
-                        protocol: str = "random") -> dict:
-    """Per-trial fitness and the action difference of ``controller`` on the chosen trial set."""
+                        protocol: str = "random", record: Path | None = None, force: bool = False) -> dict:
+    """Per-trial fitness and the action difference of ``controller`` on the chosen trial set.
+
+    ``record``: also write the episodes as a recording there (see the module docstring).
+    """
     spec = TASK_SPECS[task]
     if protocol == "systematic" and spec.post_trials is None:
         raise UsageError(f"the {task} task has no systematic protocol; valid protocols: random")
     world, params, shape, label = _controller_world(task, controller)
+    if record is not None:
+        from led_ros.bags.writer import check_target
+
+        check_target(record, force)
     if protocol == "systematic":
         trial_set = spec.post_trials(world, seed) if trials is None else spec.post_trials(world, seed, trials)
     else:
         trial_set = spec.make_trials(world, seed, 100 if trials is None else trials)
+    recorded = None
     if engine == "fast":
         fast = spec.fast_engine(world, shape)
         rollout = fast.rollout(params, trial_set)
         values, speeds, teaching = rollout.fitness, rollout.speeds, rollout.teaching
+        if record is not None:
+            from led_ros.bags.rollouts import episodes_from_rollout
+
+            recorded = episodes_from_rollout(world, trial_set, rollout, params, shape)
     else:
         from led_ros.engines.pymunk_exploration import NetworkPolicy
 
@@ -80,10 +96,19 @@ def evaluate_controller(task: str, controller: str, trials: int | None, seed: in
         values = np.array([e.fitness for e in episodes])
         speeds = np.concatenate([e.speeds for e in episodes])
         teaching = np.concatenate([e.teaching for e in episodes])
+        if record is not None:
+            from led_ros.bags.rollouts import episodes_from_pymunk
+
+            recorded = episodes_from_pymunk(world, trial_set, episodes, params, shape)
     result = {"task": task, "controller": label, "engine": engine, "protocol": protocol, "seed": seed,
               "trials": len(trial_set), "summary": summarize(values),
               "action_difference": action_difference(speeds, teaching, world.max_wheel_speed),
               "per_trial": [float(v) for v in values]}
+    if recorded is not None:
+        from led_ros.bags.rollouts import write_episodes
+
+        result["recording"] = str(write_episodes(record, task, world, recorded, trial_seed=seed, protocol=protocol,
+                                                 force=force))
     if protocol == "systematic":
         reference = spec.make_trials(world, seed, DEMONSTRATOR_REFERENCE_TRIALS)
         result["demonstrator_random_500"] = float(spec.fast_engine(world, shape).evaluate_demonstrator(reference).mean())

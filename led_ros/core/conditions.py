@@ -7,6 +7,13 @@
 * ``ed``: xNES plus a special sample S_d = ind + w each iteration, w being the batch-backprop weight
   change of ind on the demonstration; S_d is ranked second (Algorithm 2).
 
+With ``demonstration.recording`` set (``led-ros train --demonstrations``), d-offline and E&D's special
+sample learn from the (sensors, command) pairs of a recording instead of the built-in demonstrator
+(``led_ros.bags.rollouts.demonstration_pairs``): each iteration makes one pass over all of them,
+d-offline with per-pattern backprop (``train_patterns``), E&D with the batch weight change of the
+numpy reference (``backprop_batch``) per recorded episode, accumulated as ``ed.accumulation`` says.
+Without it nothing changes.
+
 Every condition advances one iteration at a time on fresh trials keyed by (seed, 1, iteration), so
 all samples of an iteration meet the same trials, and keeps everything it needs to resume in
 ``state_dict``.  Budgets are the paper's: 500 iterations of 25 trials, which gives D its 1.875e7
@@ -23,8 +30,9 @@ from typing import NamedTuple
 import numpy as np
 
 from led_ros.config import RunConfig
+from led_ros.core.network import backprop_batch, mean_squared_error
 from led_ros.core.xnes import XNES, SpecialSample, XNESParams, initial_individual
-from led_ros.engines.fast_exploration import Driver
+from led_ros.engines.fast_exploration import Driver, train_patterns
 from led_ros.tasks import Task
 
 __all__ = ["Condition", "IterationRecord", "make_condition", "TRAIN_STREAM", "SELECTION_STREAM"]
@@ -52,6 +60,15 @@ class IterationRecord(NamedTuple):
     demo_steps: int
 
 
+def recorded_demonstrations(config: RunConfig, task: Task):
+    """The recording's pairs (``led_ros.bags.rollouts.Demonstrations``), or None without one."""
+    if not config.demonstration.recording:
+        return None
+    from led_ros.bags.rollouts import demonstration_pairs
+
+    return demonstration_pairs(config.demonstration.recording, config.task, task.world)
+
+
 class Condition(abc.ABC):
     """A learning algorithm, advanced one iteration at a time."""
 
@@ -62,6 +79,7 @@ class Condition(abc.ABC):
         self.task = task
         self.eval_steps = 0
         self.demo_steps = 0
+        self.notes: tuple[str, ...] = ()  # lines for the run's log (what a recording provided)
 
     def trials(self, iteration: int):
         return self.task.trials((self.config.seed, TRAIN_STREAM, iteration), self.task.trials_per_evaluation)
@@ -149,9 +167,17 @@ class ExperienceAndDemonstration(Experience):
 
     name = "ed"
 
+    def __init__(self, config: RunConfig, task: Task) -> None:
+        super().__init__(config, task)
+        self.recorded = recorded_demonstrations(config, task)
+        if self.recorded is not None:
+            self.notes = self.recorded.notes
+
     def special_sample(self, trials) -> tuple[np.ndarray, float]:
         """S_d for the current centre, and the mean squared teaching error of its backprop pass."""
         ed = self.config.ed
+        if self.recorded is not None:
+            return self._recorded_special_sample()
         driver = Driver.DEMONSTRATOR if ed.demonstration == "offline" else Driver.NETWORK
         ind = self.optimizer.mean
         result = self.task.engine.batch_updates(ind, trials, ed.learning_rate, driver)
@@ -163,6 +189,21 @@ class ExperienceAndDemonstration(Experience):
         else:
             w = result.params.sum(axis=0) / result.steps.sum()
         return ind + w, result.mse
+
+    def _recorded_special_sample(self) -> tuple[np.ndarray, float]:
+        """S_d from the recording: each recorded episode's batch weight change plays a trial's."""
+        ed, shape, rec = self.config.ed, self.task.shape, self.recorded
+        ind = self.optimizer.mean
+        changes = [backprop_batch(shape, ind, x, y, ed.learning_rate) for x, y in zip(rec.inputs, rec.targets)]
+        counts = [len(x) for x in rec.inputs]
+        self.demo_steps += rec.n
+        if ed.accumulation == "trial-mean":
+            w = sum(c / n for c, n in zip(changes, counts))
+        elif ed.accumulation == "sum":
+            w = sum(changes)
+        else:
+            w = sum(changes) / rec.n
+        return ind + w, mean_squared_error(shape, ind, rec.all_inputs, rec.all_targets)
 
     def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
         trials = self.trials(iteration)
@@ -188,6 +229,9 @@ class Demonstration(Condition):
         self.driver = driver
         self.name = "d-offline" if driver == Driver.DEMONSTRATOR else "d-online"
         self.params = np.empty(0)
+        self.recorded = recorded_demonstrations(config, task)
+        if self.recorded is not None:
+            self.notes = self.recorded.notes
 
     def start(self) -> None:
         rng = np.random.default_rng(np.random.SeedSequence([self.config.seed, INIT_PARAMS_STREAM]))
@@ -195,6 +239,12 @@ class Demonstration(Condition):
 
     def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
         trials = self.trials(iteration)
+        if self.recorded is not None:  # one pass over the recording's pairs, in recorded order
+            self.params, mse = train_patterns(self.params, self.recorded.all_inputs, self.recorded.all_targets,
+                                              self.config.demonstration.learning_rate, self.task.shape)
+            self.demo_steps += self.recorded.n
+            fitness = self.evaluate(self.params[None], trials)[0]
+            return self._record(iteration, fitness, fitness, demo_mse=mse), self.params.copy()
         result = self.task.engine.train_online(self.params, trials, self.config.demonstration.learning_rate,
                                                self.driver)
         self.demo_steps += int(result.steps.sum())

@@ -6,7 +6,11 @@ A run directory holds:
 * ``progress.csv``: one row per iteration (``IterationRecord`` fields);
 * ``checkpoint.npz``: the whole state after the last finished iteration, written atomically;
 * ``best.npz``: the chosen controller (see ``led_ros.core.controller``);
-* ``summary.json``: task, condition, seed, iterations, steps, best fitness, wall seconds.
+* ``summary.json``: task, condition, seed, iterations, steps, best fitness, wall seconds;
+* ``bags/best/``: the best controller's episodes on the first ``RECORDED_TRIALS`` trials of
+  ``led-ros evaluate --seed <seed>`` (the systematic post-evaluation for positioning), recorded by
+  the fast engine as the node graph would record them (``led_ros.bags.rollouts``; needs the ROS 2
+  message packages, and is skipped with a log line without them).
 
 The best controller is chosen by re-evaluation, not by a lucky training score: the best sample of
 every iteration is kept, the ``selection.candidates`` with the highest training fitness plus the
@@ -40,7 +44,8 @@ from led_ros.tasks import make_task
 
 __all__ = ["train", "RUN_FILES"]
 
-RUN_FILES = ("config.yaml", "progress.csv", "checkpoint.npz", "best.npz", "summary.json")
+RUN_FILES = ("config.yaml", "progress.csv", "checkpoint.npz", "best.npz", "summary.json", "bags")
+RECORDED_TRIALS = 3  # episodes of the best controller recorded into bags/best
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
@@ -105,6 +110,8 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
     condition = make_condition(config, task)
     n_params = task.shape.n_params
     label = f"[{config.task} {config.condition} seed {config.seed}]"
+    for note in condition.notes:  # what a demonstration recording provided
+        log(f"{label} {note}")
     checkpoint = out / "checkpoint.npz"
     rows: list[IterationRecord] = []
     archive = np.empty((0, n_params))
@@ -156,6 +163,7 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
     winner = int(np.argmax(scores))
     save_controller(out / "best.npz", Controller(candidates[winner], task.shape, config.task, config.condition,
                                                  config.seed, float(scores[winner]), config.resolved()))
+    _record_best(config, task, candidates[winner], out, log, label)
     wall = elapsed + time.perf_counter() - started
     summary = {
         "task": config.task,
@@ -175,6 +183,32 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
     log(f"{label} done in {wall:.1f} s: best controller scores {scores[winner]:.2f} on "
         f"{config.selection.trials} held-out trials -> {out / 'best.npz'}")
     return summary
+
+
+def _record_best(config: RunConfig, task, params: np.ndarray, out: Path, log: Callable[[str], None],
+                 label: str) -> None:
+    """Record the best controller's first RECORDED_TRIALS evaluation trials into ``out/bags/best``.
+
+    The trials are those of ``led-ros evaluate --seed <run seed>`` (its systematic protocol where
+    the task has one), so ``led-ros evaluate --controller best.npz --seed <seed> --trials 3
+    --record DIR`` writes the same messages.  Nothing here changes the run's results.
+    """
+    try:
+        from led_ros.bags.rollouts import episodes_from_rollout, write_episodes
+        from led_ros.nodes import messages  # noqa: F401 (the ROS 2 message packages)
+    except ImportError as exc:  # the ROS 2 message packages are not installed
+        log(f"{label} not recording bags/best: {exc}")
+        return
+    spec = task.spec
+    protocol = "systematic" if spec.post_trials is not None else "random"
+    maker = spec.post_trials if spec.post_trials is not None else spec.make_trials
+    trials = maker(task.world, config.seed, RECORDED_TRIALS)
+    # The fast engine itself, whatever engine trained (make_task may wrap another one in).
+    rollout = spec.fast_engine(task.world, task.shape).rollout(params, trials)
+    episodes = episodes_from_rollout(task.world, trials, rollout, params, task.shape)
+    target = out / "bags" / "best"
+    write_episodes(target, config.task, task.world, episodes, trial_seed=config.seed, protocol=protocol, force=True)
+    log(f"{label} recorded the best controller on {RECORDED_TRIALS} {protocol} evaluation trials -> {target}")
 
 
 def _progress_line(label: str, r: IterationRecord, total: int, seconds: float) -> str:

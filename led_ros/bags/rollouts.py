@@ -1,0 +1,370 @@
+"""Rollouts of the fast or pymunk engine written as recordings of the node graph, without DDS.
+
+A recording made here holds what ``ros2 bag record`` (or the ``record`` node) captures from a
+lockstep sim driven by the same controller on the same trials: the same topics and types, built by
+the same functions (``led_ros.nodes.messages``), in the order the graph publishes them, stamped the
+same way (step k of an episode at ``start + k * 50 ms``, the first episode starting at 0 and each
+next one a control period after the previous episode's last step), with the same frames and
+offered QoS.  Per episode of n steps:
+
+* ``markers`` at step 0 (the arena, transient-local);
+* for k = 0 .. n-1: ``ir`` (and, for positioning, ``camera/red`` and ``camera/blue``), ``/clock``,
+  ``odom`` of state k, then ``cmd_vel`` (the controller's command) and ``teaching_input`` (the
+  demonstrator's action at state k);
+* after the last step: ``/clock`` and ``odom`` of state n, then ``episode/result``.
+
+``log_time`` = ``publish_time`` = the message's sim time (its header stamp; for ``cmd_vel`` the
+stamp of the observation it answers; for ``episode/result`` the time of the final state).
+
+Positioning has no sim node yet; its recordings use the exploration graph's topics plus two camera
+scans, as ``msg_docs/recording.md`` documents.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from led_ros.bags.writer import BagWriter, check_target, graph_offered_qos
+from led_ros.core.network import NetworkShape, forward
+
+__all__ = ["Demonstrations", "EpisodeRecord", "demonstration_pairs", "episodes_from_pymunk",
+           "episodes_from_rollout", "record_controller", "topic_names", "write_episodes"]
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """One trial as the graph would have run it.
+
+    inputs: (n, I) the network inputs at states 0 .. n-1; commands: (n, 2) the wheel speeds the
+    controller commanded (m/s); speeds: (n, 2) the speeds applied (after clipping and motor noise);
+    teaching: (n, 2) the demonstrator's speeds at each state; poses: (n + 1, 3); cylinders: the
+    trial's cylinder centres; fitness; terminated (the task's terminal state, not the step limit).
+    """
+
+    trial: int
+    inputs: np.ndarray
+    commands: np.ndarray
+    speeds: np.ndarray
+    teaching: np.ndarray
+    poses: np.ndarray
+    cylinders: np.ndarray
+    fitness: float
+    terminated: bool
+
+    @property
+    def steps(self) -> int:
+        return int(self.inputs.shape[0])
+
+
+def _commands(inputs: np.ndarray, teaching: np.ndarray, params: np.ndarray | None, shape: NetworkShape | None,
+              v_max: float) -> np.ndarray:
+    """What the driver commanded: the demonstrator's action, or the network's (numpy reference)."""
+    if params is None:
+        return np.array(teaching, dtype=float)
+    if len(inputs) == 0:
+        return np.zeros((0, 2))
+    out = forward(shape, params, inputs)
+    return (2.0 * out - 1.0) * v_max
+
+
+def episodes_from_rollout(world: Any, trials: Any, rollout: Any, params: np.ndarray | None = None,
+                          shape: NetworkShape | None = None, first: int = 0) -> list[EpisodeRecord]:
+    """The episodes of a fast-engine ``Rollout`` (either task); ``params`` None: the demonstrator drove."""
+    episodes = []
+    steps = getattr(rollout, "steps", None)
+    terminated = getattr(rollout, "terminated", None)
+    for t in range(len(trials)):
+        n = int(steps[t]) if steps is not None else rollout.ir.shape[1]
+        inputs = rollout.ir[t, :n]
+        episodes.append(EpisodeRecord(
+            first + t, inputs, _commands(inputs, rollout.teaching[t, :n], params, shape, world.max_wheel_speed),
+            rollout.speeds[t, :n], rollout.teaching[t, :n], rollout.poses[t, :n + 1],
+            np.asarray(trials.cylinders[t], dtype=float), float(rollout.fitness[t]),
+            bool(terminated[t]) if terminated is not None else False))
+    return episodes
+
+
+def episodes_from_pymunk(world: Any, trials: Any, episodes: Sequence[Any], params: np.ndarray | None = None,
+                         shape: NetworkShape | None = None, first: int = 0) -> list[EpisodeRecord]:
+    """The episodes of pymunk ``run_episode`` results (either task)."""
+    out = []
+    for t, e in enumerate(episodes):
+        out.append(EpisodeRecord(
+            first + t, e.ir, _commands(e.ir, e.teaching, params, shape, world.max_wheel_speed), e.speeds,
+            e.teaching, e.poses, np.asarray(trials.cylinders[t], dtype=float), float(e.fitness),
+            bool(getattr(e, "terminated", False))))
+    return out
+
+
+# --- Topics ---------------------------------------------------------------------------------
+
+def _resolve(name: str, namespace: str) -> str:
+    if name.startswith("/"):
+        return name
+    ns = namespace.strip("/")
+    return f"/{ns}/{name}" if ns else f"/{name}"
+
+
+def topic_names(task: str, namespace: str = "/", teaching: bool = True) -> dict[str, str]:
+    """{graph name: recorded topic} of a task's recording (``ir`` -> ``/ir``, ``/clock`` stays)."""
+    from led_ros.nodes import messages as m
+
+    names = [m.TOPIC_MARKERS, m.TOPIC_IR]
+    if task == "positioning":
+        names += ["camera/red", "camera/blue"]
+    names += [m.TOPIC_CLOCK, m.TOPIC_ODOM, m.TOPIC_CMD_VEL]
+    if teaching:
+        names.append(m.TOPIC_TEACHING)
+    names.append(m.TOPIC_RESULT)
+    return {name: _resolve(name, namespace) for name in names}
+
+
+def _topic_types() -> dict[str, tuple[str, Any]]:
+    from led_ros.nodes import messages as m
+
+    stream, latched, clock = m.QOS_STREAM, m.QOS_LATCHED, m.QOS_CLOCK
+    return {
+        m.TOPIC_MARKERS: ("visualization_msgs/msg/MarkerArray", latched),
+        m.TOPIC_IR: ("sensor_msgs/msg/LaserScan", stream),
+        "camera/red": ("sensor_msgs/msg/LaserScan", stream),
+        "camera/blue": ("sensor_msgs/msg/LaserScan", stream),
+        m.TOPIC_CLOCK: ("rosgraph_msgs/msg/Clock", clock),
+        m.TOPIC_ODOM: ("nav_msgs/msg/Odometry", stream),
+        m.TOPIC_CMD_VEL: ("geometry_msgs/msg/Twist", stream),
+        m.TOPIC_TEACHING: ("geometry_msgs/msg/TwistStamped", stream),
+        m.TOPIC_RESULT: ("std_msgs/msg/String", stream),
+    }
+
+
+# --- Task layouts ---------------------------------------------------------------------------
+
+class _Layout:
+    """How a task's observations and arena become messages."""
+
+    def __init__(self, task: str, world: Any) -> None:
+        from led_ros.nodes import messages as m
+
+        self.task = task
+        self.world = world
+        if task == "exploration":
+            self.scans = [("ir", m.exploration_scan_layout(world), slice(0, world.n_sensors))]
+        elif task == "positioning":
+            from led_ros.worlds.exploration import WALL
+
+            step = 360.0 / world.n_ir
+            groups = [world.ir_first_angle_deg + (g * world.ir_group_size + (world.ir_group_size - 1) / 2) * step
+                      for g in range(world.n_groups)]
+            sectors = [world.camera_first_sector_centre_deg + 360.0 / world.camera_sectors * j
+                       for j in range(world.camera_sectors)]
+            reach = world.camera_range if world.camera_range > 0 else math.inf
+            g, s = world.n_groups, world.camera_sectors
+            self.scans = [
+                ("ir", m.scan_layout(groups, world.robot_radius + world.ir.range_m(WALL), world.dt), slice(0, g)),
+                ("camera/red", m.scan_layout(sectors, reach, world.dt), slice(g, g + s)),
+                ("camera/blue", m.scan_layout(sectors, reach, world.dt), slice(g + s, g + 2 * s)),
+            ]
+        else:
+            raise ValueError(f"no recording layout for task {task!r}")
+
+    def markers(self, cylinders: np.ndarray, stamp: Any) -> Any:
+        from std_msgs.msg import ColorRGBA
+
+        from led_ros.nodes import messages as m
+
+        w = self.world
+        if self.task == "exploration":
+            return m.arena_markers(w.arena_size, cylinders, w.cylinder_radius, stamp)
+        out = m.arena_markers(w.arena_size, cylinders, w.red_radius, stamp)
+        red, blue = out.markers[2], out.markers[3]  # DELETEALL, walls, red (id 0), blue (id 1)
+        red.color = ColorRGBA(r=0.85, g=0.1, b=0.1, a=1.0)
+        blue.color = ColorRGBA(r=0.1, g=0.2, b=0.85, a=1.0)
+        blue.scale.x = blue.scale.y = 2.0 * float(w.blue_radius)
+        return out
+
+
+# --- Writing --------------------------------------------------------------------------------
+
+def write_episodes(target: Path | str, task: str, world: Any, episodes: Sequence[EpisodeRecord], *,
+                   trial_seed: int, protocol: str = "random", namespace: str = "/", teaching: bool = True,
+                   start_ns: int = 0, force: bool = False) -> Path:
+    """Write ``episodes`` as one recording of the graph running them one after the other.
+
+    Returns the bag directory.  UsageError if the target exists (unless ``force``).
+    """
+    from led_ros.nodes import messages as m
+
+    check_target(target, force)
+    layout = _Layout(task, world)
+    names = topic_names(task, namespace, teaching)
+    types = _topic_types()
+    dt = m.dt_ns(world.dt)
+    axle = float(world.axle)
+    with BagWriter(target, force=force) as bag:
+        for name, topic in names.items():
+            type_name, qos = types[name]
+            bag.add_topic(topic, type_name, [graph_offered_qos(qos)])
+        start = int(start_ns)
+        scans: dict[str, Any] = {}
+        odom = None
+        for episode in episodes:
+            n = episode.steps
+            bag.write(names[m.TOPIC_MARKERS], layout.markers(episode.cylinders, m.time_from_ns(start)), start)
+            for k in range(n + 1):
+                t = start + k * dt
+                stamp = m.time_from_ns(t)
+                if k < n:
+                    for name, scan_layout, columns in layout.scans:
+                        scans[name] = m.ir_scan(episode.inputs[k, columns], scan_layout, stamp, out=scans.get(name))
+                        bag.write(names[name], scans[name], t)
+                bag.write(names[m.TOPIC_CLOCK], m.clock_msg(t), t)
+                twist = (0.0, 0.0) if k == 0 else m.wheels_to_twist(*episode.speeds[k - 1], axle)
+                odom = m.odometry(episode.poses[k], twist[0], twist[1], stamp, out=odom)
+                bag.write(names[m.TOPIC_ODOM], odom, t)
+                if k < n:
+                    bag.write(names[m.TOPIC_CMD_VEL], m.twist_msg(*m.wheels_to_twist(*episode.commands[k], axle)), t)
+                    if teaching:
+                        v, w = m.wheels_to_twist(*episode.teaching[k], axle)
+                        bag.write(names[m.TOPIC_TEACHING], m.twist_stamped(v, w, stamp), t)
+            end = start + n * dt
+            result = m.result_json(task=task, trial_seed=trial_seed, trial=episode.trial, fitness=episode.fitness,
+                                   steps=n, reason="terminated" if episode.terminated else "truncated",
+                                   start_ns=start)
+            if protocol != "random":
+                result = result[:-1] + f', "protocol": "{protocol}"}}'
+            bag.write(names[m.TOPIC_RESULT], m.result_msg(result), end)
+            start = end + dt
+    return bag.directory
+
+
+def record_controller(target: Path | str, task: str, world: Any, trials: Any, params: np.ndarray | None,
+                      shape: NetworkShape, *, trial_seed: int, first: int = 0, protocol: str = "random",
+                      engine: str = "fast", force: bool = False, namespace: str = "/") -> Path:
+    """Run a controller (``params`` None: the demonstrator) on ``trials`` with an engine and record it."""
+    from led_ros.tasks import TASK_SPECS
+
+    check_target(target, force)
+    spec = TASK_SPECS[task]
+    if engine == "fast":
+        rollout = spec.fast_engine(world, shape).rollout(params, trials)
+        episodes = episodes_from_rollout(world, trials, rollout, params, shape, first)
+    else:
+        from led_ros.engines.pymunk_common import make_policy
+
+        slow = spec.pymunk_engine_class()(world)
+        policy = make_policy(params, shape)
+        runs = [slow.run_episode(policy, trials, k) for k in range(len(trials))]
+        episodes = episodes_from_pymunk(world, trials, runs, params, shape, first)
+    return write_episodes(target, task, world, episodes, trial_seed=trial_seed, protocol=protocol,
+                          namespace=namespace, force=force)
+
+
+# --- Recorded demonstrations -----------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Demonstrations:
+    """(network input, teaching target) pairs read from a recording, grouped by episode.
+
+    inputs[e]: (n_e, I) float64; targets[e]: (n_e, 2), the commanded wheel speeds as teaching
+    inputs in [0, 1] (``(v / v_max + 1) / 2``); notes: lines worth telling the user.
+    """
+
+    path: str
+    inputs: tuple[np.ndarray, ...]
+    targets: tuple[np.ndarray, ...]
+    notes: tuple[str, ...]
+
+    @property
+    def n(self) -> int:
+        return int(sum(len(x) for x in self.inputs))
+
+    @property
+    def all_inputs(self) -> np.ndarray:
+        return np.concatenate(self.inputs)
+
+    @property
+    def all_targets(self) -> np.ndarray:
+        return np.concatenate(self.targets)
+
+
+def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str | None = None) -> Demonstrations:
+    """The (sensors, command) pairs of a recording, as network inputs and wheel-speed targets.
+
+    Each observation (``ir``; for positioning with ``camera/red`` and ``camera/blue`` of the same
+    stamp) is paired with the next ``cmd_vel`` in publication order (``publish_time``; ties in file
+    order).  In a lockstep recording that is
+    the command answering it; in a human teleop recording (realtime sim) it is the first command
+    given after the robot sensed that state.  A republished observation (same stamp as the previous
+    one) counts once; observations after the last command are left out.  A new episode starts at
+    each ``markers`` array (a reset).  The command's twist becomes wheel speeds with the world's
+    axle, clipped to +-max_wheel_speed as the sim clips them, then teaching targets.
+
+    Reads no ROS: BagError for anything unusable.
+    """
+    from led_ros.bags.reader import BagError, open_bag, stamp_ns
+
+    bag = open_bag(path)
+    scans = ["ir", "camera/red", "camera/blue"] if task == "positioning" else ["ir"]
+    if task == "positioning":
+        widths = {"ir": world.n_groups, "camera/red": world.camera_sectors, "camera/blue": world.camera_sectors}
+    else:
+        widths = {"ir": world.n_sensors}
+    needs = {name: ("sensor_msgs/msg/LaserScan",) for name in scans}
+    needs["cmd_vel"] = ("geometry_msgs/msg/Twist",)
+    needs["markers"] = ("visualization_msgs/msg/MarkerArray",)
+    topics = bag.require(needs, namespace, optional=("markers",))
+    kinds = {topic: name for name, topic in topics.items()}
+    axle, vmax = float(world.axle), float(world.max_wheel_speed)
+    episodes_in: list[list[np.ndarray]] = [[]]
+    episodes_out: list[list[np.ndarray]] = [[]]
+    partial: dict[int, dict[str, np.ndarray]] = {}
+    pending: list[np.ndarray] = []
+    last_stamp: int | None = None
+    # Publication order: led_ros files stamp publish_time with sim time (ties in file order, which
+    # is the graph's order); rosbag2 stores the DDS source time there, the order of publication
+    # even where the recorder received a command before the observation it answers.
+    for message, msg in sorted(bag.decoded(topics.values()), key=lambda pair: pair[0].publish_time):
+        kind = kinds[message.topic]
+        if kind == "markers":
+            if episodes_in[-1]:
+                episodes_in.append([])
+                episodes_out.append([])
+            pending, partial, last_stamp = [], {}, None
+        elif kind == "cmd_vel":
+            v, w = float(msg.linear.x), float(msg.angular.z)
+            if not (math.isfinite(v) and math.isfinite(w)) or not pending:
+                continue
+            half = w * axle / 2.0
+            wheels = np.clip([v - half, v + half], -vmax, vmax)
+            target = 0.5 * (wheels / vmax + 1.0)
+            for observation in pending:
+                episodes_in[-1].append(observation)
+                episodes_out[-1].append(target)
+            pending = []
+        else:
+            values = np.asarray(msg.intensities, dtype=np.float32).astype(np.float64)
+            if values.shape != (widths[kind],):
+                raise BagError(f"{bag.path}: a {message.topic} scan holds {values.size} intensities; the {task} "
+                               f"task's network reads {widths[kind]}")
+            if not np.all((values >= 0.0) & (values <= 1.0)):
+                continue  # as the graph's controllers drop it
+            stamp = stamp_ns(msg.header.stamp)
+            parts = partial.setdefault(stamp, {})
+            parts[kind] = values
+            if len(parts) == len(scans):
+                del partial[stamp]
+                if stamp == last_stamp:
+                    continue  # a resend of the observation already taken
+                last_stamp = stamp
+                pending.append(np.concatenate([parts[name] for name in scans]))
+    inputs = tuple(np.array(e) for e in episodes_in if e)
+    targets = tuple(np.array(e) for e in episodes_out if e)
+    if not inputs:
+        raise BagError(f"{bag.path} holds no ({', '.join(scans)}, cmd_vel) pairs to learn from")
+    notes = tuple(bag.recovery_lines()) + (
+        f"learning from {sum(len(x) for x in inputs)} recorded (sensors, cmd_vel) pairs in {len(inputs)} "
+        f"episode{'s' if len(inputs) != 1 else ''} of {path}",)
+    return Demonstrations(str(path), inputs, targets, notes)

@@ -1,0 +1,335 @@
+"""The record node: chosen topics of a live graph into an MCAP recording, for users without rosbag2.
+
+``ros2 run led_ros record OUTPUT [--topics ir odom ...] [--episodes N] [--ros-args -r __ns:=/robot1]``
+
+It writes what ``ros2 bag record -s mcap --use-sim-time`` would (``led_ros.bags.writer``: the rosbag2
+bag-directory layout, one schema per type, the publishers' offered QoS and type hash on each
+channel), so ``ros2 bag`` tools, rosbags, mcap-ros2-support and led_ros's own tools read it, and
+``led-ros train --demonstrations OUTPUT`` learns from it (a human driving a realtime sim with teleop,
+say).
+
+* **Topics.**  By default the graph's: ``ir``, ``odom``, ``cmd_vel``, ``teaching_input``,
+  ``markers``, ``/clock``, ``episode/result`` (and ``camera/red``, ``camera/blue`` if published).
+  Relative names resolve in the node's namespace.  A topic is subscribed once a publisher of it
+  appears, with its type from the graph; until then it is waited for.  ``--all`` records every
+  topic that appears.
+* **QoS.**  Like rosbag2: reliable if every publisher is, transient-local if every publisher is (so
+  the latched ``markers`` arena is recorded even when the recording starts later), keep-last with
+  a deep queue so a burst of lockstep steps is not lost.
+* **Time.**  ``--time sim`` (default): a message's log time is its sim time, the stamp it carries
+  (the header stamp, the ``/clock`` value, the first marker's stamp) or, for a message without one
+  (``cmd_vel``, ``episode/result``), the latest sim time seen; so a lockstep command gets the stamp
+  of the observation it answers.  ``--time wall``: the wall-clock time of arrival, as plain
+  ``ros2 bag record``.  The publish time is the log time.
+* **Ending.**  Ctrl-C (SIGINT), ``--duration`` seconds, ``--messages`` messages or ``--episodes``
+  episode results, whichever comes first; the file is then finished (summary, metadata.yaml).  A
+  killed recorder leaves every completed chunk readable; ``--flush-period`` bounds what a kill loses.
+* **Safety.**  An existing recording is never overwritten without ``--force``.  Bad arguments and
+  an existing output are one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import struct
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from led_ros.nodes._ros import apply_loopback_default
+
+__all__ = ["DEFAULT_TOPICS", "RecorderNode", "main", "stamp_offset"]
+
+DEFAULT_TOPICS = ("ir", "camera/red", "camera/blue", "odom", "cmd_vel", "teaching_input", "markers", "/clock",
+                  "episode/result")
+HIDDEN = ("/rosout", "/parameter_events")
+
+
+def stamp_offset(msg_class: type) -> tuple[int, bool] | None:
+    """Where a message's sim time sits in its CDR bytes: (offset, in a sequence?) or None.
+
+    Offset 4 (after the encapsulation header) for a message starting with a ``std_msgs/Header`` or
+    a ``builtin_interfaces/Time`` (LaserScan, Odometry, TwistStamped, Clock); offset 8 for a
+    sequence of such messages (MarkerArray: the first marker's stamp, after the length).
+    """
+    fields = list(msg_class.get_fields_and_field_types().items())
+    if not fields:
+        return None
+    _, first = fields[0]
+    if first in ("std_msgs/Header", "builtin_interfaces/Time"):
+        return 4, False
+    if first.startswith("sequence<") and len(fields) == 1:
+        inner = first[len("sequence<"):-1]
+        if "/" in inner:
+            import importlib
+
+            package, name = inner.split("/")
+            try:
+                element = getattr(importlib.import_module(f"{package}.msg"), name)
+            except (ImportError, AttributeError):
+                return None
+            if stamp_offset(element) == (4, False):
+                return 8, True
+    return None
+
+
+class RecorderNode:
+    """The recording logic around an rclpy node: discovery, subscriptions, sim time, limits."""
+
+    def __init__(self, node: Any, writer: Any, topics: Sequence[str], record_all: bool, time_source: str,
+                 limits: dict[str, float], flush_period: float, log: Callable[[str], None]) -> None:
+        from rclpy.qos import QoSProfile
+
+        self.node = node
+        self.writer = writer
+        self.wanted = [self._resolve(t) for t in topics]
+        self.record_all = record_all
+        self.time_source = time_source
+        self.limits = limits
+        self.log = log
+        self.subscriptions: dict[str, Any] = {}
+        self.sim_ns = 0
+        self.pending: list[tuple[int, str, bytes, bool]] = []  # unstamped messages awaiting their sim time
+        self.published: list[tuple[int, int]] = []  # (source time, sim stamp) of recent stamped messages
+        self.last_source: dict[str, int] = {}  # stamped topic -> source time of its newest message
+        self.results = 0
+        self.started = time.monotonic()
+        self.done = False
+        self._qos_class = QoSProfile
+        self._last_flush = time.monotonic()
+        self.flush_period = flush_period
+        self.discover()
+        node.create_timer(0.1, self.discover)
+        node.create_timer(0.05, self.check_limits)
+
+    def _resolve(self, name: str) -> str:
+        return self.node.resolve_topic_name(name)
+
+    def discover(self) -> None:
+        """Subscribe to every wanted topic that now has a publisher (stamped topics first: when several
+        messages are ready at once, the executor takes them in subscription order)."""
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+
+        from led_ros.bags.reader import message_class
+        from led_ros.bags.writer import qos_from_rclpy
+
+        found = []
+        for topic, types in self.node.get_topic_names_and_types():
+            if topic in self.subscriptions:
+                continue
+            if topic not in self.wanted and not (self.record_all and topic not in HIDDEN):
+                continue
+            if len(types) != 1:
+                self.log(f"not recording {topic}: its publishers disagree on the type ({', '.join(types)})")
+                self.subscriptions[topic] = None
+                continue
+            infos = self.node.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            try:
+                cls = message_class(types[0])
+            except Exception as exc:  # BagError: the type is not installed
+                self.log(f"not recording {topic}: {exc}")
+                self.subscriptions[topic] = None
+                continue
+            found.append((stamp_offset(cls) is None, topic, types[0], cls, infos))
+        for _, topic, type_name, cls, infos in sorted(found, key=lambda f: (f[0], f[1])):
+            profiles = [i.qos_profile for i in infos]
+            self.writer.add_topic(topic, type_name, [qos_from_rclpy(p) for p in profiles],
+                                  str(infos[0].topic_type_hash))
+            reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
+            latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
+            qos = self._qos_class(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                                  reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                                  durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            self.subscriptions[topic] = self.node.create_subscription(
+                cls, topic, self._callback(topic, stamp_offset(cls), topic.endswith("/episode/result"), latched),
+                qos, raw=True)
+            self.log(f"recording {topic} ({type_name})")
+
+    def _callback(self, topic: str, offset: tuple[int, bool] | None, is_result: bool,
+                  latched: bool) -> Callable[[bytes, dict], None]:
+        def callback(data: bytes, info: dict) -> None:
+            if self.done:
+                return
+            source = int(info.get("source_timestamp") or time.time_ns())
+            if self.time_source == "wall":
+                self._write(topic, data, time.time_ns(), source, is_result)
+                return
+            stamp = None
+            if offset is not None and len(data) >= offset[0] + 8:
+                if not offset[1] or struct.unpack_from("<I" if data[1] == 1 else ">I", data, 4)[0] > 0:
+                    sec, nanosec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, offset[0])
+                    stamp = max(sec, 0) * 1_000_000_000 + nanosec
+            if stamp is None:
+                # No stamp: its sim time is that of the latest stamped message published before it,
+                # known once every active stamped topic has delivered a message published after it
+                # (each publisher's messages arrive in order), or after a short wait.  So a lockstep
+                # command gets the stamp of the observation it answers, even when it arrives first.
+                self.pending.append((source, topic, data, is_result))
+                self._resolve_ready()
+                return
+            self.published.append((source, stamp))
+            if not latched:  # the per-step streams gate the unstamped messages (not the arena)
+                self.last_source[topic] = max(self.last_source.get(topic, 0), source)
+            self.sim_ns = max(self.sim_ns, stamp)
+            self._write(topic, data, stamp, stamp, is_result)
+            if self.pending:
+                self._resolve_ready()
+
+        return callback
+
+    def _sim_time_at(self, source: int) -> int:
+        """The latest sim stamp among stamped messages published at or before ``source``.
+
+        ``published`` is in arrival order, which is nearly publication order: looking back until
+        50 ms before ``source`` is enough.
+        """
+        best = None
+        for published, stamp in reversed(self.published):
+            if best is not None and published < source - 50_000_000:
+                break
+            if published <= source:
+                best = stamp if best is None else max(best, stamp)
+        if best is None:  # published before every stamped message kept: the earliest known time
+            best = self.published[0][1] if self.published else self.sim_ns
+        return best
+
+    def _resolve_ready(self, everything: bool = False) -> None:
+        """Write, in order, the unstamped messages whose sim time is known (all if ``everything``)."""
+        now = time.time_ns()
+        active = [t for t in self.last_source.values() if now - t < 1_000_000_000]
+        while self.pending:
+            source, topic, data, is_result = self.pending[0]
+            if not (everything or now - source > 200_000_000 or all(t > source for t in active)):
+                break
+            self.pending.pop(0)
+            t = self._sim_time_at(source)
+            self._write(topic, data, t, t, is_result)
+        if len(self.published) > 20000:
+            del self.published[:-10000]
+
+    def _write(self, topic: str, data: bytes, log_time: int, publish_time: int, is_result: bool) -> None:
+        self.writer.write(topic, data, log_time, publish_time)
+        if is_result:
+            self.results += 1
+        self._check_done()
+
+    def finish(self) -> None:
+        """Write what is still pending (at the end of the recording)."""
+        self._resolve_ready(everything=True)
+
+    def _check_done(self) -> None:
+        limits = self.limits
+        if ((limits.get("messages") and self.writer.message_count >= limits["messages"])
+                or (limits.get("episodes") and self.results >= limits["episodes"])
+                or (limits.get("duration") and time.monotonic() - self.started >= limits["duration"])):
+            self.done = True
+
+    def check_limits(self) -> None:
+        """The periodic checks: late unstamped messages, the limits, the flush period."""
+        if self.done:
+            return
+        if self.pending:
+            self._resolve_ready()
+        self._check_done()
+        if self.done:
+            return
+        if self.flush_period > 0 and time.monotonic() - self._last_flush >= self.flush_period:
+            self.writer.flush()
+            self._last_flush = time.monotonic()
+
+
+def _parser() -> argparse.ArgumentParser:
+    class Parser(argparse.ArgumentParser):
+        def error(self, message: str) -> None:  # one line, exit 2
+            self.exit(2, f"record: error: {message}\n")
+
+    parser = Parser(prog="record", description=__doc__.split("\n\n")[0],
+                    formatter_class=argparse.RawDescriptionHelpFormatter,
+                    usage="record [-h] OUTPUT [options] [--ros-args ...]")
+    parser.add_argument("output", type=Path, help="bag directory to create (or a path ending in .mcap)")
+    parser.add_argument("--topics", nargs="+", default=list(DEFAULT_TOPICS), metavar="TOPIC",
+                        help="topics to record (relative names resolve in the node's namespace); "
+                             "default: " + " ".join(DEFAULT_TOPICS))
+    parser.add_argument("--all", action="store_true", help="record every topic that appears (not /rosout, "
+                                                          "/parameter_events)")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing recording")
+    parser.add_argument("--time", choices=("sim", "wall"), default="sim", help="log times: sim time (default) "
+                                                                               "or wall-clock arrival")
+    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of wall time")
+    parser.add_argument("--messages", type=int, metavar="N", help="stop after N messages")
+    parser.add_argument("--episodes", type=int, metavar="N", help="stop after N episode/result messages")
+    parser.add_argument("--chunk-size", type=int, default=256 * 1024, metavar="BYTES",
+                        help="MCAP chunk size (default 262144)")
+    parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd")
+    parser.add_argument("--flush-period", type=float, default=2.0, metavar="S",
+                        help="end the current chunk at least every S s of wall time (0: only when full)")
+    return parser
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv if args is None else args)
+    apply_loopback_default()
+    from rclpy.utilities import remove_ros_args
+
+    options = _parser().parse_args(remove_ros_args(args=argv)[1:])
+    for name in ("duration", "messages", "episodes"):
+        value = getattr(options, name)
+        if value is not None and not value > 0:
+            print(f"record: error: --{name} must be > 0, got {value}", file=sys.stderr)
+            return _exit(2, args)
+    if options.chunk_size < 1 or options.flush_period < 0:
+        print("record: error: --chunk-size must be >= 1 and --flush-period >= 0", file=sys.stderr)
+        return _exit(2, args)
+    from led_ros.bags.writer import BagWriter
+    from led_ros.errors import UsageError
+
+    try:
+        writer = BagWriter(options.output, force=options.force, chunk_size=options.chunk_size,
+                           compression=options.compression)
+    except UsageError as exc:
+        print(f"record: error: {exc}", file=sys.stderr)
+        return _exit(2, args)
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    rclpy.init(args=argv)
+    node = rclpy.create_node("record", start_parameter_services=False)
+    log = node.get_logger().info
+    status = 0
+    recorder = None
+    try:
+        recorder = RecorderNode(node, writer, options.topics, options.all, options.time,
+                                {"duration": options.duration, "messages": options.messages,
+                                 "episodes": options.episodes}, options.flush_period, log)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not recorder.done:
+            executor.spin_once(timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if recorder is not None:
+            recorder.finish()
+        writer.close()
+        node.get_logger().info(f"recorded {writer.message_count} messages on {len(writer.topics)} topics "
+                               f"into {writer.directory}")
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return _exit(status, args)
+
+
+def _exit(status: int, args: Sequence[str] | None) -> int:
+    if args is None:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    return status
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

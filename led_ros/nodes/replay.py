@@ -1,0 +1,277 @@
+"""The replay node: a recording republished on its topics with the original timing.
+
+``ros2 run led_ros replay BAG [--rate R] [--loop] [--start-paused] [--topics ...]``
+
+It reads any recording ``led_ros.bags.reader`` reads (led_ros's own, ``ros2 bag record -s mcap``,
+the ``record`` node; cut-short files too, with a warning saying what was recovered) and publishes
+every message's recorded bytes on its recorded topic, in log-time order, spaced in wall time as the
+log times are (divided by ``--rate``).
+
+* **Clock.**  ``/clock`` comes from the bag: a recorded ``/clock`` topic is replayed like any other
+  (a graph recording has one: the sim's); when none is replayed (none recorded, or left out of
+  ``--topics``), a ``/clock`` message is published at each new log time, so nodes with
+  ``use_sim_time`` follow the replay.  ``--no-clock`` turns that off.
+* **QoS.**  Each topic is offered with the reliability and durability its recorded publishers
+  offered (``markers`` stays transient-local, ``/clock`` best-effort).
+* **Control.**  ``--start-paused`` waits for ``~/resume`` (``std_srvs/srv/Trigger``); ``~/pause``,
+  ``~/resume``, ``~/toggle_paused`` and ``~/play_next`` (one message, while paused) work at any
+  time.  ``--loop`` starts again from the first message after the last.  ``--delay S`` waits S
+  seconds first (for subscribers to be discovered).
+* **Exit.**  After the last message (without ``--loop``) the node keeps its publishers for 0.3 s (and
+  with ``--wait-for-all-acked S`` until reliable subscribers acknowledged everything, at most S s)
+  and exits 0; Ctrl-C exits 0 at once.  A path that is not
+  an MCAP recording, ``--topics`` the recording lacks, and message types that are not installed are
+  one line on stderr and exit status 2, before anything is published.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+from led_ros.nodes._ros import apply_loopback_default
+
+__all__ = ["Player", "main"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    class Parser(argparse.ArgumentParser):
+        def error(self, message: str) -> None:
+            self.exit(2, f"replay: error: {message}\n")
+
+    parser = Parser(prog="replay", description=__doc__.split("\n\n")[0],
+                    formatter_class=argparse.RawDescriptionHelpFormatter,
+                    usage="replay [-h] BAG [options] [--ros-args ...]")
+    parser.add_argument("bag", type=Path, help="a bag directory or .mcap file")
+    parser.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1: the original timing)")
+    parser.add_argument("--loop", action="store_true", help="start again after the last message")
+    parser.add_argument("--start-paused", action="store_true", help="wait for ~/resume before publishing")
+    parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these recorded topics")
+    parser.add_argument("--no-clock", action="store_true",
+                        help="publish no /clock of our own for a recording without one")
+    parser.add_argument("--delay", type=float, default=0.0, metavar="S", help="wait S seconds before starting")
+    parser.add_argument("--wait-for-all-acked", type=float, default=0.0, metavar="S",
+                        help="at the end, wait up to S seconds until reliable subscribers acknowledged "
+                             "every message (DDS acknowledges on its heartbeat, which can take seconds)")
+    return parser
+
+
+class Player:
+    """Publishes a recording's messages on time from a thread; paused and resumed by services."""
+
+    def __init__(self, node: Any, bag: Any, topics: list[str], rate: float, loop: bool, paused: bool,
+                 own_clock: bool, delay: float) -> None:
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from std_srvs.srv import Trigger
+
+        from led_ros.bags.reader import message_class
+
+        self.node = node
+        self.messages = bag.messages(topics)
+        self.rate = rate
+        self.loop = loop
+        self.publishers: dict[str, Any] = {}
+        self.reliable: list[Any] = []
+        for topic in topics:
+            info = bag.topics[topic]
+            cls = message_class(info.type)
+            offers = info.qos
+            reliable = not offers or all(q.reliability != "best_effort" for q in offers)
+            latched = bool(offers) and all(q.durability == "transient_local" for q in offers)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1 if latched or not reliable else 1000,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            self.publishers[topic] = node.create_publisher(cls, topic, qos)
+            if reliable:
+                self.reliable.append(self.publishers[topic])
+        self.clock = None
+        if own_clock:
+            self.clock = node.create_publisher(Clock, "/clock", QoSProfile(
+                history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self._clock_cls = Clock
+        self._lock = threading.Condition()
+        self.paused = paused
+        self._step = 0  # messages to publish at once while paused (play_next)
+        self.index = 0
+        self.finished = threading.Event()
+        self.stopping = False
+        self.delay = delay
+        for name, handler in (("~/pause", self._pause), ("~/resume", self._resume),
+                              ("~/toggle_paused", self._toggle), ("~/play_next", self._play_next)):
+            node.create_service(Trigger, name, handler)
+        self.thread = threading.Thread(target=self._run, name="replay", daemon=True)
+
+    # --- services -------------------------------------------------------------------------------
+
+    def _answer(self, response: Any, ok: bool, text: str) -> Any:
+        response.success, response.message = ok, text
+        return response
+
+    def _pause(self, request: Any, response: Any) -> Any:
+        with self._lock:
+            self.paused = True
+            self._lock.notify_all()
+        return self._answer(response, True, "paused")
+
+    def _resume(self, request: Any, response: Any) -> Any:
+        with self._lock:
+            self.paused = False
+            self._lock.notify_all()
+        return self._answer(response, True, "playing")
+
+    def _toggle(self, request: Any, response: Any) -> Any:
+        with self._lock:
+            self.paused = not self.paused
+            self._lock.notify_all()
+            state = "paused" if self.paused else "playing"
+        return self._answer(response, True, state)
+
+    def _play_next(self, request: Any, response: Any) -> Any:
+        with self._lock:
+            if not self.paused:
+                return self._answer(response, False, "not paused")
+            if self.index >= len(self.messages) and not self.loop:
+                return self._answer(response, False, "no message left")
+            self._step += 1
+            self._lock.notify_all()
+        return self._answer(response, True, "published the next message")
+
+    # --- playing ----------------------------------------------------------------------------------
+
+    def _publish(self, message: Any) -> None:
+        self.publishers[message.topic].publish(message.data)
+        if self.clock is not None and message.log_time != self._last_clock:
+            from led_ros.nodes.messages import clock_msg
+
+            self._last_clock = message.log_time
+            self.clock.publish(clock_msg(message.log_time))
+
+    def _run(self) -> None:
+        self._last_clock = None
+        if self.delay > 0:
+            time.sleep(self.delay)
+        first = self.messages[0].log_time if self.messages else 0
+        origin = None  # the monotonic wall time that log time `first` maps to
+        while True:
+            with self._lock:
+                while self.paused and not self._step and not self.stopping:
+                    origin = None  # timing starts again from the message after the pause
+                    self._lock.wait(0.1)
+                if self.stopping:
+                    break
+                if self.index >= len(self.messages):
+                    if not self.loop or not self.messages:
+                        break
+                    self.index, origin = 0, None
+                message = self.messages[self.index]
+                if self.paused:  # play_next
+                    self._step -= 1
+                else:
+                    offset = (message.log_time - first) / 1e9 / self.rate
+                    now = time.monotonic()
+                    if origin is None:
+                        origin = now - offset
+                    remaining = origin + offset - now
+                    if remaining > 0:
+                        self._lock.wait(remaining)  # woken early by the services: look again
+                        continue
+                self.index += 1
+            self._publish(message)
+        self.finished.set()
+
+    def stop(self) -> None:
+        with self._lock:
+            self.stopping = True
+            self._lock.notify_all()
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv if args is None else args)
+    apply_loopback_default()
+    from rclpy.utilities import remove_ros_args
+
+    options = _parser().parse_args(remove_ros_args(args=argv)[1:])
+    if not options.rate > 0 or options.delay < 0 or options.wait_for_all_acked < 0:
+        print("replay: error: --rate must be > 0, --delay and --wait-for-all-acked >= 0", file=sys.stderr)
+        return _exit(2, args)
+    from led_ros.bags.reader import message_class, open_bag
+    from led_ros.errors import UsageError
+
+    try:
+        bag = open_bag(options.bag)
+        if options.topics:
+            topics = []
+            for name in options.topics:
+                found = bag.find_topic(name)
+                if found is None:
+                    raise UsageError(f"{bag.path} lacks the topic {name} (recorded: {', '.join(bag.topics) or 'none'})")
+                topics.append(found)
+        else:
+            topics = [t for t, info in bag.topics.items() if info.count > 0]
+        if not topics:
+            raise UsageError(f"{bag.path} holds no messages to replay")
+        for topic in topics:
+            message_class(bag.topics[topic].type)
+    except UsageError as exc:
+        print(f"replay: error: {exc}", file=sys.stderr)
+        return _exit(2, args)
+    for line in bag.recovery_lines():
+        print(f"replay: warning: {line}", file=sys.stderr)
+    # A replayed clock topic (the sim's /clock, or a namespaced one) is the clock; without one,
+    # /clock is published from the log times.
+    own_clock = not options.no_clock and not any(t == "/clock" or t.endswith("/clock") for t in topics)
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    rclpy.init(args=argv)
+    node = rclpy.create_node("replay", start_parameter_services=False)
+    player = None
+    try:
+        player = Player(node, bag, topics, options.rate, options.loop, options.start_paused, own_clock,
+                        options.delay)
+        count = len(player.messages)
+        node.get_logger().info(f"replaying {count} messages on {len(topics)} topics from {bag.path}"
+                               + (" (paused: call ~/resume)" if options.start_paused else ""))
+        player.thread.start()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not player.finished.is_set():
+            executor.spin_once(timeout_sec=0.05)
+        if player.finished.is_set():
+            # Let the last messages reach their subscribers before the publishers go away.
+            linger = time.monotonic() + 0.3
+            while rclpy.ok() and time.monotonic() < linger:
+                executor.spin_once(timeout_sec=0.05)
+            if options.wait_for_all_acked > 0:
+                deadline = time.monotonic() + options.wait_for_all_acked
+                for publisher in player.reliable:
+                    publisher.wait_for_all_acked(
+                        rclpy.duration.Duration(seconds=max(0.0, deadline - time.monotonic())))
+            node.get_logger().info(f"replayed {player.index} messages")
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if player is not None:
+            player.stop()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return _exit(0, args)
+
+
+def _exit(status: int, args: Sequence[str] | None) -> int:
+    if args is None:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    return status
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

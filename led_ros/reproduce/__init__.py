@@ -1,0 +1,1 @@
+"""``led-ros reproduce``: the paper's whole study as one resumable campaign, with its report."""

@@ -1,0 +1,149 @@
+"""The campaign: every (task, condition, replication) training run, run locally or on Ray.
+
+Each job is one ``led-ros train`` run in ``<out>/runs/<task>-<condition>-seed<N>``, configured from
+the task's ``config/<task>.yaml``.  A finished run (it has ``summary.json``) is skipped; an
+interrupted one resumes from its checkpoint (``led_ros.core.training``), so the campaign can be
+killed at any moment and started again.  Post-evaluation results are cached next to each run in
+``post.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+from led_ros.config import CONDITIONS, TASKS, RunConfig, load_run_config
+from led_ros.core.training import train
+from led_ros.errors import UsageError
+from led_ros.reproduce.postevaluation import post_evaluate
+
+__all__ = ["Budget", "Job", "FULL", "QUICK", "plan", "run_campaign", "run_job"]
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How much of the paper's study to run."""
+
+    replications: int
+    iterations: int | None  # None: the config's (the paper's 500)
+    exploration_post_trials: int
+    selection_trials: int | None = None  # None: the config's
+    initial_candidates: int | None = None
+
+
+FULL = Budget(replications=10, iterations=None, exploration_post_trials=500)
+# A first look in a few minutes, with every output of the full campaign.
+QUICK = Budget(replications=3, iterations=12, exploration_post_trials=100, selection_trials=20,
+               initial_candidates=20)
+
+# Relative cost of one run, in paper-budget robot-steps (measured), to order jobs and estimate ETAs.
+_COST = {("exploration", "e"): 3.0, ("exploration", "ed"): 3.4, ("exploration", "d-offline"): 0.4,
+         ("exploration", "d-online"): 0.4, ("positioning", "e"): 1.0, ("positioning", "ed"): 1.3,
+         ("positioning", "d-offline"): 0.3, ("positioning", "d-online"): 0.3}
+
+
+@dataclass(frozen=True)
+class Job:
+    task: str
+    condition: str
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return f"{self.task}-{self.condition}-seed{self.seed}"
+
+    @property
+    def cost(self) -> float:
+        return _COST[(self.task, self.condition)]
+
+
+def config_file(task: str) -> Path:
+    """``config/<task>.yaml`` of a source checkout, or of an installed ``share/led_ros``."""
+    candidates = [Path(__file__).resolve().parents[2] / "config" / f"{task}.yaml",
+                  Path(sys.prefix) / "share" / "led_ros" / "config" / f"{task}.yaml"]
+    for path in candidates:
+        if path.is_file():
+            return path
+    raise UsageError(f"cannot find config/{task}.yaml (looked in {', '.join(map(str, candidates))})")
+
+
+def job_config(job: Job, budget: Budget) -> RunConfig:
+    overrides: dict[str, Any] = {"task": job.task, "condition": job.condition, "seed": job.seed,
+                                 "iterations": budget.iterations}
+    config = load_run_config(config_file(job.task), overrides)
+    data = config.resolved()
+    if budget.selection_trials is not None:
+        data["selection"]["trials"] = budget.selection_trials
+    if budget.initial_candidates is not None:
+        data["xnes"]["initial_candidates"] = budget.initial_candidates
+    return load_run_config(None, data)
+
+
+def plan(budget: Budget, tasks: Iterable[str] = TASKS) -> list[Job]:
+    """Every job of the campaign, the most expensive first (so the pool ends evenly)."""
+    jobs = [Job(task, condition, seed) for task in tasks for condition in CONDITIONS
+            for seed in range(1, budget.replications + 1)]
+    return sorted(jobs, key=lambda j: -j.cost)
+
+
+def run_job(job: Job, budget: Budget, root: str) -> dict[str, Any]:
+    """Train (or resume, or skip) one run and post-evaluate its best controller; return both."""
+    out = Path(root) / "runs" / job.name
+    summary = train(job_config(job, budget), out, log=lambda _line: None)
+    post_file = out / "post.json"
+    if post_file.exists():
+        post = json.loads(post_file.read_text())
+    else:
+        post = post_evaluate(job.task, out / "best.npz", budget.exploration_post_trials)
+        post_file.write_text(json.dumps(post))
+    return {"job": job.__dict__, "summary": summary, "post": post}
+
+
+def _format_duration(seconds: float) -> str:
+    return f"{int(seconds // 60)}m{int(seconds % 60):02d}s"
+
+
+def run_campaign(jobs: list[Job], budget: Budget, root: Path, executor: str = "local", workers: int = 2,
+                 address: str | None = None, log: Callable[[str], None] = print) -> list[dict[str, Any]]:
+    """Run every job; print a line with an ETA as each one ends; return the results in job order."""
+    root.mkdir(parents=True, exist_ok=True)
+    total_cost = sum(j.cost for j in jobs)
+    done_cost, results, started = 0.0, {}, time.perf_counter()
+
+    def finished(job: Job, result: dict[str, Any]) -> None:
+        nonlocal done_cost
+        results[job] = result
+        done_cost += job.cost
+        elapsed = time.perf_counter() - started
+        eta = elapsed / done_cost * (total_cost - done_cost)
+        log(f"[{len(results)}/{len(jobs)}] {job.name}: best {result['summary']['best_fitness']:.3f}, "
+            f"post-evaluated {result['post']['mean']:.3f}; elapsed {_format_duration(elapsed)}, "
+            f"eta {_format_duration(eta)}")
+
+    if executor == "local":
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(run_job, job, budget, str(root)): job for job in jobs}
+            for future in as_completed(futures):
+                finished(futures[future], future.result())
+    elif executor == "ray":
+        try:
+            import ray
+        except ImportError:
+            raise UsageError("--executor ray needs Ray: pip install 'led_ros[ray]'") from None
+        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False,
+                 **({} if address else {"num_cpus": workers}))
+        remote = ray.remote(run_job)
+        refs = {remote.remote(job, budget, str(root)): job for job in jobs}
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            finished(refs[ready[0]], ray.get(ready[0]))
+    else:
+        raise UsageError(f"unknown executor {executor!r}; valid choices: local, ray")
+    return [results[job] for job in jobs]

@@ -1,0 +1,56 @@
+"""Post-evaluation of a trained controller, as in the paper's section 3 and 5.
+
+Exploration: ``EXPLORATION_TRIALS`` = 500 trials of the set (``POST_SEED``,), fitness, the
+lateralisation index (Table 1) and the action difference from the demonstrator (Figure 6).
+Positioning: the 180-trial systematic protocol with seed ``POST_SEED``, fitness and action difference.
+The demonstrator is post-evaluated the same way.  Trial sets never meet training's (which are keyed
+(seed, stream, ...)), so post-evaluation is held out.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from led_ros.analysis import action_difference, lateralisation
+from led_ros.config import RunConfig, from_dict
+from led_ros.core.controller import load_controller
+from led_ros.core.network import NetworkShape
+from led_ros.tasks import TASK_SPECS
+
+__all__ = ["EXPLORATION_TRIALS", "POST_SEED", "post_evaluate"]
+
+POST_SEED = 1000
+EXPLORATION_TRIALS = 500
+
+
+def post_evaluate(task: str, controller: Path | None, trials: int | None = None) -> dict[str, Any]:
+    """Post-evaluate a controller file, or the demonstrator when ``controller`` is None.
+
+    Returns per-trial fitness, their mean, the action difference, and for exploration the
+    lateralisation index with its turn counts.  ``trials`` overrides the exploration count.
+    """
+    spec = TASK_SPECS[task]
+    if controller is None:
+        world = RunConfig(task=task).world
+        params, shape = None, NetworkShape(world.network_inputs, 6, 2)
+    else:
+        loaded = load_controller(controller)
+        world = from_dict(RunConfig, loaded.config).world
+        params, shape = loaded.params, loaded.shape
+    if spec.post_trials is not None:
+        trial_set = spec.post_trials(world, POST_SEED)
+    else:
+        trial_set = spec.make_trials(world, POST_SEED, trials or EXPLORATION_TRIALS)
+    rollout = spec.fast_engine(world, shape).rollout(params, trial_set)
+    result: dict[str, Any] = {
+        "fitness": [float(v) for v in rollout.fitness],
+        "mean": float(np.mean(rollout.fitness)),
+        "action_difference": action_difference(rollout.speeds, rollout.teaching, world.max_wheel_speed),
+    }
+    if task == "exploration":
+        lat = lateralisation(rollout.poses, rollout.ir)
+        result.update(lateralisation=lat.index, turns_left=lat.left, turns_right=lat.right)
+    return result

@@ -1,0 +1,322 @@
+"""The record and replay nodes on a live graph (separate processes, DDS on loopback).
+
+* The ``record`` node records a lockstep sim + demonstrator episode; the file holds what the engine
+  serializer writes for the same trial (``led_ros.bags.rollouts``): same topics, types, counts,
+  stamps and log times, frames, offered QoS, type hashes and definitions, values equal up to the
+  float32 of the IR messages.  Both independent readers decode it.
+* ``replay`` republishes a recording into a live subscriber: every message, in order, with the
+  recorded timing (``--rate``), ``/clock`` from the bag, paused start and ``~/play_next``.
+* A record node killed with SIGKILL mid-episode leaves a file whose completed chunks come back.
+
+Every process gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and this module's ROS_DOMAIN_ID (in
+151-199).  All waits are bounded polls.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # the probe's own participant
+
+import rclpy  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from led_ros.bags.reader import message_class, open_bag  # noqa: E402
+from led_ros.bags.rollouts import record_controller  # noqa: E402
+from led_ros.core.network import NetworkShape  # noqa: E402
+from led_ros.worlds.exploration import ExplorationConfig, make_trials  # noqa: E402
+
+DOMAIN_ID = int(os.environ.get("LED_ROS_BAGS_TEST_DOMAIN_ID", 172 + os.getpid() % 27))  # 172-198
+TRIAL = {"seed": 6, "index": 2, "steps": 200}
+WORLD = dataclasses.replace(ExplorationConfig(), trial_steps=TRIAL["steps"])
+TOPICS = ("/markers", "/ir", "/clock", "/odom", "/cmd_vel", "/teaching_input", "/episode/result")
+LIB = Path(sys.prefix) / "lib" / "led_ros"
+
+
+def node_env() -> dict[str, str]:
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(DOMAIN_ID),
+               PYTHONUNBUFFERED="1", AMENT_PREFIX_PATH=sys.prefix)
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    return env
+
+
+def start(name: str, args: list[str], logs: Path) -> subprocess.Popen:
+    return subprocess.Popen([str(LIB / args[0]), *args[1:]], env=node_env(), stdin=subprocess.DEVNULL,
+                            stdout=open(logs / f"{name}.out", "wb"), stderr=open(logs / f"{name}.err", "wb"))
+
+
+def stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait(timeout=10)
+
+
+class Probe:
+    def __init__(self) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
+        self.node = rclpy.create_node("bags_probe", context=self.context, start_parameter_services=False)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.subscriptions = []
+
+    def spin_until(self, done, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while not done():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.02)
+        return True
+
+    def trigger(self, name: str, timeout: float = 10.0) -> Trigger.Response:
+        client = self.node.create_client(Trigger, name)
+        try:
+            assert self.spin_until(client.service_is_ready, timeout), f"no service {name}"
+            future = client.call_async(Trigger.Request())
+            assert self.spin_until(future.done, timeout), f"{name} did not answer"
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def subscribers_by(self, topic: str, node_name: str) -> int:
+        return sum(1 for i in self.node.get_subscriptions_info_by_topic(topic) if i.node_name == node_name)
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture(scope="module")
+def graph(tmp_path_factory):
+    """A lockstep sim (autostart off) driven by the demonstrator, and the test's probe."""
+    logs = tmp_path_factory.mktemp("graph")
+    procs = {
+        "sim": start("sim", ["sim", "--ros-args", "-p", f"trial_seed:={TRIAL['seed']}", "-p",
+                             f"trial_index:={TRIAL['index']}", "-p", f"trial_steps:={TRIAL['steps']}",
+                             "-p", "autostart:=false"], logs),
+        "demonstrator": start("demonstrator", ["demonstrator", "--ros-args", "-p", "drive:=true"], logs),
+    }
+    probe = Probe()
+    try:
+        assert probe.spin_until(lambda: probe.subscribers_by("/ir", "demonstrator") == 1
+                                and probe.subscribers_by("/cmd_vel", "sim") == 1, 60), \
+            {n: (logs / f"{n}.err").read_text()[-2000:] for n in procs}
+        yield procs, probe, logs
+    finally:
+        probe.close()
+        for proc in procs.values():
+            stop(proc)
+
+
+def run_recorded_episode(probe: Probe, logs: Path, target: Path, extra: list[str] = ()) -> subprocess.Popen:
+    """Start the record node, wait until it listens to every graph topic, then reset the sim."""
+    recorder = start("record", ["record", str(target), *extra], logs)
+    assert probe.spin_until(lambda: all(probe.subscribers_by(t, "record") == 1 for t in TOPICS), 60), \
+        (logs / "record.err").read_text()[-2000:] + (logs / "record.out").read_text()[-2000:]
+    state = json.loads(probe.trigger("/reset").message)
+    assert state["trial"] == TRIAL["index"]
+    return recorder
+
+
+def set_parameter(probe: Probe, node: str, name: str, value: int) -> bool:
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    client = probe.node.create_client(SetParameters, f"{node}/set_parameters")
+    try:
+        assert probe.spin_until(client.service_is_ready, 10)
+        future = client.call_async(SetParameters.Request(parameters=[Parameter(
+            name=name, value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value))]))
+        assert probe.spin_until(future.done, 10)
+        return future.result().results[0].successful
+    finally:
+        probe.node.destroy_client(client)
+
+
+def decoded(bag, topic: str) -> list:
+    decoder = bag.decoder(topic)
+    return [(m.log_time, decoder(m.data)) for m in bag.messages([topic])]
+
+
+def close_values(a, b, path: str = "") -> None:
+    """Two decoded messages equal field by field, floats to 1e-6 (the graph's IR is float32)."""
+    fields = getattr(type(a), "__slots__", None)  # a decoded message: compare its fields
+    if fields and not isinstance(a, (str, bytes)):
+        assert type(a).__name__ == type(b).__name__, path
+        for name in fields:
+            close_values(getattr(a, name), getattr(b, name), f"{path}.{name}")
+    elif isinstance(a, (list, tuple, np.ndarray)) and not isinstance(a, (str, bytes)):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            close_values(x, y, f"{path}[{i}]")
+    elif isinstance(a, float):
+        assert (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=0, abs_tol=1e-6), (path, a, b)
+    else:
+        assert a == b, (path, a, b)
+
+
+def test_record_and_replay_executables_resolve_like_ros2_run():
+    for exe in ("record", "replay"):
+        path = LIB / exe
+        assert path.is_file() and os.access(path, os.X_OK), path
+        done = subprocess.run([str(path), "--help"], env=node_env(), capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0 and "usage" in done.stdout.lower(), done.stderr
+
+
+def test_record_node_writes_what_the_serializer_writes(graph, tmp_path):
+    """A graph recording and the pymunk serializer's file of the same trial are the same recording."""
+    from test_bags import read_mcap_ros2, read_rosbags
+
+    procs, probe, logs = graph
+    recorder = run_recorded_episode(probe, logs, tmp_path / "live", ["--episodes", "1"])
+    assert recorder.wait(timeout=60) == 0, (logs / "record.err").read_text()[-3000:]
+    live = open_bag(tmp_path / "live")
+    assert not live.recovered
+    made = open_bag(record_controller(
+        tmp_path / "made", "exploration", WORLD, make_trials(WORLD, TRIAL["seed"], 1, TRIAL["index"]), None,
+        NetworkShape(6, 6, 2), trial_seed=TRIAL["seed"], first=TRIAL["index"], engine="pymunk"))
+    assert set(live.topics) == set(made.topics) == set(TOPICS)
+    for topic in TOPICS:
+        a, b = live.topics[topic], made.topics[topic]
+        assert (a.type, a.count, a.qos, a.type_hash, a.definition, a.message_encoding) == \
+            (b.type, b.count, b.qos, b.type_hash, b.definition, b.message_encoding), topic
+        ours, theirs = decoded(live, topic), decoded(made, topic)
+        assert [t for t, _ in ours] == [t for t, _ in theirs], topic  # every log time, cmd_vel's too
+        for (_, x), (_, y) in zip(ours, theirs):
+            if topic == "/episode/result":
+                assert json.loads(x.data) == json.loads(y.data)
+            else:
+                close_values(x, y, topic)
+    # The two independent readers decode the record node's file too.
+    by_mcap, by_rosbags = read_mcap_ros2(tmp_path / "live"), read_rosbags(tmp_path / "live")
+    assert {t: len(v) for t, v in by_mcap.items()} == {t: len(v) for t, v in by_rosbags.items()} == \
+        {t: live.topics[t].count for t in TOPICS}
+    assert [e[0] for e in by_mcap["/cmd_vel"]] == [e[0] for e in by_rosbags["/cmd_vel"]] == \
+        [k * 50_000_000 for k in range(TRIAL["steps"])]
+
+
+def test_replay_into_a_live_subscriber(graph, tmp_path):
+    """Paused start, ~/play_next, ~/resume; every message arrives in order, equal to the recorded
+    one, with the recorded timing scaled by --rate; /clock is the bag's."""
+    _, probe, logs = graph
+    world = dataclasses.replace(ExplorationConfig(), trial_steps=60)
+    bag_dir = record_controller(tmp_path / "short", "exploration", world, make_trials(world, 2, 2), None,
+                                NetworkShape(6, 6, 2), trial_seed=2)
+    bag = open_bag(bag_dir)
+    # Namespaced, so the graph's own sim and demonstrator never hear it.
+    remap = ["--ros-args"] + sum((["-r", f"{t}:=/replayed{t}"] for t in TOPICS), [])
+    received: list[tuple[str, float, bytes]] = []
+    for topic in TOPICS:
+        info = bag.topics[topic]
+        latched = info.qos[0].durability == "transient_local"
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT if info.qos[0].reliability == "best_effort"
+                         else ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        probe.subscriptions.append(probe.node.create_subscription(
+            message_class(info.type), f"/replayed{topic}",
+            lambda msg, topic=topic: received.append((topic, time.monotonic(), serialize_message(msg))), qos))
+    rate = 3.0
+    player = start("replay", ["replay", str(bag_dir), "--rate", str(rate), "--start-paused", *remap], logs)
+    try:
+        assert probe.spin_until(lambda: all(probe.node.count_publishers(f"/replayed{t}") == 1 for t in TOPICS)
+                                and all(probe.subscribers_by(f"/replayed{t}", "bags_probe") == 1 for t in TOPICS), 60)
+        time.sleep(0.5)  # let the replay node discover the probe's subscriptions too
+        probe.spin_until(lambda: False, 0.3)
+        assert received == []  # paused
+        for _ in range(3):
+            assert probe.trigger("/replay/play_next").success
+        assert probe.spin_until(lambda: len(received) == 3, 10)
+        first = bag.messages()[:3]
+        assert [r[0] for r in received] == [m.topic for m in first]
+        assert probe.trigger("/replay/resume").message == "playing"
+        assert probe.spin_until(lambda: player.poll() is not None, 60), (logs / "replay.err").read_text()[-2000:]
+        assert player.returncode == 0
+        probe.spin_until(lambda: False, 0.3)
+    finally:
+        stop(player)
+        for sub in probe.subscriptions:
+            probe.node.destroy_subscription(sub)
+        probe.subscriptions = []
+    expected = bag.messages()
+    counts = {t: sum(1 for r in received if r[0] == t) for t in TOPICS}
+    assert counts == {t: bag.topics[t].count for t in TOPICS}
+    for topic in TOPICS:  # each topic in order, every message equal to the recorded one
+        decoder = bag.decoder(topic)
+        got = [repr(decoder(r[2])) for r in received if r[0] == topic]
+        assert got == [repr(decoder(m.data)) for m in expected if m.topic == topic], topic
+    clocks = [bag.decoder("/clock")(r[2]).clock for r in received if r[0] == "/clock"]
+    assert [c.sec * 10**9 + c.nanosec for c in clocks] == [m.log_time for m in expected if m.topic == "/clock"]
+    # Timing: after the three stepped messages, arrivals follow the log times divided by the rate.
+    scans = [(t, m.log_time) for (topic, t, _), m in zip([r for r in received if r[0] == "/ir"],
+                                                         [m for m in expected if m.topic == "/ir"])][5:]
+    arrival = np.array([t for t, _ in scans]) - scans[0][0]
+    planned = (np.array([lt for _, lt in scans]) - scans[0][1]) / 1e9 / rate
+    assert np.all(np.diff(arrival) > 0)
+    assert np.max(np.abs(arrival - planned)) < 0.25, np.max(np.abs(arrival - planned))
+    assert abs(arrival[-1] - planned[-1]) < 0.1 * planned[-1] + 0.05
+
+
+def test_replay_loops_until_interrupted(tmp_path):
+    world = dataclasses.replace(ExplorationConfig(), trial_steps=10)
+    bag_dir = record_controller(tmp_path / "tiny", "exploration", world, make_trials(world, 1, 1), None,
+                                NetworkShape(6, 6, 2), trial_seed=1)
+    probe = None
+    logs = tmp_path
+    player = start("loop", ["replay", str(bag_dir), "--loop", "--rate", "5", "--ros-args", "-r", "/ir:=/looped/ir",
+                            "-r", "/clock:=/looped/clock", "-r", "/cmd_vel:=/looped/cmd_vel",
+                            "-r", "/odom:=/looped/odom", "-r", "/teaching_input:=/looped/teaching_input",
+                            "-r", "/markers:=/looped/markers", "-r", "/episode/result:=/looped/episode/result"], logs)
+    try:
+        probe = Probe()
+        from sensor_msgs.msg import LaserScan
+
+        got = []
+        probe.node.create_subscription(LaserScan, "/looped/ir", got.append, QoSProfile(depth=100))
+        assert probe.spin_until(lambda: len(got) >= 25, 30)  # 10 scans per pass: it went round twice
+        stamps = [m.header.stamp.nanosec for m in got]
+        assert min(stamps) == 0 and stamps.count(0) >= 2
+        player.send_signal(signal.SIGINT)
+        assert player.wait(timeout=5) == 0
+    finally:
+        stop(player)
+        if probe is not None:
+            probe.close()
+
+
+def test_killed_record_node_leaves_its_completed_chunks(graph, tmp_path):
+    """SIGKILL the record node in the middle of an episode: the chunks it finished come back."""
+    _, probe, logs = graph
+    assert set_parameter(probe, "/sim", "trial_steps", 1500)  # long enough to be killed in its middle
+    target = tmp_path / "killed"
+    recorder = run_recorded_episode(probe, logs, target, ["--chunk-size", "4096", "--flush-period", "0"])
+    path = target / "killed_0.mcap"
+    assert probe.spin_until(lambda: path.exists() and path.stat().st_size > 30_000, 30)
+    running = json.loads(probe.trigger("/episode_status").message)
+    recorder.send_signal(signal.SIGKILL)
+    recorder.wait(timeout=10)
+    assert running["reason"] == "running", running  # killed mid-episode
+    probe.trigger("/end_episode")
+    bag = open_bag(target)
+    assert bag.recovered and not (target / "metadata.yaml").exists()
+    recovery = bag.recoveries[0]
+    assert recovery.messages == bag.message_count > 0 and recovery.complete_chunks >= 3
+    scans = [bag.decoder("/ir")(m.data) for m in bag.messages(["/ir"])]
+    stamps = [s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in scans]
+    assert stamps == [k * 50_000_000 + stamps[0] for k in range(len(stamps))]  # a gapless prefix
+    assert all(len(s.intensities) == 6 for s in scans)

@@ -1,0 +1,138 @@
+"""led-ros reproduce: statistics on known inputs, the --quick campaign end to end, resuming, Ray."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from led_ros.reproduce.campaign import Budget, Job, plan, run_campaign
+from led_ros.reproduce.report import _blocks
+from led_ros.reproduce.stats import mann_whitney
+
+TINY = Budget(replications=2, iterations=2, exploration_post_trials=10, selection_trials=3, initial_candidates=3)
+
+
+class TestMannWhitney:
+    def test_separated_groups(self):
+        # U counts the pairs the first group wins.  All 9 lost: U = 0.  Exact two-sided p: the
+        # most extreme of C(6, 3) = 20 equally likely rankings, at both ends: 2 / 20.
+        result = mann_whitney([1, 2, 3], [4, 5, 6])
+        assert result.u == 0.0 and result.p == pytest.approx(0.1)
+        assert not result.greater()
+        flipped = mann_whitney([4, 5, 6], [1, 2, 3])
+        assert flipped.u == 9.0 and flipped.greater()
+
+    def test_ties_count_half(self):
+        # Pairs of [1, 2] against [2, 3]: 1<2, 1<3, 2=2 (half), 2<3.
+        assert mann_whitney([1, 2], [2, 3]).u == 0.5
+
+    def test_ten_against_ten_as_in_the_paper(self):
+        # 10 values all above 10 others: U = 100 and exact two-sided p = 2 / C(20, 10).
+        result = mann_whitney(list(range(10, 20)), list(range(10)))
+        assert result.u == 100.0 and result.p == pytest.approx(2 / 184756)
+
+    def test_empty_group_is_an_error(self):
+        with pytest.raises(ValueError):
+            mann_whitney([], [1.0])
+
+
+def test_demonstrator_blocks_interleave_the_trials():
+    assert _blocks([1, 2, 3, 4, 5, 6], 3) == [2.5, 3.5, 4.5]
+
+
+def test_plan_covers_the_study_most_expensive_first():
+    jobs = plan(Budget(replications=10, iterations=None, exploration_post_trials=500))
+    assert len(jobs) == 2 * 4 * 10
+    assert {(j.task, j.condition) for j in jobs} == {(t, c) for t in ("exploration", "positioning")
+                                                    for c in ("e", "d-offline", "d-online", "ed")}
+    costs = [j.cost for j in jobs]
+    assert costs == sorted(costs, reverse=True)
+
+
+def cli_env(domain: int) -> dict[str, str]:
+    return {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain)}
+
+
+def test_quick_end_to_end(tmp_path):
+    out = tmp_path / "quick"
+    result = subprocess.run([sys.executable, "-m", "led_ros", "reproduce", "--quick", "--out", str(out)],
+                            env=cli_env(61), capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert sum("eta" in line for line in lines) == 24  # one progress line per run
+    report = (out / "REPORT.md").read_text()
+    for heading in ("## Claims of the paper", "## Exploration (Table 1)", "## Positioning with heading",
+                    "## Mann-Whitney U between every pair of conditions", "## Figures"):
+        assert heading in report
+    results = json.loads((out / "results.json").read_text())
+    assert len(results["results"]) == 24
+    claims = results["claims"]
+    assert [c["claim"].split(" (")[0] for c in claims] == [
+        "E&D beats E and D in both tasks", "E beats D in positioning",
+        "E robots are lateralised while D and E&D robots are not", "E&D is above the demonstrator in positioning",
+        "E&D acts closer to the demonstrator than D in positioning"]
+    for claim in claims:
+        assert claim["reproduces"] == all(t["holds"] for t in claim["tests"])
+        for test in claim["tests"]:
+            assert 0 <= test["p"] <= 1 and f"p={test['p']:.3g}" in report
+    for figure in ("boxplot_exploration", "boxplot_positioning", "learning_exploration", "learning_positioning",
+                   "trajectories_exploration", "trajectories_positioning", "action_difference"):
+        path = out / "figures" / f"{figure}.png"
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"figures/{figure}.png" in report
+
+
+def summaries(root: Path) -> dict[str, float]:
+    return {p.parent.name: p.stat().st_mtime_ns for p in (root / "runs").glob("*/summary.json")}
+
+
+def test_killed_campaign_resumes_and_skips_finished_runs(tmp_path):
+    """Kill the campaign mid-way; started again, finished runs are not redone."""
+    out = tmp_path / "campaign"
+    code = ("import sys; from pathlib import Path; from led_ros.reproduce.campaign import Budget, plan, run_campaign; "
+            "b = Budget(replications=2, iterations=30, exploration_post_trials=10, selection_trials=3, "
+            "initial_candidates=3); run_campaign([j for j in plan(b) if j.task == 'exploration'], b, "
+            "Path(sys.argv[1]), workers=2, log=lambda l: print(l, flush=True))")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(out)], env=cli_env(62), start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while len(summaries(out)) < 2 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = summaries(out)
+    assert 2 <= len(before) < 8, "the campaign should have been killed part-way"
+    lines: list[str] = []
+    budget = Budget(replications=2, iterations=30, exploration_post_trials=10, selection_trials=3,
+                    initial_candidates=3)
+    results = run_campaign([j for j in plan(budget) if j.task == "exploration"], budget, out, workers=2,
+                           log=lines.append)
+    after = summaries(out)
+    assert len(after) == 8 and len(results) == 8 and len(lines) == 8
+    assert all(after[name] == mtime for name, mtime in before.items())  # finished runs untouched
+
+
+def test_ray_executor_on_a_local_instance(tmp_path):
+    ray = pytest.importorskip("ray")
+    jobs = [Job("exploration", "d-online", 1), Job("positioning", "e", 1)]
+    results = run_campaign(jobs, TINY, tmp_path, executor="ray", workers=2, log=lambda _l: None)
+    local = run_campaign(jobs, TINY, tmp_path / "local", executor="local", workers=1, log=lambda _l: None)
+    ray.shutdown()
+    for a, b in zip(results, local):
+        assert a["job"] == b["job"]
+        assert a["post"] == b["post"]  # same seed, same results, whatever ran it
+        assert a["summary"]["best_fitness"] == b["summary"]["best_fitness"]
+
+
+def test_ties_use_the_tie_corrected_approximation():
+    from scipy import stats
+
+    a, b = [100.0, 100.0, 98.0, 100.0], [20.0, 100.0, 15.0, 30.0]
+    expected = stats.mannwhitneyu(a, b, alternative="two-sided", method="asymptotic")
+    assert mann_whitney(a, b).p == pytest.approx(expected.pvalue)
