@@ -459,7 +459,7 @@ def test_evaluate_pymunk_close_to_fast(capsys, trained_controller):
 def test_bench_json(run_cli):
     pytest.importorskip(PYMUNK_ENGINE)
     pytest.importorskip("led_ros.engines.pymunk_positioning")
-    result = run_cli("bench", "--json", "--seconds", "0.2")
+    result = run_cli("bench", "--json", "--seconds", "0.2", timeout=180)
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
     for task in ("exploration", "positioning"):
@@ -467,7 +467,17 @@ def test_bench_json(run_cli):
         for key in ("fast_steps_per_s", "pymunk_steps_per_s", "fast_over_pymunk", "fast_generation_seconds"):
             assert isinstance(figures[key], float) and np.isfinite(figures[key]) and figures[key] > 0, key
         assert figures["fast_over_pymunk"] == pytest.approx(figures["fast_steps_per_s"] / figures["pymunk_steps_per_s"])
-    assert len(report["lines"]) == 5
+    # Lockstep episodes through the ROS graph: one process, and the sim in a subprocess.
+    graph = report["graph"]
+    for where in ("one_process", "across_processes"):
+        rate = graph[f"{where}_steps_per_s"]
+        assert graph[f"{where}_error"] is None, graph
+        assert isinstance(rate, float) and np.isfinite(rate) and rate > 0, where
+        assert graph[f"target_{where}_steps_per_s"] > 0
+    assert graph["episode_steps"] == 1500
+    assert len(report["lines"]) == 7
+    assert report["lines"][-2].startswith("graph lockstep, one process: ")
+    assert report["lines"][-1].startswith("graph lockstep, across processes: ")
 
 
 @pytest.mark.parametrize("seconds", ["0", "-1", "nan", "abc"])

@@ -435,7 +435,7 @@ def test_bad_parameters_exit_2_with_one_line(tmp_path):
         "bad config": ([f"config:={bad_yaml}"], "is not valid YAML"),
         "wrong type": (["seed:=abc"], "seed"),
         "unknown backend": (["backend:=warp"], "unknown backend 'warp'"),
-        "positioning": (["task:=positioning"], "the sim node has no positioning task"),
+        "positioning": (["task:=positioning"], "drives exploration episodes only, not positioning"),
     }
     procs = {key: learner(*params, f"out:={out}", domain=214, logs=tmp_path, name=key.replace(" ", "-"))
              for key, (params, _) in runs.items()}

@@ -64,6 +64,7 @@ __all__ = ["LearnerNode", "LearnerSettings", "PROGRESS_FIELDS", "main", "progres
            "train_with_graph"]
 
 BACKENDS = ("fast", "graph")
+LEARNER_TASKS = ("exploration",)
 TOPIC_PROGRESS = "training/progress"
 PROGRESS_FIELDS = ("iteration", "best", "mean", "special", "demo_mse", "eval_steps", "demo_steps")
 GRAPH_MARKER = "backend-graph"  # in the out directory of a backend:=graph run
@@ -125,7 +126,6 @@ def _resolve_config(value: str) -> Path:
 def settings_from_values(values: dict[str, Any]) -> LearnerSettings:
     """LearnerSettings from parameter values (None: not set); UsageError naming the first bad one."""
     from led_ros.config import load_run_config
-    from led_ros.nodes.sim import SIM_TASKS
 
     if values["seed"] is not None and values["seed"] < 0:
         raise UsageError(f"seed must be a non-negative integer, got {values['seed']}")
@@ -140,8 +140,9 @@ def settings_from_values(values: dict[str, Any]) -> LearnerSettings:
         raise UsageError(f"sim_timeout must be a positive number of seconds, got {values['sim_timeout']}")
     overrides = {k: values[k] for k in ("task", "condition", "seed", "iterations", "threads")}
     config = load_run_config(_resolve_config(values["config"]) if values["config"] else None, overrides)
-    if config.task not in SIM_TASKS:
-        raise UsageError(f"the sim node has no {config.task} task (it runs {', '.join(SIM_TASKS)}); "
+    # Graph episodes feed the network from `ir` alone, which is all an exploration network sees.
+    if config.task not in LEARNER_TASKS:
+        raise UsageError(f"the learner drives {', '.join(LEARNER_TASKS)} episodes only, not {config.task}; "
                          f"train {config.task} with led-ros train")
     backend = values["backend"]
     if backend == "graph":

@@ -47,6 +47,8 @@ __all__ = [
     "SERVICE_END",
     "SERVICE_RESET",
     "SERVICE_STATUS",
+    "TOPIC_CAMERA_BLUE",
+    "TOPIC_CAMERA_RED",
     "TOPIC_CLOCK",
     "TOPIC_CMD_VEL",
     "TOPIC_IR",
@@ -383,6 +385,8 @@ def result_msg(text: str) -> String:
 # Relative names (a namespace moves the whole graph), except /clock.
 
 TOPIC_IR = "ir"
+TOPIC_CAMERA_RED = "camera/red"  # positioning: red in the 12 camera sectors
+TOPIC_CAMERA_BLUE = "camera/blue"
 TOPIC_ODOM = "odom"
 TOPIC_CMD_VEL = "cmd_vel"
 TOPIC_MARKERS = "markers"

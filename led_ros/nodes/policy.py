@@ -5,7 +5,9 @@
 It loads a controller written by ``led-ros train`` (``led_ros.core.controller``: pickle-free), reads
 the robot's ``ir`` readings, runs the numpy reference network and publishes the wheel speeds it
 commands on ``cmd_vel``.  The world's wheel limits and axle come from the controller's own
-configuration, the world it was trained in.  A missing or invalid controller file is logged as one
+configuration, the world it was trained in.  For positioning the 32 inputs are the ``ir`` (8 IR
+groups), ``camera/red`` and ``camera/blue`` (12 sectors each) scans of one stamp, in that order; the
+node answers a stamp once all three have arrived.  A missing or invalid controller file is logged as one
 line and the process exits with status 2.  Each observation stamp is answered once.
 """
 
@@ -14,6 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException
@@ -30,7 +33,10 @@ from led_ros.nodes._ros import run
 
 __all__ = ["LoadedPolicy", "PolicyNode", "load_policy", "main"]
 
-TASKS = ("exploration",)
+TASKS = ("exploration", "positioning")
+# The scan topics each task's inputs come from, in input order (see msg_docs/topics.md).
+SCAN_TOPICS = {"exploration": (m.TOPIC_IR,), "positioning": (m.TOPIC_IR, m.TOPIC_CAMERA_RED, m.TOPIC_CAMERA_BLUE)}
+_MAX_PENDING = 32  # stamps waiting for their other scans
 
 PARAMETERS: dict[str, tuple[Any, str]] = {
     "controller": ("", "path of a controller .npz written by led-ros train (required)"),
@@ -58,6 +64,10 @@ class LoadedPolicy:
                              f"needs {world.network_inputs}-H-2")
         self.path, self.task, self.world = path, loaded.task, world
         self.n_inputs = world.network_inputs
+        self.topics = SCAN_TOPICS[loaded.task]
+        # The size of each scan, in input order: exploration's n sensors; positioning's groups, sectors.
+        self.sizes = ((world.n_groups, world.camera_sectors, world.camera_sectors) if loaded.task == "positioning"
+                      else (world.network_inputs,))
         self.network = NetworkPolicy(loaded.shape, loaded.params)
 
     def wheel_speeds(self, inputs) -> tuple[float, float]:
@@ -70,7 +80,7 @@ def load_policy(path: str) -> LoadedPolicy:
 
 
 class PolicyNode(Node):
-    """IR readings in, the network's wheel command out on cmd_vel."""
+    """IR readings (for positioning also the camera scans) in, the network's wheel command out on cmd_vel."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("policy", **kwargs)
@@ -86,8 +96,17 @@ class PolicyNode(Node):
         self._commanded: tuple[int, int] | None = None  # stamp of the last command
         self._cmd_pub = self.create_publisher(Twist, m.TOPIC_CMD_VEL, m.QOS_STREAM,
                                              event_callbacks=m.fast_publisher_events())
-        self.create_subscription(LaserScan, m.TOPIC_IR, self.ir_callback, m.QOS_STREAM,
-                                 event_callbacks=m.fast_subscription_events())
+        self._pending: dict[tuple[int, int], dict[str, np.ndarray]] = {}
+        self._subscribed: set[str] = set()
+        self._subscribe()
+
+    def _subscribe(self) -> None:
+        """A subscription per scan topic the controller's task reads (kept if the task changes)."""
+        for topic in self._policy.topics:
+            if topic not in self._subscribed:
+                self._subscribed.add(topic)
+                self.create_subscription(LaserScan, topic, lambda msg, topic=topic: self.scan_callback(topic, msg),
+                                         m.QOS_STREAM, event_callbacks=m.fast_subscription_events())
 
     def parameters_callback(self, params: list[Parameter]) -> SetParametersResult:
         """A new ``controller`` is loaded and checked before it replaces the running one."""
@@ -97,17 +116,35 @@ class PolicyNode(Node):
                     self._policy = load_policy(p.value)
                 except UsageError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
+                self._pending.clear()
+                self._subscribe()
         return SetParametersResult(successful=True)
 
     def ir_callback(self, msg: LaserScan) -> None:
+        self.scan_callback(m.TOPIC_IR, msg)
+
+    def scan_callback(self, topic: str, msg: LaserScan) -> None:
+        policy = self._policy
+        if topic not in policy.topics:
+            return
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         if stamp == self._commanded:
             return  # a republished observation, already answered
         try:
-            ir = m.ir_from_scan(msg, self._policy.n_inputs)
+            values = m.ir_from_scan(msg, policy.sizes[policy.topics.index(topic)])
         except m.MalformedMessage as exc:
-            self.get_logger().warn(f"dropped ir: {exc}", throttle_duration_sec=2.0)
+            self.get_logger().warn(f"dropped {topic}: {exc}", throttle_duration_sec=2.0)
             return
+        if len(policy.topics) == 1:
+            ir = values
+        else:
+            parts = self._pending.setdefault(stamp, {})
+            parts[topic] = values
+            while len(self._pending) > _MAX_PENDING:
+                del self._pending[min(self._pending)]
+            if len(parts) < len(policy.topics):
+                return  # wait for the other scans of this stamp
+            ir = np.concatenate([parts[t] for t in policy.topics])
         # Until cmd_vel has a subscriber a command would be lost; the stamp is then not counted as
         # answered, so the lockstep sim's resend of this observation gets an answer.
         if self._cmd_pub.get_subscription_count() == 0:
@@ -115,6 +152,9 @@ class PolicyNode(Node):
         v_left, v_right = self._policy.wheel_speeds(ir)
         v, w = m.wheels_to_twist(v_left, v_right, self._policy.world.axle)
         self._commanded = stamp
+        self._pending.pop(stamp, None)
+        for old in [k for k in self._pending if k < stamp]:
+            del self._pending[old]
         self._cmd_pub.publish(m.twist_msg(v, w))
 
 

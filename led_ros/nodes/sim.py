@@ -5,7 +5,11 @@
 The node wraps one robot of a task's pymunk engine (``reset`` / ``step``).  It publishes the robot's
 observations (``ir``, ``odom``, ``/clock``), the arena (``markers``) and the result of each episode
 (``episode/result``), takes wheel commands on ``cmd_vel``, and starts and ends episodes through the
-``reset``, ``end_episode`` and ``episode_status`` services.
+``reset``, ``end_episode`` and ``episode_status`` services.  For positioning (``task:=positioning``)
+the observation is split over three LaserScans, ``ir`` (the 8 IR groups), ``camera/red`` and
+``camera/blue`` (the 12 camera sectors each), laid out as in the recordings
+(``msg_docs/recording.md``, built by ``led_ros.bags.rollouts``' layout), and an episode ends early
+(``terminated``) when the robot touches red.
 
 Two modes:
 
@@ -48,11 +52,13 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
+from led_ros.bags.rollouts import _Layout
 from led_ros.engines.pymunk_exploration import PymunkExplorationEngine
+from led_ros.engines.pymunk_positioning import PymunkPositioningEngine
 from led_ros.errors import UsageError
 from led_ros.nodes import messages as m
 from led_ros.nodes._ros import run
-from led_ros.worlds import exploration
+from led_ros.worlds import exploration, positioning
 
 __all__ = ["SIM_TASKS", "SimNode", "SimSettings", "SimTask", "check_parameter", "main", "settings_from_parameters"]
 
@@ -65,24 +71,36 @@ class SimTask:
     ``step(wheel_speeds) -> StepResult``, ``pose``, ``observation``, ``fitness``, ``cylinders``;
     world: the world config class (its defaults are the task's world; it has ``trial_steps``,
     ``dt``, ``axle``, ``max_wheel_speed``); make_trials: ``(world, seed, n, first) -> Trials``;
-    scan: the IR LaserScan layout of a world; markers: ``(world, engine, stamp) -> MarkerArray``.
+    scans: ``world -> [(topic, ScanLayout, columns)]``, the LaserScans an observation is published
+    as, in publishing order (``columns``: the slice of the observation each one carries); markers:
+    ``(world, engine, stamp) -> MarkerArray``.
     """
 
     engine: type
     world: Callable[[], Any]
     make_trials: Callable[..., Any]
-    scan: Callable[[Any], m.ScanLayout]
+    scans: Callable[[Any], list[tuple[str, m.ScanLayout, slice]]]
     markers: Callable[[Any, Any, Any], MarkerArray]
 
 
-def _exploration_markers(world: exploration.ExplorationConfig, engine: PymunkExplorationEngine, stamp) -> MarkerArray:
-    return m.arena_markers(world.arena_size, engine.cylinders, world.cylinder_radius, stamp)
+def _recording_scans(task: str) -> Callable[[Any], list[tuple[str, m.ScanLayout, slice]]]:
+    """The scans of a task as its recordings lay them out (one implementation: led_ros.bags.rollouts)."""
+    def scans(world: Any) -> list[tuple[str, m.ScanLayout, slice]]:
+        return list(_Layout(task, world).scans)
+    return scans
 
 
-# A second task adds one entry here (its engine, world, trials, scan layout and markers).
+def _recording_markers(task: str) -> Callable[[Any, Any, Any], MarkerArray]:
+    def markers(world: Any, engine: Any, stamp) -> MarkerArray:
+        return _Layout(task, world).markers(engine.cylinders, stamp)
+    return markers
+
+
 SIM_TASKS: dict[str, SimTask] = {
     "exploration": SimTask(PymunkExplorationEngine, exploration.ExplorationConfig, exploration.make_trials,
-                           m.exploration_scan_layout, _exploration_markers),
+                           _recording_scans("exploration"), _recording_markers("exploration")),
+    "positioning": SimTask(PymunkPositioningEngine, positioning.PositioningConfig, positioning.make_trials,
+                           _recording_scans("positioning"), _recording_markers("positioning")),
 }
 
 MODES = ("lockstep", "realtime")
@@ -94,7 +112,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "mode": ("lockstep", "lockstep (one step per cmd_vel) or realtime (20 Hz wall-clock timer)"),
     "trial_seed": (0, "int >= 0: the trial set (S,), as led-ros evaluate --seed S"),
     "trial_index": (0, "int >= 0: the trial of that set the next reset starts"),
-    "trial_steps": (0, "int >= 0: steps per episode; 0 = the task's own (1500 for exploration)"),
+    "trial_steps": (0, "int >= 0: steps per episode; 0 = the task's own (1500 for exploration, 1000 for positioning)"),
     "resend_period": (1.0, "s >= 0 of wall time: lockstep republishes the waiting observation; 0 = never"),
     "autostart": (True, "bool: start an episode on the configured trial at start-up"),
 }
@@ -165,7 +183,8 @@ class SimNode(Node):
 
         qos = m.QOS_STREAM
         fast = {"event_callbacks": m.fast_publisher_events()}
-        self._ir_pub = self.create_publisher(LaserScan, m.TOPIC_IR, qos, **fast)
+        # One publisher per scan topic; ir at once, the others (camera/*) when a task first needs them.
+        self._scan_pubs: dict[str, Any] = {m.TOPIC_IR: self.create_publisher(LaserScan, m.TOPIC_IR, qos, **fast)}
         self._odom_pub = self.create_publisher(Odometry, m.TOPIC_ODOM, qos, **fast)
         self._clock_pub = self.create_publisher(ClockMsg, m.TOPIC_CLOCK, m.QOS_CLOCK, **fast)
         self._markers_pub = self.create_publisher(MarkerArray, m.TOPIC_MARKERS, m.QOS_LATCHED)
@@ -185,7 +204,7 @@ class SimNode(Node):
         self._engine: Any = None
         self._engine_world: Any = None
         self._episode: SimSettings | None = None  # the settings the current episode started with
-        self._layout: m.ScanLayout | None = None
+        self._layout: list[tuple[str, m.ScanLayout, slice]] | None = None
         self._running = False
         self._result: str | None = None
         self._start_ns = 0
@@ -197,7 +216,7 @@ class SimNode(Node):
         # One message per per-step topic, rewritten every step (see messages.ir_scan).
         self._clock_msg = ClockMsg()
         self._odom_msg: Odometry | None = None
-        self._scan_msg: LaserScan | None = None
+        self._scan_msgs: dict[str, LaserScan] = {}
 
         self._apply_mode()
         if self._settings is not None and self._settings.autostart:
@@ -271,11 +290,15 @@ class SimNode(Node):
             if self._engine is None or self._engine_world != settings.world:
                 self._engine, self._engine_world = task.engine(settings.world), settings.world
             observation = self._engine.reset(trials, 0)
-            layout = task.scan(settings.world)
+            layout = task.scans(settings.world)
         except (ValueError, IndexError, OverflowError) as exc:
             return False, f"cannot start trial {settings.trial_index} of set ({settings.trial_seed},): {exc}"
         if layout != self._layout:
-            self._scan_msg = None
+            self._scan_msgs = {}
+            for topic, _, _ in layout:
+                if topic not in self._scan_pubs:
+                    self._scan_pubs[topic] = self.create_publisher(
+                        LaserScan, topic, m.QOS_STREAM, event_callbacks=m.fast_publisher_events())
         self._episode, self._layout = settings, layout
         self._running, self._result = True, None
         self._start_ns = self._stamp_ns = self._next_start_ns
@@ -322,8 +345,9 @@ class SimNode(Node):
             self.finish_episode("terminated" if outcome.terminated else "truncated")
 
     def publish_observation(self, sensors: bool = True) -> None:
-        """The observation set of the current step: ir first (the lockstep controller answers it
-        while the sim publishes the rest), then /clock and odom.
+        """The observation set of the current step: the scans first (ir, then for positioning
+        camera/red and camera/blue; the lockstep controller answers them while the sim publishes
+        the rest), then /clock and odom.
 
         The final state of an episode gets no ``ir`` (``sensors`` False): no action is taken
         there, so controllers are not asked for one.  A controller thus sends exactly one command
@@ -331,8 +355,11 @@ class SimNode(Node):
         """
         stamp = m.time_from_ns(self._stamp_ns)
         if sensors:
-            self._scan_msg = m.ir_scan(self._engine.observation, self._layout, stamp, out=self._scan_msg)
-            self._ir_pub.publish(self._scan_msg)
+            observation = self._engine.observation
+            for topic, layout, columns in self._layout:
+                msg = m.ir_scan(observation[columns], layout, stamp, out=self._scan_msgs.get(topic))
+                self._scan_msgs[topic] = msg
+                self._scan_pubs[topic].publish(msg)
         self._clock_msg.clock = stamp
         self._clock_pub.publish(self._clock_msg)
         self._odom_msg = m.odometry(self._engine.pose, self._twist[0], self._twist[1], stamp, out=self._odom_msg)

@@ -1,0 +1,260 @@
+"""The positioning task through the node graph, in one process: sim (task:=positioning) with the
+exact-state demonstrator and with a policy, against the pymunk positioning engine.
+
+As in test/test_nodes.py: one SingleThreadedExecutor, an rclpy Context of its own on ROS_DOMAIN_ID
+212 with discovery kept on this machine, a namespace per test, bounded polls instead of sleeps.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import time
+from typing import Callable
+
+import numpy as np
+import pytest
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # before rclpy.init (rcl reads it there)
+
+import rclpy  # noqa: E402
+from geometry_msgs.msg import TwistStamped  # noqa: E402
+from nav_msgs.msg import Odometry  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import LaserScan  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
+
+from led_ros.config import RunConfig  # noqa: E402
+from led_ros.core.controller import Controller, save_controller  # noqa: E402
+from led_ros.core.network import NetworkShape  # noqa: E402
+from led_ros.engines.pymunk_positioning import NetworkPolicy, PymunkPositioningEngine  # noqa: E402
+from led_ros.nodes import messages as m  # noqa: E402
+from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
+from led_ros.nodes.policy import PolicyNode  # noqa: E402
+from led_ros.nodes.sim import SimNode  # noqa: E402
+from led_ros.worlds import positioning  # noqa: E402
+from led_ros.worlds.positioning import PositioningConfig, make_trials  # noqa: E402
+
+DOMAIN_ID = 212
+WORLD = PositioningConfig()
+SHAPE = NetworkShape(32, 6, 2)
+_namespaces = itertools.count()
+
+
+@pytest.fixture(scope="module")
+def context():
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+class Graph:
+    """Nodes in one namespace on one executor, and a probe node that records what they publish."""
+
+    def __init__(self, context: Context) -> None:
+        self.context = context
+        self.namespace = f"/test_positioning_{os.getpid()}_{next(_namespaces)}"
+        self.executor = SingleThreadedExecutor(context=context)
+        self.nodes: list = []
+        self.probe = rclpy.create_node("probe", namespace=self.namespace, context=context,
+                                       start_parameter_services=False)
+        self.executor.add_node(self.probe)
+        self.results: list[dict] = []
+        self.probe.create_subscription(String, m.TOPIC_RESULT, lambda msg: self.results.append(json.loads(msg.data)),
+                                       m.QOS_STREAM)
+        self.reset_client = self.probe.create_client(Trigger, m.SERVICE_RESET)
+
+    def add(self, cls, **parameters):
+        node = cls(namespace=self.namespace, context=self.context,
+                   parameter_overrides=[Parameter(k, value=v) for k, v in parameters.items()])
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def record(self, msg_type, topic: str, qos=m.QOS_STREAM) -> list:
+        out: list = []
+        self.probe.create_subscription(msg_type, topic, out.append, qos)
+        return out
+
+    def spin_until(self, done: Callable[[], bool], timeout: float = 10.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while not done():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.05)
+        return True
+
+    def reset(self) -> Trigger.Response:
+        assert self.spin_until(self.reset_client.service_is_ready), "no reset service"
+        future = self.reset_client.call_async(Trigger.Request())
+        assert self.spin_until(future.done), "reset did not answer"
+        return future.result()
+
+    def connected(self, sim: SimNode, topics: tuple[str, ...], drivers: int = 1) -> None:
+        assert self.spin_until(lambda: all(sim.count_subscribers(t) >= drivers for t in topics)
+                               and sim.count_publishers(m.TOPIC_CMD_VEL) >= 1
+                               and self.probe.count_publishers(m.TOPIC_RESULT) >= 1)
+
+    def episode(self, timeout: float = 30.0) -> tuple[dict, dict]:
+        before = len(self.results)
+        response = self.reset()
+        assert response.success, response.message
+        assert self.spin_until(lambda: len(self.results) > before, timeout), "the episode never ended"
+        return json.loads(response.message), self.results[-1]
+
+    def close(self) -> None:
+        for node in self.nodes + [self.probe]:
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
+
+
+@pytest.fixture
+def graph(context):
+    g = Graph(context)
+    yield g
+    g.close()
+
+
+def reference_episode(world: PositioningConfig, trials, command) -> tuple[np.ndarray, float, int, bool]:
+    """The engine driven exactly as the graph drives it: wheels -> Twist -> wheels, and
+    ``command(engine, observation rounded to float32)`` for the wheel speeds.
+    (poses (n + 1, 3), fitness, steps, terminated)."""
+    engine = PymunkPositioningEngine(world)
+    obs = engine.reset(trials, 0)
+    poses = [engine.pose]
+    for _ in range(world.trial_steps):
+        v, w = m.wheels_to_twist(*command(engine, obs.astype(np.float32).astype(np.float64)), world.axle)
+        obs, _, terminated, truncated, info = engine.step(m.twist_to_wheels(v, w, world.axle, world.max_wheel_speed))
+        poses.append(info["pose"])
+        if terminated or truncated:
+            break
+    return np.array(poses), float(engine.fitness), engine.steps, bool(engine.terminated)
+
+
+def graph_demonstrator(engine: PymunkPositioningEngine, _obs) -> tuple[float, float]:
+    """The demonstrator as the node computes it: the pose after its Odometry round trip."""
+    pose = m.pose_from_odometry(m.odometry(engine.pose, 0.0, 0.0, m.time_from_ns(0)))
+    (rx, ry), (bx, by) = engine.cylinders
+    return positioning.demonstrator_speeds(pose[0], pose[1], pose[2], rx, ry, bx, by, WORLD.demonstrator_k,
+                                           WORLD.demonstrator_vmax, WORLD.demonstrator_vmin,
+                                           WORLD.demonstrator_theta == "left-positive")
+
+
+def test_positioning_demonstration_matches_the_engine(graph):
+    """sim (task:=positioning, lockstep) + demonstrator (drive): run_episode's fitness and steps,
+    the camera scans in the recordings' layout, and the red/blue markers."""
+    seed, index = 3, 1
+    sim = graph.add(SimNode, task="positioning", trial_seed=seed, trial_index=index, autostart=False,
+                    resend_period=0.0)
+    graph.add(DemonstratorNode, task="positioning", drive=True)
+    scans = {t: graph.record(LaserScan, t) for t in (m.TOPIC_IR, m.TOPIC_CAMERA_RED, m.TOPIC_CAMERA_BLUE)}
+    odom = graph.record(Odometry, m.TOPIC_ODOM)
+    teaching = graph.record(TwistStamped, m.TOPIC_TEACHING)
+    markers = graph.record(MarkerArray, m.TOPIC_MARKERS, m.QOS_LATCHED)
+    graph.connected(sim, (m.TOPIC_IR, m.TOPIC_ODOM))
+    state, result = graph.episode()
+
+    expected = PymunkPositioningEngine(WORLD).run_episode(None, make_trials(WORLD, seed, index + 1), index)
+    assert expected.terminated and expected.steps < WORLD.trial_steps
+    n = expected.steps
+    assert (result["task"], result["trial"], result["steps"], result["reason"]) == ("positioning", index, n,
+                                                                                    "terminated")
+    # The demonstrator reads the pose from odom (yaw through a quaternion): the fitness agrees with
+    # the engine's own run to rounding, and bit for bit with the engine driven through the same
+    # conversions.
+    assert result["fitness"] == pytest.approx(expected.fitness, rel=1e-9, abs=1e-12)
+    trials = make_trials(WORLD, seed, 1, index)
+    ref_poses, ref_fitness, ref_steps, ref_terminated = reference_episode(WORLD, trials, graph_demonstrator)
+    assert (result["fitness"], result["steps"], True) == (ref_fitness, ref_steps, ref_terminated)
+    assert state["cylinders"] == trials.cylinders[0].tolist() and state["task"] == "positioning"
+
+    # n observations (states 0 .. n-1) on each scan topic, n + 1 odom, n teaching inputs, same stamps.
+    assert graph.spin_until(lambda: len(odom) == n + 1 and len(teaching) == n
+                            and all(len(s) == n for s in scans.values()))
+    poses = np.array([[o.pose.pose.position.x, o.pose.pose.position.y] for o in odom])
+    assert np.array_equal(poses, ref_poses[:, :2])
+    stamps = [m.ns_from_time(o.header.stamp) for o in odom[:-1]]
+    assert stamps == [k * 50_000_000 for k in range(n)]
+    assert [m.ns_from_time(t.header.stamp) for t in teaching] == stamps
+    for topic, s in scans.items():
+        assert [m.ns_from_time(x.header.stamp) for x in s] == stamps, topic
+
+    # The layout of msg_docs/recording.md: 8 IR groups at g x 45 deg, 12 sectors at j x 30 deg.
+    ir, red, blue = (scans[t][0] for t in (m.TOPIC_IR, m.TOPIC_CAMERA_RED, m.TOPIC_CAMERA_BLUE))
+    assert len(ir.intensities) == 8 and len(ir.ranges) == 8 and all(math.isnan(r) for r in ir.ranges)
+    assert ir.angle_min == pytest.approx(0.0) and ir.angle_increment == pytest.approx(math.radians(45), abs=1e-6)
+    assert ir.range_max == pytest.approx(WORLD.robot_radius + 0.10, abs=1e-6)
+    for cam in (red, blue):
+        assert len(cam.intensities) == 12 and cam.header.frame_id == "base_link"
+        assert cam.angle_min == pytest.approx(0.0)
+        assert cam.angle_increment == pytest.approx(math.radians(30), abs=1e-6)
+        assert cam.angle_max == pytest.approx(math.radians(330), abs=1e-6)
+        assert math.isinf(cam.range_max) and cam.scan_time == pytest.approx(0.05)
+    obs0 = np.array(state["observation"])
+    got0 = np.concatenate([np.asarray(x.intensities, dtype=np.float64) for x in (ir, red, blue)])
+    assert np.array_equal(got0, obs0.astype(np.float32).astype(np.float64))
+    assert np.array_equal(got0, expected.ir[0].astype(np.float32).astype(np.float64))
+    assert got0[8:].sum() > 0  # the camera sees something at the start
+
+    # Markers: DELETEALL, walls, red (id 0) and blue (id 1) with their own radii and colours.
+    assert graph.spin_until(lambda: len(markers) >= 1)
+    arena = markers[-1].markers
+    assert [mk.action for mk in arena] == [Marker.DELETEALL] + [Marker.ADD] * 3
+    red_mk, blue_mk = arena[2], arena[3]
+    assert (red_mk.ns, red_mk.id, blue_mk.ns, blue_mk.id) == ("cylinders", 0, "cylinders", 1)
+    assert (red_mk.pose.position.x, red_mk.pose.position.y) == tuple(trials.cylinders[0][0])
+    assert (blue_mk.pose.position.x, blue_mk.pose.position.y) == tuple(trials.cylinders[0][1])
+    assert red_mk.scale.x == pytest.approx(2 * WORLD.red_radius)
+    assert blue_mk.scale.x == pytest.approx(2 * WORLD.blue_radius)
+    assert red_mk.color.r > 0.5 > red_mk.color.b and blue_mk.color.b > 0.5 > blue_mk.color.r
+
+
+def test_positioning_policy_matches_the_engine(graph, tmp_path):
+    """sim + policy (a random 32-6-2 network, inputs = ir + camera/red + camera/blue of one stamp),
+    two trials in a row: the fitness and steps of the engine driven through the same float32
+    round trip, and the engine's own evaluation to rounding."""
+    params = np.random.default_rng(4).uniform(-1.0, 1.0, SHAPE.n_params)
+    params[-2:] += 0.8  # forward-biased, so it moves about
+    path = tmp_path / "net.npz"
+    save_controller(path, Controller(params, SHAPE, "positioning", "e", 0, 0.0,
+                                     RunConfig(task="positioning").resolved()))
+    seed, steps = 2, 150
+    world = PositioningConfig(trial_steps=steps)
+    sim = graph.add(SimNode, task="positioning", trial_seed=seed, trial_index=0, trial_steps=steps,
+                    autostart=False, resend_period=0.0)
+    graph.add(PolicyNode, controller=str(path))
+    graph.connected(sim, (m.TOPIC_IR, m.TOPIC_CAMERA_RED, m.TOPIC_CAMERA_BLUE))
+    network = NetworkPolicy(SHAPE, params)
+    engine = PymunkPositioningEngine(world)
+    for index in (0, 1):
+        assert sim.set_parameters([Parameter("trial_index", value=index)])[0].successful
+        _, result = graph.episode()
+        _, ref_fitness, ref_steps, ref_terminated = reference_episode(
+            world, make_trials(world, seed, 1, index),
+            lambda _e, x: tuple(network.wheel_speeds(x, world.max_wheel_speed)))
+        assert (result["fitness"], result["steps"]) == (ref_fitness, ref_steps)
+        assert result["reason"] == ("terminated" if ref_terminated else "truncated")
+        own = engine.evaluate_with_steps(params, SHAPE, make_trials(world, seed, index + 1))
+        assert result["fitness"] == pytest.approx(own[0][index], rel=1e-6, abs=1e-9)
+
+
+def test_unknown_task_fails_the_reset_with_a_reason(graph):
+    sim = graph.add(SimNode, task="no-such-task", autostart=False)
+    response = graph.reset()
+    assert not response.success
+    assert "no-such-task" in response.message and "positioning" in response.message
+    # Fixed at run time, the positioning task starts.
+    assert sim.set_parameters([Parameter("task", value="positioning")])[0].successful
+    response = graph.reset()
+    assert response.success, response.message
+    state = json.loads(response.message)
+    assert state["task"] == "positioning" and len(state["observation"]) == 32
+    assert state["trial_steps"] == WORLD.trial_steps
