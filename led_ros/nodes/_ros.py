@@ -69,7 +69,14 @@ def run(make_node: Callable[[], object], args: Sequence[str] | None, *, prog: st
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    return finish(status, args)
+
+
+def finish(status: int, args: Sequence[str] | None) -> int:
+    """End a node's ``main``: as a program (``args`` None), exit now (see Exit above); else return."""
     if args is None:
+        import rclpy
+
         rclpy.get_default_context().destroy()
         sys.stdout.flush()
         sys.stderr.flush()

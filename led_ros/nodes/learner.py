@@ -39,7 +39,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import signal
 import sys
 import threading
@@ -57,7 +56,7 @@ from std_msgs.msg import String
 
 from led_ros.errors import UsageError
 from led_ros.nodes import messages as m
-from led_ros.nodes._ros import apply_loopback_default
+from led_ros.nodes._ros import apply_loopback_default, finish
 from led_ros.nodes.graph_episodes import EpisodeClient, SimUnavailable
 
 __all__ = ["LearnerNode", "LearnerSettings", "PROGRESS_FIELDS", "main", "progress_json", "settings_from_values",
@@ -424,12 +423,7 @@ def main(args: Sequence[str] | None = None) -> int:
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
-    if args is None:
-        rclpy.get_default_context().destroy()
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(status)
-    return status
+    return finish(status, args)
 
 
 if __name__ == "__main__":

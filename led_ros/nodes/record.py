@@ -31,14 +31,13 @@ say).
 from __future__ import annotations
 
 import argparse
-import os
 import struct
 import sys
 import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from led_ros.nodes._ros import apply_loopback_default
+from led_ros.nodes._ros import apply_loopback_default, finish
 
 __all__ = ["DEFAULT_TOPICS", "RecorderNode", "main", "stamp_offset"]
 
@@ -280,10 +279,10 @@ def main(args: Sequence[str] | None = None) -> int:
         value = getattr(options, name)
         if value is not None and not value > 0:
             print(f"record: error: --{name} must be > 0, got {value}", file=sys.stderr)
-            return _exit(2, args)
+            return finish(2, args)
     if options.chunk_size < 1 or options.flush_period < 0:
         print("record: error: --chunk-size must be >= 1 and --flush-period >= 0", file=sys.stderr)
-        return _exit(2, args)
+        return finish(2, args)
     from led_ros.bags.writer import BagWriter
     from led_ros.errors import UsageError
 
@@ -292,7 +291,7 @@ def main(args: Sequence[str] | None = None) -> int:
                            compression=options.compression)
     except UsageError as exc:
         print(f"record: error: {exc}", file=sys.stderr)
-        return _exit(2, args)
+        return finish(2, args)
 
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -320,15 +319,8 @@ def main(args: Sequence[str] | None = None) -> int:
                                f"into {writer.directory}")
         node.destroy_node()
         rclpy.try_shutdown()
-    return _exit(status, args)
+    return finish(status, args)
 
-
-def _exit(status: int, args: Sequence[str] | None) -> int:
-    if args is None:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(status)
-    return status
 
 
 if __name__ == "__main__":

@@ -27,14 +27,13 @@ log times are (divided by ``--rate``).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import threading
 import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from led_ros.nodes._ros import apply_loopback_default
+from led_ros.nodes._ros import apply_loopback_default, finish
 
 __all__ = ["Player", "main"]
 
@@ -199,7 +198,7 @@ def main(args: Sequence[str] | None = None) -> int:
     options = _parser().parse_args(remove_ros_args(args=argv)[1:])
     if not options.rate > 0 or options.delay < 0 or options.wait_for_all_acked < 0:
         print("replay: error: --rate must be > 0, --delay and --wait-for-all-acked >= 0", file=sys.stderr)
-        return _exit(2, args)
+        return finish(2, args)
     from led_ros.bags.reader import message_class, open_bag
     from led_ros.errors import UsageError
 
@@ -220,7 +219,7 @@ def main(args: Sequence[str] | None = None) -> int:
             message_class(bag.topics[topic].type)
     except UsageError as exc:
         print(f"replay: error: {exc}", file=sys.stderr)
-        return _exit(2, args)
+        return finish(2, args)
     for line in bag.recovery_lines():
         print(f"replay: warning: {line}", file=sys.stderr)
     # A replayed clock topic (the sim's /clock, or a namespaced one) is the clock; without one,
@@ -262,15 +261,8 @@ def main(args: Sequence[str] | None = None) -> int:
             player.stop()
         node.destroy_node()
         rclpy.try_shutdown()
-    return _exit(0, args)
+    return finish(0, args)
 
-
-def _exit(status: int, args: Sequence[str] | None) -> int:
-    if args is None:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(status)
-    return status
 
 
 if __name__ == "__main__":
