@@ -93,7 +93,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -351,6 +351,22 @@ def make_trials(config: PositioningConfig, seed: int | Sequence[int], n: int, fi
     key = _key(seed)
     red_areas, robot_areas = config.red_areas, config.robot_areas
     n_robot = len(robot_areas)
+
+    def place(rng: np.random.Generator, k: int, pair: int) -> tuple[np.ndarray, np.ndarray]:
+        red = _in_rect(rng, red_areas[pair // n_robot])
+        for _ in range(_MAX_PLACEMENT_DRAWS):
+            p = _in_rect(rng, robot_areas[pair % n_robot])
+            if _clear(config, p, red, 0.0):
+                return red, p
+        raise ValueError(f"cannot place the robot clear of the cylinders (trial {k} of set {key})")
+
+    return _build_trials(config, key, n, first, place)
+
+
+def _build_trials(config: PositioningConfig, key: list[int], n: int, first: int,
+                  place: Callable[[np.random.Generator, int, int], tuple[np.ndarray, np.ndarray]]) -> Trials:
+    """Trials first .. first + n - 1 of set ``key``: ``place(rng, k, pair)`` draws (red, robot xy),
+    then the heading and the noise key are drawn from the same generator, in that order."""
     cylinders = np.zeros((n, 2, 2))
     cylinders[:, BLUE] = config.blue_position
     start = np.zeros((n, 3))
@@ -359,13 +375,7 @@ def make_trials(config: PositioningConfig, seed: int | Sequence[int], n: int, fi
     for row, k in enumerate(range(first, first + n)):
         rng = np.random.default_rng(np.random.SeedSequence(key + [k]))
         pair = k % config.n_pairs
-        red = _in_rect(rng, red_areas[pair // n_robot])
-        for _ in range(_MAX_PLACEMENT_DRAWS):
-            p = _in_rect(rng, robot_areas[pair % n_robot])
-            if _clear(config, p, red, 0.0):
-                break
-        else:
-            raise ValueError(f"cannot place the robot clear of the cylinders (trial {k} of set {key})")
+        red, p = place(rng, k, pair)
         cylinders[row, RED] = red
         start[row] = (p[0], p[1], rng.uniform(-math.pi, math.pi))
         keys[row] = rng.integers(0, 2**63, dtype=np.uint64)
@@ -395,14 +405,8 @@ def make_post_trials(config: PositioningConfig, seed: int | Sequence[int], n: in
     n_robot = len(config.robot_area_bearings_deg)
     bx, by = config.blue_position
     jitter = math.radians(config.post_bearing_jitter_deg)
-    cylinders = np.zeros((n, 2, 2))
-    cylinders[:, BLUE] = config.blue_position
-    start = np.zeros((n, 3))
-    keys = np.zeros(n, dtype=np.uint64)
-    pairs = np.zeros(n, dtype=np.int64)
-    for row, k in enumerate(range(first, first + n)):
-        rng = np.random.default_rng(np.random.SeedSequence(key + [k]))
-        pair = k % config.n_pairs
+
+    def place(rng: np.random.Generator, k: int, pair: int) -> tuple[np.ndarray, np.ndarray]:
         distance = distances[(k // config.n_pairs) % len(distances)]
         bearing = math.radians(config.robot_area_bearings_deg[pair % n_robot])
         for _ in range(_MAX_PLACEMENT_DRAWS):
@@ -410,15 +414,10 @@ def make_post_trials(config: PositioningConfig, seed: int | Sequence[int], n: in
             b = bearing + rng.uniform(-jitter, jitter)
             p = np.array([bx + distance * math.cos(b), by + distance * math.sin(b)])
             if _clear(config, p, red, config.post_min_gap):
-                break
-        else:
-            raise ValueError(f"cannot place the robot at {distance} m from blue (post trial {k} of set {key})")
-        cylinders[row, RED] = red
-        start[row] = (p[0], p[1], rng.uniform(-math.pi, math.pi))
-        keys[row] = rng.integers(0, 2**63, dtype=np.uint64)
-        pairs[row] = pair
-    seeds = np.array([key + [k] for k in range(first, first + n)], dtype=np.int64)
-    return Trials(cylinders, start, keys, seeds, pairs)
+                return red, p
+        raise ValueError(f"cannot place the robot at {distance} m from blue (post trial {k} of set {key})")
+
+    return _build_trials(config, key, n, first, place)
 
 
 # --- Scalar rules shared by every engine (compiled; also callable from plain Python) ----------
