@@ -9,11 +9,9 @@ Waits are bounded polls of the executor, never fixed sleeps.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import json
 import math
 import os
-import time
 from pathlib import Path
 from typing import Callable
 
@@ -26,11 +24,8 @@ import rclpy  # noqa: E402
 from geometry_msgs.msg import Twist, TwistStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import LaserScan  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from led_ros.config import RunConfig  # noqa: E402
@@ -38,6 +33,7 @@ from led_ros.core.controller import Controller, save_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.engines.pymunk_exploration import NetworkPolicy, PymunkExplorationEngine  # noqa: E402
 from led_ros.nodes import messages as m  # noqa: E402
+from ros_graph import Graph  # noqa: E402
 from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
 from led_ros.nodes.policy import PolicyNode  # noqa: E402
 from led_ros.nodes.sim import SimNode  # noqa: E402
@@ -46,7 +42,6 @@ from led_ros.worlds.exploration import ExplorationConfig, demonstrator_speeds, m
 DOMAIN_ID = 161
 WORLD = ExplorationConfig()
 SHAPE = NetworkShape(6, 6, 2)
-_namespaces = itertools.count()
 
 
 # --- message conversions (no ROS graph) ---------------------------------------------------------
@@ -163,75 +158,9 @@ def context():
     rclpy.try_shutdown(context=ctx)
 
 
-class Graph:
-    """Nodes in one namespace on one executor, and a probe node that records what they publish."""
-
-    def __init__(self, context: Context) -> None:
-        self.context = context
-        self.namespace = f"/test_nodes_{os.getpid()}_{next(_namespaces)}"
-        self.executor = SingleThreadedExecutor(context=context)
-        self.nodes: list = []
-        self.probe = rclpy.create_node("probe", namespace=self.namespace, context=context,
-                                       start_parameter_services=False)
-        self.executor.add_node(self.probe)
-        self.results: list[dict] = []
-        self.probe.create_subscription(String, m.TOPIC_RESULT, lambda msg: self.results.append(json.loads(msg.data)),
-                                       m.QOS_STREAM)
-        self.clients = {name: self.probe.create_client(Trigger, name)
-                        for name in (m.SERVICE_RESET, m.SERVICE_END, m.SERVICE_STATUS)}
-
-    def add(self, cls, **parameters):
-        node = cls(namespace=self.namespace, context=self.context,
-                   parameter_overrides=[Parameter(k, value=v) for k, v in parameters.items()])
-        self.nodes.append(node)
-        self.executor.add_node(node)
-        return node
-
-    def record(self, msg_type, topic: str, qos=m.QOS_STREAM) -> list:
-        out: list = []
-        self.probe.create_subscription(msg_type, topic, out.append, qos)
-        return out
-
-    def spin_until(self, done: Callable[[], bool], timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while not done():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.05)
-        return True
-
-    def call(self, service: str, timeout: float = 10.0) -> Trigger.Response:
-        client = self.clients[service]
-        assert self.spin_until(client.service_is_ready, timeout), f"service {service} never appeared"
-        future = client.call_async(Trigger.Request())
-        assert self.spin_until(future.done, timeout), f"service {service} did not answer"
-        return future.result()
-
-    def connected(self, sim: SimNode, drivers: int = 1) -> None:
-        """Wait until the sim sees its controllers and the probe sees the sim's result topic."""
-        assert self.spin_until(lambda: sim.count_subscribers(m.TOPIC_IR) >= drivers
-                               and sim.count_publishers(m.TOPIC_CMD_VEL) >= 1
-                               and self.probe.count_publishers(m.TOPIC_RESULT) >= 1)
-
-    def episode(self, timeout: float = 60.0) -> tuple[dict, dict, float]:
-        """Reset, run the episode to its end; (reset state, result, wall seconds)."""
-        before = len(self.results)
-        start = time.perf_counter()
-        response = self.call(m.SERVICE_RESET)
-        assert response.success, response.message
-        assert self.spin_until(lambda: len(self.results) > before, timeout), "the episode never ended"
-        return json.loads(response.message), self.results[-1], time.perf_counter() - start
-
-    def close(self) -> None:
-        for node in self.nodes + [self.probe]:
-            self.executor.remove_node(node)
-            node.destroy_node()
-        self.executor.shutdown()
-
-
 @pytest.fixture
 def graph(context):
-    g = Graph(context)
+    g = Graph(context, "test_nodes")
     yield g
     g.close()
 

@@ -7,12 +7,9 @@ As in test/test_nodes.py: one SingleThreadedExecutor, an rclpy Context of its ow
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 import os
-import time
-from typing import Callable
 
 import numpy as np
 import pytest
@@ -23,11 +20,8 @@ import rclpy  # noqa: E402
 from geometry_msgs.msg import TwistStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import LaserScan  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from led_ros.config import RunConfig  # noqa: E402
@@ -35,6 +29,7 @@ from led_ros.core.controller import Controller, save_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.engines.pymunk_positioning import NetworkPolicy, PymunkPositioningEngine  # noqa: E402
 from led_ros.nodes import messages as m  # noqa: E402
+from ros_graph import Graph  # noqa: E402
 from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
 from led_ros.nodes.policy import PolicyNode  # noqa: E402
 from led_ros.nodes.sim import SimNode  # noqa: E402
@@ -44,7 +39,6 @@ from led_ros.worlds.positioning import PositioningConfig, make_trials  # noqa: E
 DOMAIN_ID = 212
 WORLD = PositioningConfig()
 SHAPE = NetworkShape(32, 6, 2)
-_namespaces = itertools.count()
 
 
 @pytest.fixture(scope="module")
@@ -55,70 +49,9 @@ def context():
     rclpy.try_shutdown(context=ctx)
 
 
-class Graph:
-    """Nodes in one namespace on one executor, and a probe node that records what they publish."""
-
-    def __init__(self, context: Context) -> None:
-        self.context = context
-        self.namespace = f"/test_positioning_{os.getpid()}_{next(_namespaces)}"
-        self.executor = SingleThreadedExecutor(context=context)
-        self.nodes: list = []
-        self.probe = rclpy.create_node("probe", namespace=self.namespace, context=context,
-                                       start_parameter_services=False)
-        self.executor.add_node(self.probe)
-        self.results: list[dict] = []
-        self.probe.create_subscription(String, m.TOPIC_RESULT, lambda msg: self.results.append(json.loads(msg.data)),
-                                       m.QOS_STREAM)
-        self.reset_client = self.probe.create_client(Trigger, m.SERVICE_RESET)
-
-    def add(self, cls, **parameters):
-        node = cls(namespace=self.namespace, context=self.context,
-                   parameter_overrides=[Parameter(k, value=v) for k, v in parameters.items()])
-        self.nodes.append(node)
-        self.executor.add_node(node)
-        return node
-
-    def record(self, msg_type, topic: str, qos=m.QOS_STREAM) -> list:
-        out: list = []
-        self.probe.create_subscription(msg_type, topic, out.append, qos)
-        return out
-
-    def spin_until(self, done: Callable[[], bool], timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while not done():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.05)
-        return True
-
-    def reset(self) -> Trigger.Response:
-        assert self.spin_until(self.reset_client.service_is_ready), "no reset service"
-        future = self.reset_client.call_async(Trigger.Request())
-        assert self.spin_until(future.done), "reset did not answer"
-        return future.result()
-
-    def connected(self, sim: SimNode, topics: tuple[str, ...], drivers: int = 1) -> None:
-        assert self.spin_until(lambda: all(sim.count_subscribers(t) >= drivers for t in topics)
-                               and sim.count_publishers(m.TOPIC_CMD_VEL) >= 1
-                               and self.probe.count_publishers(m.TOPIC_RESULT) >= 1)
-
-    def episode(self, timeout: float = 30.0) -> tuple[dict, dict]:
-        before = len(self.results)
-        response = self.reset()
-        assert response.success, response.message
-        assert self.spin_until(lambda: len(self.results) > before, timeout), "the episode never ended"
-        return json.loads(response.message), self.results[-1]
-
-    def close(self) -> None:
-        for node in self.nodes + [self.probe]:
-            self.executor.remove_node(node)
-            node.destroy_node()
-        self.executor.shutdown()
-
-
 @pytest.fixture
 def graph(context):
-    g = Graph(context)
+    g = Graph(context, "test_positioning")
     yield g
     g.close()
 
@@ -159,8 +92,8 @@ def test_positioning_demonstration_matches_the_engine(graph):
     odom = graph.record(Odometry, m.TOPIC_ODOM)
     teaching = graph.record(TwistStamped, m.TOPIC_TEACHING)
     markers = graph.record(MarkerArray, m.TOPIC_MARKERS, m.QOS_LATCHED)
-    graph.connected(sim, (m.TOPIC_IR, m.TOPIC_ODOM))
-    state, result = graph.episode()
+    graph.connected(sim, topics=(m.TOPIC_IR, m.TOPIC_ODOM))
+    state, result, _ = graph.episode()
 
     expected = PymunkPositioningEngine(WORLD).run_episode(None, make_trials(WORLD, seed, index + 1), index)
     assert expected.terminated and expected.steps < WORLD.trial_steps
@@ -231,12 +164,12 @@ def test_positioning_policy_matches_the_engine(graph, tmp_path):
     sim = graph.add(SimNode, task="positioning", trial_seed=seed, trial_index=0, trial_steps=steps,
                     autostart=False, resend_period=0.0)
     graph.add(PolicyNode, controller=str(path))
-    graph.connected(sim, (m.TOPIC_IR, m.TOPIC_CAMERA_RED, m.TOPIC_CAMERA_BLUE))
+    graph.connected(sim, topics=(m.TOPIC_IR, m.TOPIC_CAMERA_RED, m.TOPIC_CAMERA_BLUE))
     network = NetworkPolicy(SHAPE, params)
     engine = PymunkPositioningEngine(world)
     for index in (0, 1):
         assert sim.set_parameters([Parameter("trial_index", value=index)])[0].successful
-        _, result = graph.episode()
+        _, result, _ = graph.episode()
         _, ref_fitness, ref_steps, ref_terminated = reference_episode(
             world, make_trials(world, seed, 1, index),
             lambda _e, x: tuple(network.wheel_speeds(x, world.max_wheel_speed)))
@@ -248,12 +181,12 @@ def test_positioning_policy_matches_the_engine(graph, tmp_path):
 
 def test_unknown_task_fails_the_reset_with_a_reason(graph):
     sim = graph.add(SimNode, task="no-such-task", autostart=False)
-    response = graph.reset()
+    response = graph.call(m.SERVICE_RESET)
     assert not response.success
     assert "no-such-task" in response.message and "positioning" in response.message
     # Fixed at run time, the positioning task starts.
     assert sim.set_parameters([Parameter("task", value="positioning")])[0].successful
-    response = graph.reset()
+    response = graph.call(m.SERVICE_RESET)
     assert response.success, response.message
     state = json.loads(response.message)
     assert state["task"] == "positioning" and len(state["observation"]) == 32
