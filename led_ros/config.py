@@ -22,7 +22,9 @@ from led_ros.worlds.positioning import PositioningConfig
 
 __all__ = [
     "CONDITIONS",
+    "PAPER_CONDITIONS",
     "TASKS",
+    "DThenEConfig",
     "DemonstrationConfig",
     "EDConfig",
     "RunConfig",
@@ -35,8 +37,12 @@ __all__ = [
 # Each task's world configuration class: the `world` section of a config is read with it.
 WORLD_CONFIGS: dict[str, type] = {"exploration": ExplorationConfig, "positioning": PositioningConfig}
 TASKS = tuple(WORLD_CONFIGS)
-CONDITIONS = ("e", "d-offline", "d-online", "ed")
+# The paper's conditions, and d-then-e: the sequential baseline its introduction argues against.
+PAPER_CONDITIONS = ("e", "d-offline", "d-online", "ed")
+CONDITIONS = PAPER_CONDITIONS + ("d-then-e",)
 ETA_COV_VARIANTS = ("paper", "authors-code")
+UTILITIES = ("paper", "baseline")
+ACCUMULATIONS = ("trial-mean", "sum", "mean", "sequential", "sequential-batch")
 
 
 @dataclass(frozen=True)
@@ -47,6 +53,8 @@ class XNESConfig:
     eta_ind: float = 1.0
     popsize: int = 0  # 0: the paper's 4 + floor(3 ln p)
     initial_candidates: int = 100  # the start point is the best of this many N(0, 1) vectors
+    # Equation 4 as printed ("paper"), or minus 1/lambda ("baseline": Glasmachers et al. 2010, pybrain).
+    utility: str = "paper"
 
 
 @dataclass(frozen=True)
@@ -72,13 +80,27 @@ class EDConfig:
     # the place of one of them ("replace").
     special: str = "extra"
     special_rank: str = "always-second"  # the paper; or "second-unless-first"
-    # How the per-pattern weight changes are accumulated into w: "trial-mean" sums, over the
-    # trials, each trial's mean change (one batch update per trial, as Algorithm 2's loop reads);
-    # "sum" adds every pattern's change; "mean" averages over all patterns.
+    # How S_d is made from ind (docs/choices.md quotes the sentences each reads):
+    # "trial-mean" sums, over the trials, each trial's mean change computed at ind (one batch
+    # update per trial, as Algorithm 2's loop reads); "sum" adds every pattern's change; "mean"
+    # averages over all patterns; "sequential" trains a copy of ind pattern by pattern, as D
+    # trains, and S_d is the copy; "sequential-batch" applies each trial's mean change to the copy
+    # before the next trial.
     accumulation: str = "trial-mean"
-    # Learning rate of that batch pass.  The paper gives 0.2 for D; the scale of w in E&D is
+    # Learning rate of that backprop pass.  The paper gives 0.2 for D; the scale of w in E&D is
     # exactly what it leaves open (see docs/choices.md for what this value does to the results).
     learning_rate: float = 0.2
+    # Trials of the backprop pass; 0: the task's trials per evaluation (the paper's 25 and 9).
+    # A sensitivity knob only: the text fixes the number.
+    trials: int = 0
+
+
+@dataclass(frozen=True)
+class DThenEConfig:
+    """d-then-e: D for the first part of the iterations, then xNES started from D's network."""
+
+    split: float = 0.5  # fraction of the iterations spent in D (rounded, at least 1, at most all but 1)
+    demonstration: str = "offline"  # D's mode in the first phase: "offline" or "online"
 
 
 @dataclass(frozen=True)
@@ -102,6 +124,7 @@ class RunConfig:
     xnes: XNESConfig = field(default_factory=XNESConfig)
     demonstration: DemonstrationConfig = field(default_factory=DemonstrationConfig)
     ed: EDConfig = field(default_factory=EDConfig)
+    d_then_e: DThenEConfig = field(default_factory=DThenEConfig)
     selection: SelectionConfig = field(default_factory=SelectionConfig)
 
     def __post_init__(self) -> None:
@@ -117,7 +140,15 @@ class RunConfig:
         _choice("ed.demonstration", self.ed.demonstration, ("offline", "online"))
         _choice("ed.special", self.ed.special, ("extra", "replace"))
         _choice("ed.special_rank", self.ed.special_rank, ("always-second", "second-unless-first"))
-        _choice("ed.accumulation", self.ed.accumulation, ("trial-mean", "sum", "mean"))
+        _choice("ed.accumulation", self.ed.accumulation, ACCUMULATIONS)
+        _choice("xnes.utility", self.xnes.utility, UTILITIES)
+        _choice("d_then_e.demonstration", self.d_then_e.demonstration, ("offline", "online"))
+        if not 0.0 < self.d_then_e.split < 1.0:
+            raise UsageError(f"d_then_e.split must be in (0, 1), got {self.d_then_e.split}")
+        if self.condition == "d-then-e" and self.iterations < 2:
+            raise UsageError(f"condition d-then-e needs iterations >= 2, got {self.iterations}")
+        if self.ed.trials < 0:
+            raise UsageError(f"ed.trials must be 0 (the task's trials per evaluation) or positive, got {self.ed.trials}")
         if isinstance(self.xnes.eta_cov, str):
             _choice("xnes.eta_cov", self.xnes.eta_cov, ETA_COV_VARIANTS + ("<a number>",))
         elif not self.xnes.eta_cov >= 0:

@@ -10,6 +10,7 @@ import yaml
 
 from led_ros.config import (
     CONDITIONS,
+    PAPER_CONDITIONS,
     TASKS,
     EDConfig,
     RunConfig,
@@ -47,7 +48,17 @@ def test_default_yaml_is_the_paper_setup():
 
 def test_choices_are_the_spec_ones():
     assert TASKS == ("exploration", "positioning")
-    assert set(CONDITIONS) == {"e", "d-offline", "d-online", "ed"}
+    assert PAPER_CONDITIONS == ("e", "d-offline", "d-online", "ed")
+    assert CONDITIONS == PAPER_CONDITIONS + ("d-then-e",)
+
+
+def test_new_readings_default_to_the_previous_behaviour():
+    """The readings of issue 9 exist, and their defaults are the reading the project had."""
+    config = load_run_config(None, {})
+    assert config.ed.accumulation == "trial-mean"
+    assert config.xnes.utility == "paper"
+    assert config.ed.trials == 0
+    assert (config.d_then_e.split, config.d_then_e.demonstration) == (0.5, "offline")
 
 
 # --- loading and overrides ----------------------------------------------------------------------

@@ -92,22 +92,24 @@ def test_run_directory(tmp_path, tiny_config, condition):
         assert all(math.isfinite(s) and s <= b for s, b in zip(special, best))
     else:
         assert all(math.isnan(s) for s in special)
-    if condition == "e":
-        assert all(math.isnan(v) for v in mse)
-    else:
-        assert all(math.isfinite(v) and v >= 0 for v in mse)
+    # d-then-e: D for round(0.5 * 3) = 2 iterations, then xNES for the third.
+    demonstrating = {"e": 0, "ed": 3, "d-offline": 3, "d-online": 3, "d-then-e": 2}[condition]
+    assert all(math.isfinite(v) and v >= 0 for v in mse[:demonstrating])
+    if condition != "ed":
+        assert all(math.isnan(v) for v in mse[demonstrating:])
     if condition.startswith("d-"):
-        assert best == mean  # D has one network per iteration
+        assert best[:demonstrating] == mean[:demonstrating]  # D has one network per iteration
 
     # Step accounting: cumulative columns end on the summary's totals.
     steps, tpe = config.world.trial_steps, config.world.trials_per_evaluation
     popsize = default_popsize(56)
-    per_iteration = {"e": popsize, "ed": popsize + 1, "d-offline": 1, "d-online": 1}[condition]
+    per_iteration = {"e": [popsize] * 3, "ed": [popsize + 1] * 3, "d-offline": [1] * 3, "d-online": [1] * 3,
+                     "d-then-e": [1, 1, popsize]}[condition]
     initial = config.xnes.initial_candidates if condition in ("e", "ed") else 0
     eval_steps = [int(r["eval_steps"]) for r in rows]
     demo_steps = [int(r["demo_steps"]) for r in rows]
-    assert eval_steps == [(initial + i * per_iteration) * tpe * steps for i in (1, 2, 3)]
-    assert demo_steps == [(0 if condition == "e" else i * tpe * steps) for i in (1, 2, 3)]
+    assert eval_steps == [(initial + sum(per_iteration[:i])) * tpe * steps for i in (1, 2, 3)]
+    assert demo_steps == [min(i, demonstrating) * tpe * steps for i in (1, 2, 3)]
 
     # summary.json
     assert summary == load_summary(out)

@@ -4,15 +4,19 @@
 * ``d-offline``: backprop on the (sensors, action) pairs the demonstrator experiences while it drives.
 * ``d-online``: the learner drives; at every step the demonstrator, virtually placed at the
   learner's pose, gives the teaching input.
-* ``ed``: xNES plus a special sample S_d = ind + w each iteration, w being the batch-backprop weight
-  change of ind on the demonstration; S_d is ranked second (Algorithm 2).
+* ``ed``: xNES plus a special sample S_d each iteration, made by training ind on the demonstration
+  for as many trials as an evaluation (``ed.accumulation`` says how); S_d is ranked second
+  (Algorithm 2).
+* ``d-then-e``: the sequential combination the paper's introduction argues against: D for the
+  first ``d_then_e.split`` of the iterations, then xNES started from D's network.
 
 With ``demonstration.recording`` set (``led-ros train --demonstrations``), d-offline and E&D's special
 sample learn from the (sensors, command) pairs of a recording instead of the built-in demonstrator
 (``led_ros.bags.rollouts.demonstration_pairs``): each iteration makes one pass over all of them,
 d-offline with per-pattern backprop (``train_patterns``), E&D with the batch weight change of the
-numpy reference (``backprop_batch``) per recorded episode, accumulated as ``ed.accumulation`` says.
-Without it nothing changes.
+numpy reference (``backprop_batch``) per recorded episode, accumulated as ``ed.accumulation`` says
+(``sequential`` trains the copy pattern by pattern over the recording; ``sequential-batch`` applies
+each episode's mean change before the next).  Without it nothing changes.
 
 Every condition advances one iteration at a time on fresh trials keyed by (seed, 1, iteration), so
 all samples of an iteration meet the same trials, and keeps everything it needs to resume in
@@ -124,7 +128,7 @@ class Experience(Condition):
         super().__init__(config, task)
         self.params = XNESParams.default(
             task.shape.n_params, eta_cov=config.xnes.eta_cov, special_rank=config.ed.special_rank,
-            eta_ind=config.xnes.eta_ind,
+            eta_ind=config.xnes.eta_ind, utility=config.xnes.utility,
         )
         if config.xnes.popsize:
             self.params = dataclasses.replace(self.params, popsize=config.xnes.popsize)
@@ -139,6 +143,10 @@ class Experience(Condition):
         x0, _, _ = initial_individual(lambda x: self.evaluate(x, initial), self.task.shape.n_params, rng,
                                       self.config.xnes.initial_candidates)
         self.optimizer = XNES(x0, self.params, rng)
+
+    def start_from(self, x0: np.ndarray) -> None:
+        """Start xNES at ``x0`` instead of the best of the random candidates (d-then-e)."""
+        self.optimizer = XNES(np.asarray(x0, dtype=np.float64), self.params, self._rng())
 
     def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
         trials = self.trials(iteration)
@@ -174,40 +182,59 @@ class ExperienceAndDemonstration(Experience):
             self.notes = self.recorded.notes
 
     def special_sample(self, trials) -> tuple[np.ndarray, float]:
-        """S_d for the current centre, and the mean squared teaching error of its backprop pass."""
+        """S_d for the current centre, and the mean squared teaching error of its backprop pass.
+
+        ``trials``: those of the backprop pass (``backprop_trials``).
+        """
         ed = self.config.ed
         if self.recorded is not None:
             return self._recorded_special_sample()
         driver = Driver.DEMONSTRATOR if ed.demonstration == "offline" else Driver.NETWORK
         ind = self.optimizer.mean
-        result = self.task.engine.batch_updates(ind, trials, ed.learning_rate, driver)
+        engine = self.task.engine
+        if ed.accumulation == "sequential":  # a copy of ind trained exactly as D trains
+            result = engine.train_online(ind, trials, ed.learning_rate, driver)
+            self.demo_steps += int(result.steps.sum())
+            return result.params, result.mse
+        if ed.accumulation == "sequential-batch":  # each trial's mean change applied before the next
+            copy, sq_error, steps = ind.copy(), 0.0, 0
+            for t in range(len(trials)):
+                result = engine.batch_updates(copy, trials.subset(slice(t, t + 1)), ed.learning_rate, driver)
+                copy = copy + result.params[0] / result.steps[0]
+                sq_error += result.mse * int(result.steps[0])
+                steps += int(result.steps[0])
+            self.demo_steps += steps
+            return copy, sq_error / steps
+        result = engine.batch_updates(ind, trials, ed.learning_rate, driver)
         self.demo_steps += int(result.steps.sum())
-        if ed.accumulation == "trial-mean":
-            w = (result.params / result.steps[:, None]).sum(axis=0)
-        elif ed.accumulation == "sum":
-            w = result.params.sum(axis=0)
-        else:
-            w = result.params.sum(axis=0) / result.steps.sum()
-        return ind + w, result.mse
+        return ind + _accumulate(ed.accumulation, list(result.params), result.steps.tolist()), result.mse
 
     def _recorded_special_sample(self) -> tuple[np.ndarray, float]:
-        """S_d from the recording: each recorded episode's batch weight change plays a trial's."""
+        """S_d from the recording: each recorded episode plays a trial's part."""
         ed, shape, rec = self.config.ed, self.task.shape, self.recorded
         ind = self.optimizer.mean
-        changes = [backprop_batch(shape, ind, x, y, ed.learning_rate) for x, y in zip(rec.inputs, rec.targets)]
-        counts = [len(x) for x in rec.inputs]
         self.demo_steps += rec.n
-        if ed.accumulation == "trial-mean":
-            w = sum(c / n for c, n in zip(changes, counts))
-        elif ed.accumulation == "sum":
-            w = sum(changes)
-        else:
-            w = sum(changes) / rec.n
+        if ed.accumulation == "sequential":
+            return train_patterns(ind, rec.all_inputs, rec.all_targets, ed.learning_rate, shape)
+        if ed.accumulation == "sequential-batch":
+            copy = ind.copy()
+            for x, y in zip(rec.inputs, rec.targets):
+                copy = copy + backprop_batch(shape, copy, x, y, ed.learning_rate) / len(x)
+            return copy, mean_squared_error(shape, ind, rec.all_inputs, rec.all_targets)
+        changes = [backprop_batch(shape, ind, x, y, ed.learning_rate) for x, y in zip(rec.inputs, rec.targets)]
+        w = _accumulate(ed.accumulation, changes, [len(x) for x in rec.inputs])
         return ind + w, mean_squared_error(shape, ind, rec.all_inputs, rec.all_targets)
+
+    def backprop_trials(self, iteration: int):
+        """The iteration's evaluation trials, or the first ``ed.trials`` of the same set."""
+        n = self.config.ed.trials
+        if not n or n == self.task.trials_per_evaluation:
+            return self.trials(iteration)
+        return self.task.trials((self.config.seed, TRAIN_STREAM, iteration), n)
 
     def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
         trials = self.trials(iteration)
-        special, mse = self.special_sample(trials)
+        special, mse = self.special_sample(self.backprop_trials(iteration))
         n_random = self.params.popsize - (1 if self.config.ed.special == "replace" else 0)
         samples = self.optimizer.ask(n_random)
         everyone = np.vstack([samples, special[None]])
@@ -215,6 +242,15 @@ class ExperienceAndDemonstration(Experience):
         self.optimizer.tell(fitness[:-1], special=SpecialSample(special, float(fitness[-1])))
         best = int(np.argmax(fitness))
         return self._record(iteration, fitness[best], fitness.mean(), fitness[-1], mse), everyone[best]
+
+
+def _accumulate(accumulation: str, changes: list[np.ndarray], counts: list[int]) -> np.ndarray:
+    """w from per-trial summed weight changes computed at ind, each over ``counts[t]`` patterns."""
+    if accumulation == "trial-mean":
+        return sum(c / n for c, n in zip(changes, counts))
+    if accumulation == "sum":
+        return sum(changes)
+    return sum(changes) / sum(counts)  # "mean"
 
 
 class Demonstration(Condition):
@@ -265,12 +301,61 @@ class Demonstration(Condition):
         self.params = np.array(state["params"], dtype=np.float64)
 
 
+class DemonstrationThenExperience(Experience):
+    """d-then-e: D for the first ``d_then_e.split`` of the iterations, then xNES from D's network.
+
+    The D phase is exactly a D run of that many iterations (same seed streams, so its networks are
+    bit-identical to the D condition's); the xNES phase starts at D's last network with covMat at
+    zero, as Algorithm 1 starts, and skips the 100 random candidates.  Budgets follow the paper's
+    own equivalence of D's 1.875e7 steps with E's 500 iterations: half the iterations of each.
+    """
+
+    name = "d-then-e"
+
+    def __init__(self, config: RunConfig, task: Task) -> None:
+        super().__init__(config, task)
+        driver = Driver.DEMONSTRATOR if config.d_then_e.demonstration == "offline" else Driver.NETWORK
+        self.phase_d = Demonstration(config, task, driver)
+        self.d_iterations = min(config.iterations - 1, max(1, round(config.d_then_e.split * config.iterations)))
+
+    def start(self) -> None:
+        self.phase_d.start()
+
+    def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
+        if iteration <= self.d_iterations:
+            record, best = self.phase_d.iterate(iteration)
+            self.eval_steps, self.demo_steps = self.phase_d.eval_steps, self.phase_d.demo_steps
+            return record, best
+        if self.optimizer is None:
+            self.start_from(self.phase_d.final())
+        return super().iterate(iteration)
+
+    def final(self) -> np.ndarray:
+        return self.phase_d.final() if self.optimizer is None else super().final()
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        if self.optimizer is not None:
+            return super().state_dict()
+        state = self.phase_d.state_dict()
+        state["d_phase"] = np.array(True)
+        return state
+
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        if "d_phase" in state:
+            self.phase_d.load_state_dict(state)
+            Condition.load_state_dict(self, state)
+        else:
+            super().load_state_dict(state)
+
+
 def make_condition(config: RunConfig, task: Task) -> Condition:
     """The condition a run configuration names."""
     if config.condition == "e":
         return Experience(config, task)
     if config.condition == "ed":
         return ExperienceAndDemonstration(config, task)
+    if config.condition == "d-then-e":
+        return DemonstrationThenExperience(config, task)
     driver = Driver.DEMONSTRATOR if config.condition == "d-offline" else Driver.NETWORK
     return Demonstration(config, task, driver)
 

@@ -16,7 +16,9 @@ the learning-by-experience-and-demonstration (E&D) conditions were run with:
   ``covMat += eta_cov * sum_k u_k (s_k s_k^T - I)``: the covariance update is
   *additive in log space*, unlike the multiplicative
   ``A <- A expm(eta/2 G)`` of Glasmachers et al.;
-* ``eta_cov`` comes in two named variants, see :class:`EtaCov`.
+* ``eta_cov`` comes in two named variants, see :class:`EtaCov`;
+* the utilities come in two named variants, see :class:`Utility`: equation 4
+  as printed, or with the canonical ``-1/lambda`` offset as a sensitivity reading.
 
 E&D adds one backprop-trained sample per generation; :meth:`XNES.tell` takes it
 as a :class:`SpecialSample` and ranks it according to :class:`SpecialRank`.
@@ -43,6 +45,7 @@ __all__ = [
     "SpecialRank",
     "SpecialSample",
     "TellResult",
+    "Utility",
     "XNES",
     "XNESParams",
     "XNESState",
@@ -65,6 +68,18 @@ class EtaCov(str, Enum):
 
     PAPER = "paper"
     AUTHORS_CODE = "authors-code"
+
+
+class Utility(str, Enum):
+    """Named choices for the rank utilities.
+
+    PAPER: equation 4 of Pagliuca & Nolfi (2015), non-negative, summing to 1.
+    BASELINE: the same minus ``1/lambda`` (Glasmachers et al. 2010, pybrain),
+        summing to 0: the worse half of the samples then pushes the centre away.
+    """
+
+    PAPER = "paper"
+    BASELINE = "baseline"
 
 
 class SpecialRank(str, Enum):
@@ -105,17 +120,20 @@ def default_eta_cov(variant: EtaCov | str, n_params: int, popsize: int) -> float
     return 0.5 * min(0.25, 1.0 / n_params)
 
 
-def utilities(n: int) -> np.ndarray:
+def utilities(n: int, variant: Utility | str = Utility.PAPER) -> np.ndarray:
     """Rank-based utilities of equation 4 of Pagliuca & Nolfi (2015).
 
     Returns shape (n,): entry ``k-1`` is the utility of rank ``k`` (best
-    first). Non-negative, sums to 1, and zero for ``k >= n/2 + 1``.
+    first). PAPER: non-negative, sums to 1, and zero for ``k >= n/2 + 1``.
+    BASELINE: the same minus ``1/n``, summing to 0.
     """
+    variant = _parse_enum(Utility, variant, "utility variant")
     if n < 1:
         raise ValueError(f"need at least one sample to compute utilities, got n={n}")
     k = np.arange(1, n + 1, dtype=np.float64)
     raw = np.maximum(0.0, math.log(n / 2.0 + 1.0) - np.log(k))
-    return raw / raw.sum()
+    u = raw / raw.sum()
+    return u - 1.0 / n if variant is Utility.BASELINE else u
 
 
 def expm_symmetric(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -137,12 +155,14 @@ class XNESParams:
     eta_cov: learning rate of ``covMat``; 0 freezes the search distribution's
         shape and scale.
     special_rank: :class:`SpecialRank` rule for the special sample.
+    utility: :class:`Utility` variant of the rank utilities.
     """
 
     popsize: int
     eta_ind: float
     eta_cov: float
     special_rank: SpecialRank = SpecialRank.ALWAYS_SECOND
+    utility: Utility = Utility.PAPER
 
     def __post_init__(self) -> None:
         if isinstance(self.popsize, bool) or int(self.popsize) != self.popsize or self.popsize < 1:
@@ -155,6 +175,7 @@ class XNESParams:
         object.__setattr__(
             self, "special_rank", _parse_enum(SpecialRank, self.special_rank, "special_rank")
         )
+        object.__setattr__(self, "utility", _parse_enum(Utility, self.utility, "utility"))
 
     @classmethod
     def default(
@@ -163,6 +184,7 @@ class XNESParams:
         eta_cov: EtaCov | str | float = EtaCov.PAPER,
         special_rank: SpecialRank | str = SpecialRank.ALWAYS_SECOND,
         eta_ind: float = 1.0,
+        utility: Utility | str = Utility.PAPER,
     ) -> XNESParams:
         """Paper defaults for ``n_params`` parameters.
 
@@ -173,7 +195,8 @@ class XNESParams:
             rate = default_eta_cov(eta_cov, n_params, popsize)
         else:
             rate = float(eta_cov)
-        return cls(popsize=popsize, eta_ind=eta_ind, eta_cov=rate, special_rank=special_rank)
+        return cls(popsize=popsize, eta_ind=eta_ind, eta_cov=rate, special_rank=special_rank,
+                   utility=utility)
 
 
 @dataclass(frozen=True)
@@ -346,7 +369,7 @@ class XNES:
             s = np.vstack([s, s_special])
             best_fitness = max(best_fitness, fd)
 
-        u = utilities(order.size)
+        u = utilities(order.size, self._params.utility)
         s_ranked = s[order]
         grad_ind = u @ s_ranked
         grad_cov = (s_ranked.T * u) @ s_ranked - u.sum() * np.eye(p)
