@@ -1,4 +1,4 @@
-"""The ``led-ros`` command line: train, evaluate, reproduce, bench and plot-bag.
+"""The ``led-ros`` command line: train, evaluate, reproduce, study, bench and plot-bag.
 
 Bad input (an unknown choice, a non-positive count, a missing or corrupt file, an unknown config
 key) is reported as one line on stderr with exit status 2, before anything is written.
@@ -84,6 +84,14 @@ def _build_parser() -> _Parser:
     reproduce.add_argument("--jobs", type=_positive, default=2, help="parallel runs (default 2)")
     reproduce.add_argument("--address", help="Ray cluster address (--executor ray); default: a local Ray")
 
+    study = sub.add_parser("study", help="run the paper's campaign under several readings and write STUDY.md")
+    study.add_argument("spec", type=Path, metavar="SPEC.yaml", help="the study spec (e.g. config/study.yaml)")
+    study.add_argument("--out", type=Path, default=Path("runs/study"))
+    study.add_argument("--quick", action="store_true", help="3 replications of 12 iterations, every output")
+    study.add_argument("--executor", choices=("local", "ray"), default="local")
+    study.add_argument("--jobs", type=_positive, default=2, help="parallel runs (default 2)")
+    study.add_argument("--address", help="Ray cluster address (--executor ray); default: a local Ray")
+
     bench = sub.add_parser("bench", help="robot-steps per second of the engines")
     bench.add_argument("--seconds", type=float, default=2.0, help="minimum timing per figure")
     bench.add_argument("--json", action="store_true")
@@ -144,6 +152,16 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _study(args: argparse.Namespace) -> int:
+    from led_ros.reproduce.study import study
+
+    if args.address and args.executor != "ray":
+        raise UsageError("--address needs --executor ray")
+    study(args.spec, args.out, quick=args.quick, executor=args.executor, workers=args.jobs, address=args.address,
+          log=lambda line: print(line, flush=True))
+    return 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     if not args.seconds > 0:
         raise UsageError(f"--seconds must be > 0, got {args.seconds}")
@@ -167,7 +185,7 @@ def _plot_bag(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    commands = {"train": _train, "evaluate": _evaluate, "reproduce": _reproduce, "bench": _bench,
+    commands = {"train": _train, "evaluate": _evaluate, "reproduce": _reproduce, "study": _study, "bench": _bench,
                 "plot-bag": _plot_bag}
     try:
         args = _build_parser().parse_args(argv)

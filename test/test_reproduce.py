@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from led_ros.reproduce.campaign import Budget, Job, plan, run_campaign
-from led_ros.reproduce.report import _blocks
+from led_ros.reproduce.report import demonstrator_blocks as _blocks
 from led_ros.reproduce.stats import mann_whitney
 
 TINY = Budget(replications=2, iterations=2, exploration_post_trials=10, selection_trials=3, initial_candidates=3)

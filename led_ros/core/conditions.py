@@ -39,7 +39,8 @@ from led_ros.core.xnes import XNES, SpecialSample, XNESParams, initial_individua
 from led_ros.engines.fast_exploration import Driver, train_patterns
 from led_ros.tasks import Task
 
-__all__ = ["Condition", "IterationRecord", "make_condition", "TRAIN_STREAM", "SELECTION_STREAM"]
+__all__ = ["Condition", "IterationRecord", "make_condition", "results_fingerprint", "TRAIN_STREAM",
+           "SELECTION_STREAM"]
 
 # Seed streams: trial set keys are (seed, stream, ...) and generator keys (seed, stream).
 INITIAL_STREAM, TRAIN_STREAM, SELECTION_STREAM, OPTIMIZER_STREAM, INIT_PARAMS_STREAM = range(5)
@@ -358,6 +359,22 @@ def make_condition(config: RunConfig, task: Task) -> Condition:
         return DemonstrationThenExperience(config, task)
     driver = Driver.DEMONSTRATOR if config.condition == "d-offline" else Driver.NETWORK
     return Demonstration(config, task, driver)
+
+
+# The optional sections of a RunConfig each condition reads; the others cannot change its results.
+SECTIONS_READ = {"e": ("xnes",), "ed": ("xnes", "demonstration", "ed"), "d-offline": ("demonstration",),
+                 "d-online": ("demonstration",), "d-then-e": ("xnes", "demonstration", "d_then_e")}
+_OPTIONAL_SECTIONS = ("xnes", "demonstration", "ed", "d_then_e")
+
+
+def results_fingerprint(config: RunConfig) -> str:
+    """``config_fingerprint`` with the sections the condition never reads set to their defaults.
+
+    Two configurations with the same results fingerprint train the same run (a study runs it once).
+    """
+    defaults = RunConfig(task=config.task)
+    unread = {s: getattr(defaults, s) for s in _OPTIONAL_SECTIONS if s not in SECTIONS_READ[config.condition]}
+    return config_fingerprint(dataclasses.replace(config, **unread))
 
 
 def config_fingerprint(config: RunConfig) -> str:

@@ -74,7 +74,7 @@ STARTUP_WAIT = 10.0  # s: the shortest wait for the sim at start-up, whatever si
 _STRING, _INTEGER = "string", "integer"
 PARAMETERS: dict[str, tuple[Any, str]] = {
     "task": (_STRING, "the task (default: the config file's, else exploration); the sim runs exploration"),
-    "condition": (_STRING, "e, d-offline, d-online or ed (default: the config file's, else ed)"),
+    "condition": (_STRING, "e, d-offline, d-online, ed or d-then-e (default: the config file's, else ed)"),
     "seed": (_INTEGER, "int >= 0: the run's seed (default: the config file's, else 1)"),
     "iterations": (_INTEGER, "int >= 1 (default: the config file's, else 500)"),
     "threads": (_INTEGER, "int >= 1: numba threads for evaluation (default: the config file's, else 1)"),

@@ -18,7 +18,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-from led_ros.config import CONDITIONS, TASKS, RunConfig, load_run_config
+from led_ros.config import PAPER_CONDITIONS, TASKS, RunConfig, load_run_config
 from led_ros.core.training import train
 from led_ros.errors import UsageError
 from led_ros.reproduce.postevaluation import post_evaluate
@@ -44,19 +44,29 @@ QUICK = Budget(replications=3, iterations=12, exploration_post_trials=100, selec
 
 # Relative cost of one run, in paper-budget robot-steps (measured), to order jobs and estimate ETAs.
 _COST = {("exploration", "e"): 3.0, ("exploration", "ed"): 3.4, ("exploration", "d-offline"): 0.4,
-         ("exploration", "d-online"): 0.4, ("positioning", "e"): 1.0, ("positioning", "ed"): 1.3,
-         ("positioning", "d-offline"): 0.3, ("positioning", "d-online"): 0.3}
+         ("exploration", "d-online"): 0.4, ("exploration", "d-then-e"): 1.7, ("positioning", "e"): 1.0,
+         ("positioning", "ed"): 1.3, ("positioning", "d-offline"): 0.3, ("positioning", "d-online"): 0.3,
+         ("positioning", "d-then-e"): 0.65}
 
 
 @dataclass(frozen=True)
 class Job:
+    """One training run: the task's shipped config, the condition and seed, and config overrides.
+
+    ``variant`` names the overrides (a study's reading) in the run directory's name; the paper's
+    campaign has none.  ``overrides``: ((dotted key, value), ...), as ``load_run_config`` takes them.
+    """
+
     task: str
     condition: str
     seed: int
+    variant: str = ""
+    overrides: tuple[tuple[str, Any], ...] = ()
 
     @property
     def name(self) -> str:
-        return f"{self.task}-{self.condition}-seed{self.seed}"
+        variant = f"-{self.variant}" if self.variant else ""
+        return f"{self.task}-{self.condition}{variant}-seed{self.seed}"
 
     @property
     def cost(self) -> float:
@@ -74,8 +84,8 @@ def config_file(task: str) -> Path:
 
 
 def job_config(job: Job, budget: Budget) -> RunConfig:
-    overrides: dict[str, Any] = {"task": job.task, "condition": job.condition, "seed": job.seed,
-                                 "iterations": budget.iterations}
+    overrides: dict[str, Any] = {**dict(job.overrides), "task": job.task, "condition": job.condition,
+                                 "seed": job.seed, "iterations": budget.iterations}
     config = load_run_config(config_file(job.task), overrides)
     data = config.resolved()
     if budget.selection_trials is not None:
@@ -87,7 +97,7 @@ def job_config(job: Job, budget: Budget) -> RunConfig:
 
 def plan(budget: Budget, tasks: Iterable[str] = TASKS) -> list[Job]:
     """Every job of the campaign, the most expensive first (so the pool ends evenly)."""
-    jobs = [Job(task, condition, seed) for task in tasks for condition in CONDITIONS
+    jobs = [Job(task, condition, seed) for task in tasks for condition in PAPER_CONDITIONS
             for seed in range(1, budget.replications + 1)]
     return sorted(jobs, key=lambda j: -j.cost)
 

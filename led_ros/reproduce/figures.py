@@ -16,11 +16,12 @@ from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
 from led_ros.config import CONDITIONS  # noqa: E402
 
-__all__ = ["action_difference_bars", "boxplots", "learning_curves", "trajectories"]
+__all__ = ["action_difference_bars", "boxplots", "labelled_boxplots", "learning_curves", "trajectories"]
 
-LABELS = {"e": "E", "d-offline": "D offline", "d-online": "D online", "ed": "E&D", "demonstrator": "demonstrator"}
+LABELS = {"e": "E", "d-offline": "D offline", "d-online": "D online", "ed": "E&D", "d-then-e": "D then E",
+          "demonstrator": "demonstrator"}
 COLOURS = {"e": "tab:orange", "d-offline": "tab:green", "d-online": "tab:olive", "ed": "tab:blue",
-           "demonstrator": "tab:gray"}
+           "d-then-e": "tab:purple", "demonstrator": "tab:gray"}
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
@@ -40,6 +41,23 @@ def boxplots(task: str, post_means: dict[str, list[float]], demonstrator: float,
     ax.set_ylabel("cells visited" if task == "exploration" else "fitness (1 - dP)(1 - dO)")
     ax.set_title(f"{task}: post-evaluated best robot of each replication")
     ax.legend(loc="lower right")
+    return _save(fig, path)
+
+
+def labelled_boxplots(task: str, groups: list[tuple[str, str, list[float]]], demonstrator: float | None,
+                      path: Path) -> Path:
+    """Boxes of (label, condition, values), coloured by condition (a study's readings side by side)."""
+    fig, ax = plt.subplots(figsize=(max(5.5, 1.1 * len(groups) + 1.5), 4.5))
+    box = ax.boxplot([values for _, _, values in groups], whis=1.5, patch_artist=True)
+    for patch, (_, condition, _) in zip(box["boxes"], groups):
+        patch.set_facecolor(COLOURS[condition])
+        patch.set_alpha(0.5)
+    ax.set_xticks(range(1, len(groups) + 1), [label for label, _, _ in groups], fontsize=8)
+    if demonstrator is not None:
+        ax.axhline(demonstrator, color=COLOURS["demonstrator"], linestyle="--", label="demonstrator")
+        ax.legend(loc="lower right")
+    ax.set_ylabel("cells visited" if task == "exploration" else "fitness (1 - dP)(1 - dO)")
+    ax.set_title(f"{task}: post-evaluated best robot of each replication, per reading")
     return _save(fig, path)
 
 

@@ -26,15 +26,17 @@ POST_SEED = 1000
 EXPLORATION_TRIALS = 500
 
 
-def post_evaluate(task: str, controller: Path | None, trials: int | None = None) -> dict[str, Any]:
+def post_evaluate(task: str, controller: Path | None, trials: int | None = None,
+                  world: Any = None) -> dict[str, Any]:
     """Post-evaluate a controller file, or the demonstrator when ``controller`` is None.
 
     Returns per-trial fitness, their mean, the action difference, and for exploration the
-    lateralisation index with its turn counts.  ``trials`` overrides the exploration count.
+    lateralisation index with its turn counts.  ``trials`` overrides the exploration count;
+    ``world`` the demonstrator's world (default: the task's default world).
     """
     spec = TASK_SPECS[task]
     if controller is None:
-        world = RunConfig(task=task).world
+        world = RunConfig(task=task).world if world is None else world
         params, shape = None, NetworkShape(world.network_inputs, 6, 2)
     else:
         loaded = load_controller(controller)

@@ -20,14 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from led_ros.config import CONDITIONS, RunConfig, from_dict
+from led_ros.config import PAPER_CONDITIONS as CONDITIONS, RunConfig, from_dict
 from led_ros.core.controller import load_controller
 from led_ros.reproduce import figures
 from led_ros.reproduce.postevaluation import POST_SEED
 from led_ros.reproduce.stats import MannWhitney, mann_whitney
 from led_ros.tasks import TASK_SPECS
 
-__all__ = ["PAPER", "write_report"]
+__all__ = ["BETTER_D", "PAPER", "claims", "demonstrator_blocks", "write_report"]
 
 # Every number the paper reports, to put beside ours.
 PAPER = {
@@ -48,7 +48,7 @@ def _by_condition(results: list[dict[str, Any]], task: str, key: str) -> dict[st
     return out
 
 
-def _blocks(values: list[float], n: int) -> list[float]:
+def demonstrator_blocks(values: list[float], n: int) -> list[float]:
     array = np.asarray(values)
     return [float(array[k::n].mean()) for k in range(n)]
 
@@ -60,7 +60,7 @@ def _claim(text: str, tests: list[tuple[str, MannWhitney, bool, float]]) -> dict
     return {"claim": text, "reproduces": all(r["holds"] for r in rows), "tests": rows}
 
 
-def _claims(post: dict[str, dict[str, list[float]]], lat: dict[str, list[float]],
+def claims(post: dict[str, dict[str, list[float]]], lat: dict[str, list[float]],
             actdiff: dict[str, list[float]], demo_blocks: list[float]) -> list[dict[str, Any]]:
     po = post["positioning"]
     return [
@@ -146,8 +146,8 @@ def write_report(results: list[dict[str, Any]], demonstrators: dict[str, dict[st
     post = {t: _by_condition(results, t, "mean") for t in tasks}
     actdiff = {t: _by_condition(results, t, "action_difference") for t in tasks}
     lat = _by_condition(results, "exploration", "lateralisation")
-    demo_blocks = _blocks(demonstrators["positioning"]["fitness"], replications)
-    claims = _claims(post, lat, actdiff["positioning"], demo_blocks)
+    demo_blocks = demonstrator_blocks(demonstrators["positioning"]["fitness"], replications)
+    paper_claims = claims(post, lat, actdiff["positioning"], demo_blocks)
 
     fig_dir = root / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -173,7 +173,7 @@ def write_report(results: list[dict[str, Any]], demonstrators: dict[str, dict[st
              "trials (exploration) or the 180-trial systematic protocol (positioning), held out from training. "
              "Values are best / mean / median over replications.", "",
              "## Claims of the paper", "", "| claim | reproduces | tests (U, p) |", "|---|---|---|"]
-    for c in claims:
+    for c in paper_claims:
         tests = "; ".join(f"{t['label']}: U={t['U']:.1f}, p={t['p']:.3g}{'' if t['holds'] else ' (fails)'}"
                           for t in c["tests"])
         lines.append(f"| {c['claim']} | {'yes' if c['reproduces'] else 'no'} | {tests} |")
@@ -218,7 +218,7 @@ def write_report(results: list[dict[str, Any]], demonstrators: dict[str, dict[st
                     t = mann_whitney(values[a], values[b])
                     lines.append(f"| {task} | {measure} | {figures.LABELS[a]} | {figures.LABELS[b]} | "
                                  f"{t.u:.1f} | {t.p:.3g} |")
-            blocks = _blocks(demonstrators[task]["fitness"], replications)
+            blocks = demonstrator_blocks(demonstrators[task]["fitness"], replications)
             if measure == "performance":
                 for a in present:
                     t = mann_whitney(values[a], blocks)
@@ -230,7 +230,7 @@ def write_report(results: list[dict[str, Any]], demonstrators: dict[str, dict[st
     lines += ["", "## How the comparisons are made", "", __doc__.split("How each comparison is made:")[1].strip(), ""]
     report = root / "REPORT.md"
     report.write_text("\n".join(lines) + "\n")
-    (root / "results.json").write_text(json.dumps({"claims": claims, "results": results,
+    (root / "results.json").write_text(json.dumps({"claims": paper_claims, "results": results,
                                                    "demonstrators": demonstrators,
                                                    "wall_seconds": wall_seconds}, indent=1))
     return report

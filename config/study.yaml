@@ -1,0 +1,25 @@
+# The study of issue 9: the paper's campaign under each reading of its open choices
+# (docs/choices.md quotes the sentence each reads).  Run it with
+#   led-ros study config/study.yaml --out runs/study --jobs 1
+# Readings apply their `set` overrides on top of config/<task>.yaml; a run two readings share
+# (E and D never read ed.*) is run once, so every reading names every condition and only
+# the runs its overrides change are trained for it.  Results: docs/results/study/STUDY.md.
+replications: 10
+tasks: [exploration, positioning]
+conditions: [e, d-offline, d-online, ed, d-then-e]
+readings:
+  - label: default            # the shipped configs: w sums each trial's mean change at ind
+  - label: sequential         # reading 1: a copy of ind trained pattern by pattern, as D trains
+    set: {ed.accumulation: sequential}
+  - label: sequential-batch   # reading 2: each trial's mean change applied before the next trial
+    set: {ed.accumulation: sequential-batch}
+  - label: baseline           # reading 3: equation 4 minus 1/lambda (changes E as well as E&D)
+    set: {xnes.utility: baseline}
+  - label: position-fixed     # sensitivity: the fixed 1.5 m position scale instead of the initial distance
+    set: {world.position_norm: fixed}
+    tasks: [positioning]
+    conditions: [e]
+  - label: noise              # sensitivity: 5 % uniform sensor and motor noise
+    set: {world.sensor_noise: 0.05, world.motor_noise: 0.05}
+    tasks: [positioning]
+    conditions: [e]

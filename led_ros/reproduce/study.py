@@ -1,0 +1,315 @@
+"""``led-ros study``: the paper's campaign under several readings of its open choices.
+
+A study spec (YAML, ``config/study.yaml``) names the readings, each a set of config overrides with
+a short label, the tasks, the conditions and the replications::
+
+    replications: 10
+    tasks: [exploration, positioning]
+    conditions: [e, d-offline, d-online, ed, d-then-e]
+    readings:
+      - label: default                 # no overrides: the shipped configs
+      - label: sequential
+        set: {ed.accumulation: sequential}
+      - label: position-fixed          # a sensitivity reading of one task and condition
+        set: {world.position_norm: fixed}
+        tasks: [positioning]
+        conditions: [e]
+
+Every (reading, task, condition, replication) is a ``led-ros reproduce`` job.  A run two readings
+share (the same ``results_fingerprint``: E and D never read ``ed.*``) is run once, in the
+directory of the first reading that needs it, or in the plain ``<task>-<condition>-seed<N>`` one
+when the reading's overrides do not touch it.  Runs, post-evaluation, resuming, progress and Ray
+are the campaign's (``led_ros.reproduce.campaign``).  ``STUDY.md`` tests the paper's five claims
+under every reading that has both tasks and the four paper conditions.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from led_ros.config import CONDITIONS, PAPER_CONDITIONS, TASKS, load_yaml
+from led_ros.core.conditions import results_fingerprint
+from led_ros.errors import UsageError
+from led_ros.reproduce import figures
+from led_ros.reproduce.campaign import FULL, QUICK, Budget, Job, job_config, run_campaign
+from led_ros.reproduce.postevaluation import post_evaluate
+from led_ros.reproduce.report import BETTER_D, claims, demonstrator_blocks
+from led_ros.reproduce.stats import mann_whitney
+
+__all__ = ["Reading", "StudyPlan", "StudySpec", "load_study_spec", "plan_study", "study", "write_study_report"]
+
+_SPEC_KEYS = ("replications", "tasks", "conditions", "readings")
+_READING_KEYS = ("label", "set", "tasks", "conditions")
+
+
+@dataclass(frozen=True)
+class Reading:
+    """A reading of the paper: config overrides, applied to the tasks and conditions it names."""
+
+    label: str
+    overrides: tuple[tuple[str, Any], ...]
+    tasks: tuple[str, ...]
+    conditions: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    readings: tuple[Reading, ...]
+    replications: int
+
+
+def _names(value: Any, what: str, choices: tuple[str, ...]) -> tuple[str, ...]:
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
+        raise UsageError(f"study {what} must be a non-empty list of names")
+    for v in value:
+        if v not in choices:
+            raise UsageError(f"unknown {what[:-1]} {v!r} in the study; valid choices: {', '.join(choices)}")
+    return tuple(value)
+
+
+def load_study_spec(path: Path) -> StudySpec:
+    """Read and check a study spec (see the module docstring); UsageError names the bad entry."""
+    data = load_yaml(path)
+    unknown = [k for k in data if k not in _SPEC_KEYS]
+    if unknown:
+        raise UsageError(f"unknown study key {unknown[0]!s}; valid keys: {', '.join(_SPEC_KEYS)}")
+    replications = data.get("replications", FULL.replications)
+    if isinstance(replications, bool) or not isinstance(replications, int) or replications < 1:
+        raise UsageError(f"study replications must be a positive integer, got {replications!r}")
+    tasks = _names(data.get("tasks", list(TASKS)), "tasks", TASKS)
+    conditions = _names(data.get("conditions", list(PAPER_CONDITIONS)), "conditions", CONDITIONS)
+    entries = data.get("readings")
+    if not isinstance(entries, list) or not entries:
+        raise UsageError("a study needs a non-empty list of readings")
+    readings, labels = [], set()
+    for entry in entries:
+        if not isinstance(entry, dict):
+            raise UsageError(f"a study reading must be a mapping with a label, got {entry!r}")
+        unknown = [k for k in entry if k not in _READING_KEYS]
+        if unknown:
+            raise UsageError(f"unknown key {unknown[0]!s} in a study reading; valid keys: {', '.join(_READING_KEYS)}")
+        label = entry.get("label")
+        if not isinstance(label, str) or not label or not all(c.isalnum() or c in "-_." for c in label):
+            raise UsageError(f"a study reading's label must be a name of letters, digits, '-', '_' or '.', got {label!r}")
+        if label in labels:
+            raise UsageError(f"study reading {label!r} appears twice")
+        labels.add(label)
+        overrides = entry.get("set", {}) or {}
+        if not isinstance(overrides, dict) or not all(isinstance(k, str) for k in overrides):
+            raise UsageError(f"study reading {label!r}: set must map config keys to values")
+        if any(k in ("task", "condition", "seed", "iterations") for k in overrides):
+            raise UsageError(f"study reading {label!r}: task, condition, seed and iterations are the study's own")
+        readings.append(Reading(label, tuple(sorted(overrides.items())),
+                                _names(entry.get("tasks", list(tasks)), "tasks", TASKS),
+                                _names(entry.get("conditions", list(conditions)), "conditions", CONDITIONS)))
+    return StudySpec(tuple(readings), replications)
+
+
+@dataclass(frozen=True)
+class StudyPlan:
+    """The distinct jobs, and for each (reading, task, condition) the jobs holding its replications."""
+
+    jobs: list[Job]
+    members: dict[tuple[str, str, str], list[Job]]
+
+
+def plan_study(spec: StudySpec, budget: Budget) -> StudyPlan:
+    """Every job of the study, each distinct run once, in the order of the spec's readings.
+
+    Every configuration is built (and so checked) here, before anything is written.
+    """
+    by_fingerprint: dict[str, Job] = {}
+    members: dict[tuple[str, str, str], list[Job]] = {}
+    for reading in spec.readings:
+        for task in reading.tasks:
+            for condition in reading.conditions:
+                group = members.setdefault((reading.label, task, condition), [])
+                for seed in range(1, budget.replications + 1):
+                    plain = Job(task, condition, seed)
+                    job = Job(task, condition, seed, reading.label, reading.overrides)
+                    try:
+                        fingerprint = results_fingerprint(job_config(job, budget))
+                    except UsageError as exc:
+                        raise UsageError(f"study reading {reading.label!r}, {task}: {exc}") from None
+                    if fingerprint == results_fingerprint(job_config(plain, budget)):
+                        job = plain
+                    group.append(by_fingerprint.setdefault(fingerprint, job))
+    # One task after the other (the spec's reading order within each), so a study stopped half-way
+    # has whole readings of the first task.
+    jobs = sorted(by_fingerprint.values(), key=lambda j: TASKS.index(j.task))
+    return StudyPlan(jobs, members)
+
+
+def _demonstrator(task: str, reading: Reading, budget: Budget, root: Path) -> dict[str, Any]:
+    """The demonstrator post-evaluated in the reading's world (cached per distinct world)."""
+    world = job_config(Job(task, "e", 1, reading.label, reading.overrides), budget).world
+    default = job_config(Job(task, "e", 1), budget).world
+    cached = root / (f"demonstrator-{task}.json" if world == default else f"demonstrator-{task}-{reading.label}.json")
+    if not cached.exists():
+        cached.write_text(json.dumps(post_evaluate(task, None, budget.exploration_post_trials, world=world)))
+    return json.loads(cached.read_text())
+
+
+def study(spec_path: Path, out: Path, quick: bool = False, executor: str = "local", workers: int = 2,
+          address: str | None = None, log: Callable[[str], None] = print) -> Path:
+    """Run (or resume) the study into ``out`` and return the path of its STUDY.md."""
+    spec = load_study_spec(spec_path)
+    budget = QUICK if quick else Budget(spec.replications, FULL.iterations, FULL.exploration_post_trials)
+    study_plan = plan_study(spec, budget)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a directory")
+    log(f"study: {len(spec.readings)} readings, {len(study_plan.jobs)} distinct runs "
+        f"({budget.replications} replications{', quick budget' if quick else ''}) with {workers} {executor} "
+        f"workers into {out}")
+    started = time.perf_counter()
+    results = run_campaign(study_plan.jobs, budget, out, executor=executor, workers=workers, address=address,
+                           log=log)
+    by_job = dict(zip(study_plan.jobs, results))
+    demonstrators = {(r.label, t): _demonstrator(t, r, budget, out) for r in spec.readings for t in r.tasks}
+    report = write_study_report(spec, study_plan, by_job, demonstrators, out, time.perf_counter() - started, quick)
+    log(f"study: report written to {report}")
+    return report
+
+
+def _values(study_plan: StudyPlan, by_job: dict[Job, dict], reading: str, task: str, condition: str,
+            key: str) -> list[float]:
+    return [by_job[j]["post"][key] for j in study_plan.members.get((reading, task, condition), [])]
+
+
+def _reading_claims(spec_reading: Reading, study_plan: StudyPlan, by_job: dict[Job, dict],
+                    demonstrators: dict[tuple[str, str], dict], replications: int) -> list[dict] | None:
+    """The paper's five claims under one reading, or None if it lacks a task or condition they need."""
+    label = spec_reading.label
+    if set(TASKS) - set(spec_reading.tasks) or set(PAPER_CONDITIONS) - set(spec_reading.conditions):
+        return None
+    post = {t: {c: _values(study_plan, by_job, label, t, c, "mean") for c in PAPER_CONDITIONS} for t in TASKS}
+    lat = {c: _values(study_plan, by_job, label, "exploration", c, "lateralisation") for c in PAPER_CONDITIONS}
+    actdiff = {c: _values(study_plan, by_job, label, "positioning", c, "action_difference") for c in PAPER_CONDITIONS}
+    blocks = demonstrator_blocks(demonstrators[(label, "positioning")]["fitness"], replications)
+    return claims(post, lat, actdiff, blocks)
+
+
+def _short(claim: dict) -> str:
+    tests = "; ".join(f"{t['label'].split(': ', 1)[-1] if len(claim['tests']) == 1 else t['label']}: "
+                      f"U={t['U']:.0f}, p={t['p']:.2g}" for t in claim["tests"])
+    return f"{'**yes**' if claim['reproduces'] else 'no'} ({tests})"
+
+
+def _mean(values: list[float], digits: int) -> str:
+    return f"{np.mean(values):.{digits}f}" if values else "–"
+
+
+def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job, dict],
+                       demonstrators: dict[tuple[str, str], dict], root: Path, wall_seconds: float,
+                       quick: bool) -> Path:
+    """Write ``root/STUDY.md``, a boxplot per task and ``root/study.json``; return the report's path."""
+    replications = max(j.seed for j in study_plan.jobs)
+    per_reading = {r.label: _reading_claims(r, study_plan, by_job, demonstrators, replications)
+                   for r in spec.readings}
+    results = list(by_job.values())
+    steps = sum(r["summary"]["evaluation_steps"] + r["summary"]["demonstration_steps"]
+                + r["summary"]["selection_steps"] for r in results)
+    run_seconds = sum(r["summary"]["wall_seconds"] for r in results)
+    lines = [f"# Study of the paper's open choices{' (quick budget)' if quick else ''}", "",
+             f"{len(spec.readings)} readings, {len(study_plan.jobs)} distinct training runs of "
+             f"{replications} replications{' at a reduced budget (--quick)' if quick else ' at the paper budgets'}. "
+             f"Wall time {wall_seconds / 60:.1f} min; the runs took {run_seconds / 60:.1f} min of process time "
+             f"and simulated {steps:.3g} robot-steps.", "", "## Readings", "", "| reading | overrides | tasks | conditions |",
+             "|---|---|---|---|"]
+    for r in spec.readings:
+        overrides = ", ".join(f"`{k}: {v}`" for k, v in r.overrides) or "none (the shipped configs)"
+        lines.append(f"| {r.label} | {overrides} | {', '.join(r.tasks)} | {', '.join(r.conditions)} |")
+    claim_names = ["E&D beats E and D", "E beats D (positioning)", "E lateralised, D and E&D not",
+                   "E&D above the demonstrator (positioning)", "E&D closer to the demonstrator than D"]
+    lines += ["", "## The paper's five claims under each reading", "",
+              "Mann-Whitney U, two-sided, on the post-evaluated best robot of each replication; a claim "
+              "reproduces when every test goes the paper's way at the paper's level (REPORT.md's rules).", "",
+              "| reading | reproduced | " + " | ".join(claim_names) + " |", "|---|---|" + "---|" * len(claim_names)]
+    for r in spec.readings:
+        found = per_reading[r.label]
+        if found is None:
+            continue
+        lines.append(f"| {r.label} | {sum(c['reproduces'] for c in found)} of {len(found)} | "
+                     + " | ".join(_short(c) for c in found) + " |")
+    for task in TASKS:
+        digits = 2 if task == "exploration" else 3
+        present = [r for r in spec.readings if task in r.tasks]
+        if not present:
+            continue
+        conditions = [c for c in CONDITIONS if any(c in r.conditions for r in present)]
+        lines += ["", f"## {task}: mean post-evaluated score per condition", "",
+                  "| reading | " + " | ".join(figures.LABELS[c] for c in conditions)
+                  + " | demonstrator | E&D turns (lateralisation) | E&D vs E | E&D vs D then E |",
+                  "|---|" + "---|" * (len(conditions) + 4)]
+        for r in present:
+            cells = [_mean(_values(study_plan, by_job, r.label, task, c, "mean"), digits) for c in conditions]
+            ed = _values(study_plan, by_job, r.label, task, "ed", "mean")
+            tests = []
+            for other in ("e", "d-then-e"):
+                values = _values(study_plan, by_job, r.label, task, other, "mean")
+                if ed and values:
+                    t = mann_whitney(ed, values)
+                    tests.append(f"U={t.u:.0f}, p={t.p:.2g}")
+                else:
+                    tests.append("–")
+            turns = (_mean(_values(study_plan, by_job, r.label, task, "ed", "lateralisation"), 1)
+                     if task == "exploration" else "–")
+            lines.append(f"| {r.label} | " + " | ".join(cells)
+                         + f" | {demonstrators[(r.label, task)]['mean']:.{digits}f} | {turns} | {' | '.join(tests)} |")
+        if task == "exploration":
+            lines += ["", "E turns (lateralisation) per reading: " + ", ".join(
+                f"{r.label} {_mean(_values(study_plan, by_job, r.label, task, 'e', 'lateralisation'), 1)}"
+                for r in present if "e" in r.conditions) + "."]
+    fig_dir = root / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    lines += ["", "## Figures", ""]
+    for task in TASKS:
+        groups = _figure_groups(spec, study_plan, by_job, task)
+        if groups:
+            figure = figures.labelled_boxplots(task, groups, demonstrators[(spec.readings[0].label, task)]["mean"]
+                                               if (spec.readings[0].label, task) in demonstrators else None,
+                                               fig_dir / f"study_{task}.png")
+            lines.append(f"![study_{task}](figures/{figure.name})")
+    report = root / "STUDY.md"
+    report.write_text("\n".join(lines) + "\n")
+    summary = {
+        "readings": [{"label": r.label, "overrides": dict(r.overrides), "tasks": r.tasks, "conditions": r.conditions,
+                      "claims": per_reading[r.label]} for r in spec.readings],
+        "groups": {"/".join(key): [j.name for j in jobs] for key, jobs in study_plan.members.items()},
+        "runs": {j.name: {"summary": by_job[j]["summary"], "post": _without_lists(by_job[j]["post"])}
+                 for j in study_plan.jobs},
+        "demonstrators": {"/".join(key): _without_lists(d) for key, d in demonstrators.items()},
+        "wall_seconds": wall_seconds,
+    }
+    (root / "study.json").write_text(json.dumps(summary, indent=1))
+    return report
+
+
+def _without_lists(post: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in post.items() if not isinstance(v, list)}
+
+
+def _figure_groups(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job, dict],
+                   task: str) -> list[tuple[str, str, list[float]]]:
+    """(label, condition, values) boxes: every distinct group of runs of the task, E and D first."""
+    groups: dict[tuple[str, ...], tuple[str, str, list[float]]] = {}
+    for condition in CONDITIONS:
+        for r in spec.readings:
+            jobs = study_plan.members.get((r.label, task, condition))
+            if not jobs:
+                continue
+            key = tuple(j.name for j in jobs)
+            if key not in groups:
+                variant = jobs[0].variant
+                label = figures.LABELS[condition] + (f"\n{variant}" if variant else "")
+                groups[key] = (label, condition, [by_job[j]["post"]["mean"] for j in jobs])
+    better_d = BETTER_D[task]
+    order = {"e": 0, better_d: 1, "ed": 2, "d-then-e": 3}
+    return sorted(groups.values(), key=lambda g: order.get(g[1], 4))
+

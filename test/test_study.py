@@ -1,0 +1,141 @@
+"""led-ros study: the spec, the plan's sharing of runs, and the shipped grid end to end (--quick)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from led_ros.config import CONDITIONS, load_run_config
+from led_ros.core.conditions import SECTIONS_READ, results_fingerprint
+from led_ros.core.training import train
+from led_ros.errors import UsageError
+from led_ros.reproduce.campaign import FULL, Job
+from led_ros.reproduce.study import load_study_spec, plan_study
+
+from conftest import snapshot, tiny
+
+SHIPPED = Path(__file__).resolve().parents[1] / "config" / "study.yaml"
+
+
+def spec_file(tmp_path: Path, data: dict) -> Path:
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def test_shipped_grid_runs_each_distinct_run_once():
+    """config/study.yaml: every reading names every condition, and only what it changes is trained."""
+    spec = load_study_spec(SHIPPED)
+    study_plan = plan_study(spec, FULL)
+    names = [j.name for j in study_plan.jobs]
+    assert len(names) == len(set(names))
+    per_task = {"default": 5, "sequential": 1, "sequential-batch": 1, "baseline": 3}  # ed / e, ed, d-then-e
+    assert len(study_plan.jobs) == 10 * (2 * sum(per_task.values()) + 2)  # + 2 positioning sensitivity readings
+    members = study_plan.members
+    for task in ("exploration", "positioning"):
+        for condition in ("e", "d-offline", "d-online", "d-then-e"):  # none of them reads ed.*
+            assert members[("sequential", task, condition)] == members[("default", task, condition)]
+        assert members[("baseline", task, "d-online")] == members[("default", task, "d-online")]
+        assert members[("baseline", task, "e")][0].name == f"{task}-e-baseline-seed1"
+        assert members[("sequential", task, "ed")][0] == Job(task, "ed", 1, "sequential",
+                                                            (("ed.accumulation", "sequential"),))
+        assert members[("default", task, "ed")][0] == Job(task, "ed", 1)  # the reproduce layout
+    # Tasks one after the other, so a half-run study has whole readings of the first.
+    tasks = [j.task for j in study_plan.jobs]
+    assert tasks == sorted(tasks)
+
+
+@pytest.mark.parametrize("condition", CONDITIONS)
+def test_sections_a_condition_does_not_read_do_not_change_its_run(tmp_path, condition):
+    """What makes sharing sound: changing every unread section leaves the run bit-identical."""
+    changes = {"xnes": {"utility": "baseline", "eta_ind": 0.5}, "demonstration": {"learning_rate": 0.05},
+               "ed": {"accumulation": "sequential", "learning_rate": 1.0}, "d_then_e": {"split": 0.25}}
+    unread = {k: v for k, v in changes.items() if k not in SECTIONS_READ[condition]}
+    base = load_run_config(None, tiny(condition=condition, iterations=4))
+    changed = load_run_config(None, tiny(condition=condition, iterations=4, **unread))
+    assert results_fingerprint(base) == results_fingerprint(changed)
+    train(base, tmp_path / "a", log=lambda _line: None)
+    train(changed, tmp_path / "b", log=lambda _line: None)
+    assert (tmp_path / "a" / "progress.csv").read_bytes() == (tmp_path / "b" / "progress.csv").read_bytes()
+    with np.load(tmp_path / "a" / "best.npz") as a, np.load(tmp_path / "b" / "best.npz") as b:
+        np.testing.assert_array_equal(a["params"], b["params"])
+    # And a section it reads does change the fingerprint.
+    read = {k: v for k, v in changes.items() if k in SECTIONS_READ[condition]}
+    for section, values in read.items():
+        other = load_run_config(None, tiny(condition=condition, iterations=4, **{section: values}))
+        assert results_fingerprint(other) != results_fingerprint(base), section
+
+
+BAD_SPECS = {
+    "unknown key": ({"readings": [{"label": "a"}], "replicas": 3}, "unknown study key replicas"),
+    "no readings": ({"readings": []}, "non-empty list of readings"),
+    "bad label": ({"readings": [{"label": "a b"}]}, "label must be a name"),
+    "twice": ({"readings": [{"label": "a"}, {"label": "a"}]}, "appears twice"),
+    "unknown condition": ({"readings": [{"label": "a", "conditions": ["x"]}]}, "unknown condition 'x'"),
+    "unknown task": ({"tasks": ["swimming"], "readings": [{"label": "a"}]}, "unknown task 'swimming'"),
+    "seed override": ({"readings": [{"label": "a", "set": {"seed": 3}}]}, "the study's own"),
+    "bad replications": ({"replications": 0, "readings": [{"label": "a"}]}, "replications must be a positive"),
+    "reading key": ({"readings": [{"label": "a", "overrides": {}}]}, "unknown key overrides"),
+}
+
+
+@pytest.mark.parametrize("case", BAD_SPECS, ids=list(BAD_SPECS))
+def test_bad_specs_are_one_line_errors(tmp_path, case):
+    data, message = BAD_SPECS[case]
+    with pytest.raises(UsageError, match=message):
+        load_study_spec(spec_file(tmp_path, data))
+
+
+def test_bad_overrides_fail_at_planning_before_anything_is_written(tmp_path, run_cli):
+    """A reading's bad config value is caught when the plan is built: exit 2, one line, no --out."""
+    spec = spec_file(tmp_path, {"readings": [{"label": "typo", "set": {"ed.acumulation": "sum"}}]})
+    out = tmp_path / "out"
+    result = run_cli("study", spec, "--quick", "--out", out)
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1 and "ed.acumulation" in result.stderr and "typo" in result.stderr
+    assert not out.exists()
+    bad_value = spec_file(tmp_path, {"readings": [{"label": "v", "set": {"ed.accumulation": "sideways"}}]})
+    result = run_cli("study", bad_value, "--quick", "--out", out)
+    assert result.returncode == 2 and "sideways" in result.stderr and not out.exists()
+
+
+def test_quick_study_of_the_shipped_grid_end_to_end(tmp_path):
+    out = tmp_path / "study"
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "23"}
+    command = [sys.executable, "-m", "led_ros", "study", str(SHIPPED), "--quick", "--out", str(out), "--jobs", "2"]
+    result = subprocess.run(command, capture_output=True, text=True, env=env, timeout=600)
+    assert result.returncode == 0, result.stderr
+    spec = load_study_spec(SHIPPED)
+    n_runs = len(plan_study(spec, FULL).jobs) * 3 // 10
+    assert f"{n_runs} distinct runs" in result.stdout
+    assert result.stdout.count("] ") >= n_runs  # one progress line per run
+    report = (out / "STUDY.md").read_text()
+    claim_rows = [line for line in report.splitlines() if line.startswith("| ") and " of 5 |" in line]
+    # One claims row per reading that has both tasks and the paper's conditions.
+    assert [row.split(" | ")[0][2:] for row in claim_rows] == ["default", "sequential", "sequential-batch", "baseline"]
+    for row in claim_rows:
+        assert row.count("U=") == 9  # 4 + 1 + 2 + 1 + 1 tests
+    assert "## exploration: mean post-evaluated score per condition" in report
+    assert "| position-fixed |" in report and "| noise |" in report
+    for task in ("exploration", "positioning"):
+        assert (out / "figures" / f"study_{task}.png").stat().st_size > 10_000
+    summary = json.loads((out / "study.json").read_text())
+    assert {r["label"] for r in summary["readings"]} == {r.label for r in spec.readings}
+    assert len(summary["runs"]) == n_runs
+    assert not any(isinstance(v, list) for run in summary["runs"].values() for v in run["post"].values())
+    assert summary["groups"]["sequential/exploration/e"] == summary["groups"]["default/exploration/e"]
+    # The world a sensitivity reading changes has its own demonstrator score.
+    assert (out / "demonstrator-positioning-noise.json").exists()
+
+    # Started again, the study trains nothing: every run and post-evaluation is left as it was.
+    before = snapshot(out / "runs")
+    again = subprocess.run(command, capture_output=True, text=True, env=env, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert snapshot(out / "runs") == before
