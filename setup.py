@@ -71,6 +71,8 @@ setup(
         "ray": ["ray>=2.9"],
         # rosbags: the second, independent reader the recording tests check led_ros's files with.
         "test": ["pytest>=8.0", "pytest-timeout>=2.3", "ray>=2.9", "rosbags>=0.11"],
+        # scripts/mutate.sh (mutation testing) and the random-order check of the suite.
+        "dev": ["mutmut>=3.8", "pytest-randomly>=5.1"],
     },
     zip_safe=True,
     maintainer="led_ros maintainers",

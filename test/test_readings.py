@@ -19,7 +19,7 @@ import pytest
 from led_ros.config import load_run_config
 from led_ros.core import conditions as conditions_module
 from led_ros.core.conditions import Demonstration, make_condition
-from led_ros.core.network import backprop_batch, backprop_online
+from led_ros.core.network import backprop_batch, backprop_online, mean_squared_error
 from led_ros.core.training import train
 from led_ros.core.xnes import XNES, SpecialSample, XNESParams, utilities
 from led_ros.engines.fast_exploration import Driver
@@ -61,24 +61,34 @@ def test_special_sample_matches_the_numpy_reference(accumulation):
     ind = ed.optimizer.mean.copy()
     patterns = demonstrator_patterns(task, trials)
     shape = task.shape
+    n_patterns = sum(len(x) for x, _ in patterns)
     if accumulation == "sequential":  # one copy, pattern by pattern, across the trials in order
-        expected = ind.copy()
+        expected, sq = ind.copy(), 0.0
         for x, y in patterns:
-            expected = backprop_online(shape, expected, x, y, LR)
+            for k in range(len(x)):  # the error of each pattern just before its own update
+                sq += 2 * mean_squared_error(shape, expected, x[k:k + 1], y[k:k + 1])
+                expected = backprop_online(shape, expected, x[k:k + 1], y[k:k + 1], LR)
+        expected_mse = sq / (2 * n_patterns)
     elif accumulation == "sequential-batch":  # each trial's mean change applied before the next
-        expected = ind.copy()
+        expected, sq = ind.copy(), 0.0
         for x, y in patterns:
+            sq += mean_squared_error(shape, expected, x, y) * len(x)
             expected = expected + backprop_batch(shape, expected, x, y, LR) / len(x)
+        expected_mse = sq / n_patterns
     else:  # every change computed at ind
         changes = [backprop_batch(shape, ind, x, y, LR) for x, y in patterns]
         n = [len(x) for x, _ in patterns]
         w = {"trial-mean": sum(c / k for c, k in zip(changes, n)), "sum": sum(changes),
              "mean": sum(changes) / sum(n)}[accumulation]
         expected = ind + w  # plus: S_d moves toward the demonstration
-    special, _ = ed.special_sample(trials)
+        expected_mse = sum(mean_squared_error(shape, ind, x, y) * len(x) for x, y in patterns) / n_patterns
+    special, mse = ed.special_sample(trials)
     np.testing.assert_allclose(special, expected, rtol=0, atol=1e-9)
+    assert mse == pytest.approx(expected_mse, rel=1e-9)
     assert not np.allclose(special, ind)
-    assert ed.demo_steps == sum(len(x) for x, _ in patterns)
+    assert ed.demo_steps == n_patterns
+    ed.special_sample(trials)
+    assert ed.demo_steps == 2 * n_patterns  # the steps add up over iterations
 
 
 def test_readings_differ_from_each_other():
@@ -91,6 +101,16 @@ def test_readings_differ_from_each_other():
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             assert not np.allclose(made[a], made[b]), (a, b)
+
+
+def test_sequential_batch_passes_one_trial_at_a_time():
+    config = tiny_ed(ed={"accumulation": "sequential-batch"})
+    task, spy = spied(config)
+    ed = make_condition(config, task)
+    ed.start()
+    ed.special_sample(ed.backprop_trials(1))
+    lengths = [len(call[1][1]) for call in spy.calls if call[0] == "batch_updates"]
+    assert lengths == [1, 1, 1]
 
 
 def test_sequential_batch_equals_trial_mean_for_one_trial():
@@ -249,6 +269,26 @@ def test_special_sample_reaches_tell_ranked_second(monkeypatch, accumulation, sp
     assert result.s_special is not None
 
 
+@pytest.mark.parametrize("special_rank", ["always-second", "second-unless-first"])
+def test_special_sample_is_told_and_recorded_with_its_own_fitness(monkeypatch, special_rank):
+    """S_d's fitness is its own evaluation: in the record, and in tell (which may rank it first).
+
+    Positioning, whose fitness is continuous, so no random sample ties with S_d by chance."""
+    config = tiny_ed("positioning", ed={"accumulation": "sequential", "special_rank": special_rank})
+    task, ed = started(config)
+    special, _ = ed.special_sample(ed.backprop_trials(1))
+    own = float(task.engine.evaluate(special[None], ed.trials(1)).mean())
+    told = []
+    real_tell = XNES.tell
+    monkeypatch.setattr(XNES, "tell", lambda self, f, special=None: told.append((f, special)) or real_tell(
+        self, f, special=special))
+    record, _ = ed.iterate(1)
+    (fitnesses, sample), = told
+    assert record.special == own == sample.fitness
+    assert record.special not in fitnesses  # a random sample's fitness is not taken for S_d's
+    assert record.best == max(own, max(fitnesses))
+
+
 def test_fitness_is_the_mean_over_trials():
     config = load_run_config(None, tiny(condition="e"))
     task = make_task(config)
@@ -316,6 +356,44 @@ def test_d_then_e_is_d_then_xnes_from_ds_network(demonstration, d_condition):
     restarted = make_condition(config, task)
     restarted.start_from(d.final())
     np.testing.assert_array_equal(restarted.optimizer.mean, d.final())
+
+
+@pytest.mark.parametrize("split, iterations, expected", [(0.5, 6, 3), (0.99, 4, 3), (0.1, 4, 1), (0.6, 2, 1)])
+def test_d_then_e_phase_lengths(split, iterations, expected):
+    config = load_run_config(None, tiny(condition="d-then-e", iterations=iterations, d_then_e={"split": split}))
+    assert make_condition(config, make_task(config)).d_iterations == expected
+
+
+def test_d_then_e_final_is_ds_network_until_xnes_starts():
+    config = load_run_config(None, tiny(condition="d-then-e", iterations=4))
+    both = make_condition(config, make_task(config))
+    both.start()
+    both.iterate(1)
+    np.testing.assert_array_equal(both.final(), both.phase_d.params)
+    both.iterate(2)
+    both.iterate(3)
+    np.testing.assert_array_equal(both.final(), both.optimizer.mean)
+
+
+class Stop(Exception):
+    pass
+
+
+@pytest.mark.parametrize("stop_after", [1, 4])  # in the D phase, and in the xNES phase
+def test_d_then_e_resumes_bit_identical_in_either_phase(tmp_path, stop_after):
+    config = load_run_config(None, tiny(condition="d-then-e", iterations=6))
+    quiet = lambda _line: None  # noqa: E731
+    train(config, tmp_path / "whole", log=quiet)
+
+    def stop(record, _params):
+        if record.iteration == stop_after:
+            raise Stop
+
+    with pytest.raises(Stop):
+        train(config, tmp_path / "resumed", log=quiet, on_iteration=stop)
+    train(config, tmp_path / "resumed", log=quiet)
+    for name in ("progress.csv", "best.npz"):
+        assert (tmp_path / "whole" / name).read_bytes() == (tmp_path / "resumed" / name).read_bytes(), name
 
 
 def test_d_then_e_split_is_validated():

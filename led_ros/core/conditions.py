@@ -77,8 +77,6 @@ def recorded_demonstrations(config: RunConfig, task: Task):
 class Condition(abc.ABC):
     """A learning algorithm, advanced one iteration at a time."""
 
-    name: str
-
     def __init__(self, config: RunConfig, task: Task) -> None:
         self.config = config
         self.task = task
@@ -122,8 +120,6 @@ class Condition(abc.ABC):
 
 class Experience(Condition):
     """E: xNES on fitness, started from the best of 100 random vectors."""
-
-    name = "e"
 
     def __init__(self, config: RunConfig, task: Task) -> None:
         super().__init__(config, task)
@@ -172,9 +168,7 @@ class Experience(Condition):
 
 
 class ExperienceAndDemonstration(Experience):
-    """E&D: xNES whose every iteration also ranks S_d = ind + w second (Algorithm 2)."""
-
-    name = "ed"
+    """E&D: xNES whose every iteration also ranks the special sample S_d second (Algorithm 2)."""
 
     def __init__(self, config: RunConfig, task: Task) -> None:
         super().__init__(config, task)
@@ -264,7 +258,6 @@ class Demonstration(Condition):
     def __init__(self, config: RunConfig, task: Task, driver: Driver) -> None:
         super().__init__(config, task)
         self.driver = driver
-        self.name = "d-offline" if driver == Driver.DEMONSTRATOR else "d-online"
         self.params = np.empty(0)
         self.recorded = recorded_demonstrations(config, task)
         if self.recorded is not None:
@@ -310,8 +303,6 @@ class DemonstrationThenExperience(Experience):
     zero, as Algorithm 1 starts, and skips the 100 random candidates.  Budgets follow the paper's
     own equivalence of D's 1.875e7 steps with E's 500 iterations: half the iterations of each.
     """
-
-    name = "d-then-e"
 
     def __init__(self, config: RunConfig, task: Task) -> None:
         super().__init__(config, task)

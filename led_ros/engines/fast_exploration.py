@@ -243,7 +243,7 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
     return float(n_visited), sq_error
 
 
-def _evaluate_all(w, params, n_hidden, driver, cyl, start, keys, fitness):
+def _evaluate_all(w, params, n_hidden, driver, cyl, start, keys, fitness):  # pragma: no mutate block (compiled by a call below: mutmut must not wrap it)
     """Fill fitness (P, T) with every (sample, trial) episode; prange-parallel when compiled so."""
     n_trials = start.shape[0]
     no_rec2 = np.empty((0, 2))

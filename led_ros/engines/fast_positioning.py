@@ -290,7 +290,7 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
     return fitness, sq_error, steps, touched
 
 
-def _evaluate_all(w, params, n_hidden, driver, cyl, start, keys, fitness, steps):
+def _evaluate_all(w, params, n_hidden, driver, cyl, start, keys, fitness, steps):  # pragma: no mutate block (compiled by a call below: mutmut must not wrap it)
     """Fill fitness and steps (P, T) with every (sample, trial) episode."""
     n_trials = start.shape[0]
     no_rec2 = np.empty((0, 2))
