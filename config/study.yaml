@@ -23,3 +23,9 @@ readings:
     set: {world.sensor_noise: 0.05, world.motor_noise: 0.05}
     tasks: [positioning]
     conditions: [e]
+# The rule for the default, fixed before the results were seen (docs/choices.md): the readings of
+# S_d the text allows, most literal first.  The one reproducing the most of the paper's five claims
+# across both tasks wins; ties go to more of the claims' tests holding, then to the more literal.
+# xnes.utility stays `paper` (the printed equation has no offset) and the sensitivity readings are
+# never defaults.
+choose_default: [sequential, sequential-batch, default]

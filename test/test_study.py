@@ -17,7 +17,7 @@ from led_ros.core.conditions import SECTIONS_READ, results_fingerprint
 from led_ros.core.training import train
 from led_ros.errors import UsageError
 from led_ros.reproduce.campaign import FULL, Job
-from led_ros.reproduce.study import load_study_spec, plan_study
+from led_ros.reproduce.study import chosen_default, load_study_spec, plan_study
 
 from conftest import snapshot, tiny
 
@@ -106,6 +106,10 @@ def test_bad_overrides_fail_at_planning_before_anything_is_written(tmp_path, run
     assert result.returncode == 2 and "sideways" in result.stderr and not out.exists()
 
 
+def summary_default(out: Path) -> str:
+    return json.loads((out / "study.json").read_text())["chosen_default"]
+
+
 def test_quick_study_of_the_shipped_grid_end_to_end(tmp_path):
     out = tmp_path / "study"
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "23"}
@@ -122,6 +126,8 @@ def test_quick_study_of_the_shipped_grid_end_to_end(tmp_path):
     assert [row.split(" | ")[0][2:] for row in claim_rows] == ["default", "sequential", "sequential-batch", "baseline"]
     for row in claim_rows:
         assert row.count("U=") == 9  # 4 + 1 + 2 + 1 + 1 tests
+    assert "**The default by the spec's rule**" in report
+    assert summary_default(out) in ("sequential", "sequential-batch", "default")
     assert "## exploration: mean post-evaluated score per condition" in report
     assert "| position-fixed |" in report and "| noise |" in report
     for task in ("exploration", "positioning"):
@@ -139,3 +145,39 @@ def test_quick_study_of_the_shipped_grid_end_to_end(tmp_path):
     again = subprocess.run(command, capture_output=True, text=True, env=env, timeout=600)
     assert again.returncode == 0, again.stderr
     assert snapshot(out / "runs") == before
+
+
+def test_a_run_is_reused_under_a_config_that_differs_only_where_it_never_reads(tmp_path, snapshot):
+    """A campaign under a new E&D default reuses its E runs; a change E reads is still refused."""
+    out = tmp_path / "e"
+    train(load_run_config(None, tiny(condition="e")), out, log=lambda _line: None)
+    before = snapshot(out)
+    lines: list[str] = []
+    train(load_run_config(None, tiny(condition="e", ed={"accumulation": "sequential"})), out, log=lines.append)
+    assert lines == [f"{out}: run already complete"]
+    assert snapshot(out) == before
+    with pytest.raises(UsageError, match="holds a run with a different configuration"):
+        train(load_run_config(None, tiny(condition="e", xnes={"utility": "baseline"})), out, log=lambda _line: None)
+    assert snapshot(out) == before
+
+
+def claims_holding(pattern: list[list[bool]]) -> list[dict]:
+    return [{"reproduces": all(tests), "tests": [{"holds": t} for t in tests]} for tests in pattern]
+
+
+def test_the_default_rule_counts_claims_then_tests_then_literalness(tmp_path):
+    spec = load_study_spec(spec_file(tmp_path, {"readings": [{"label": "a"}, {"label": "b"}, {"label": "c"}],
+                                                "choose_default": ["b", "a", "c"]}))
+    two_claims = claims_holding([[True], [True], [False, False]])
+    one_claim_many_tests = claims_holding([[True], [False, True], [True, False]])
+    assert chosen_default(spec, {"a": two_claims, "b": one_claim_many_tests, "c": None})[0] == "a"
+    assert chosen_default(spec, {"a": one_claim_many_tests, "b": claims_holding([[True], [False, False]]),
+                                 "c": None})[0] == "a"  # the same claims: more tests win
+    assert chosen_default(spec, {"a": two_claims, "b": two_claims, "c": two_claims})[0] == "b"  # the most literal
+    assert chosen_default(spec, {"a": None, "b": None, "c": None}) is None
+    with pytest.raises(UsageError, match="not a reading"):
+        load_study_spec(spec_file(tmp_path, {"readings": [{"label": "a"}], "choose_default": ["z"]}))
+
+
+def test_the_shipped_rule_names_the_readings_of_s_d_most_literal_first():
+    assert load_study_spec(SHIPPED).choose_default == ("sequential", "sequential-batch", "default")

@@ -37,7 +37,7 @@ import yaml
 from threadpoolctl import threadpool_limits
 
 from led_ros.config import RunConfig, from_dict
-from led_ros.core.conditions import SELECTION_STREAM, IterationRecord, config_fingerprint, make_condition
+from led_ros.core.conditions import SELECTION_STREAM, IterationRecord, make_condition, results_fingerprint
 from led_ros.core.controller import Controller, atomic_savez, save_controller
 from led_ros.errors import UsageError
 from led_ros.tasks import make_task
@@ -67,12 +67,17 @@ def _csv_text(rows: list[IterationRecord]) -> str:
 
 
 def _check_owner(out: Path, fingerprint: str) -> None:
-    """Refuse a directory that holds a run of another configuration (nothing is written over)."""
+    """Refuse a directory that holds a run of another configuration (nothing is written over).
+
+    Configurations are compared by ``results_fingerprint``: a run is the same run whatever the
+    sections its condition never reads say (an E run does not depend on ``ed.*``), so a campaign
+    under a new E&D default reuses its E and D runs.
+    """
     config_file = out / "config.yaml"
     if not config_file.exists():
         return
     try:
-        theirs = config_fingerprint(from_dict(RunConfig, yaml.safe_load(config_file.read_text())))
+        theirs = results_fingerprint(from_dict(RunConfig, yaml.safe_load(config_file.read_text())))
     except (yaml.YAMLError, UsageError, TypeError, AttributeError):
         theirs = None
     if theirs != fingerprint:
@@ -97,7 +102,7 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
            on_iteration: Callable[[IterationRecord, np.ndarray], None] | None) -> dict:
     config.validate()
     out = Path(out)
-    fingerprint = config_fingerprint(config)
+    fingerprint = results_fingerprint(config)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a directory")
     _check_owner(out, fingerprint)

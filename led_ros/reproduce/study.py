@@ -14,6 +14,12 @@ a short label, the tasks, the conditions and the replications::
         set: {world.position_norm: fixed}
         tasks: [positioning]
         conditions: [e]
+    choose_default: [sequential, sequential-batch, default]
+
+``choose_default`` is the rule for the default, fixed before the results are seen: the readings the
+text allows, most literal first.  The one that reproduces the most of the paper's five claims
+across both tasks wins; ties go to the one with more of the claims' individual tests holding, then
+to the more literal.  STUDY.md applies it.
 
 Every (reading, task, condition, replication) is a ``led-ros reproduce`` job.  A run two readings
 share (the same ``results_fingerprint``: E and D never read ``ed.*``) is run once, in the
@@ -42,9 +48,10 @@ from led_ros.reproduce.postevaluation import post_evaluate
 from led_ros.reproduce.report import BETTER_D, claims, demonstrator_blocks
 from led_ros.reproduce.stats import mann_whitney
 
-__all__ = ["Reading", "StudyPlan", "StudySpec", "load_study_spec", "plan_study", "study", "write_study_report"]
+__all__ = ["Reading", "StudyPlan", "StudySpec", "chosen_default", "load_study_spec", "plan_study", "study",
+           "write_study_report"]
 
-_SPEC_KEYS = ("replications", "tasks", "conditions", "readings")
+_SPEC_KEYS = ("replications", "tasks", "conditions", "readings", "choose_default")
 _READING_KEYS = ("label", "set", "tasks", "conditions")
 
 
@@ -62,6 +69,7 @@ class Reading:
 class StudySpec:
     readings: tuple[Reading, ...]
     replications: int
+    choose_default: tuple[str, ...] = ()  # candidate readings for the default, most literal first
 
 
 def _names(value: Any, what: str, choices: tuple[str, ...]) -> tuple[str, ...]:
@@ -108,7 +116,26 @@ def load_study_spec(path: Path) -> StudySpec:
         readings.append(Reading(label, tuple(sorted(overrides.items())),
                                 _names(entry.get("tasks", list(tasks)), "tasks", TASKS),
                                 _names(entry.get("conditions", list(conditions)), "conditions", CONDITIONS)))
-    return StudySpec(tuple(readings), replications)
+    choose = data.get("choose_default", [])
+    if not isinstance(choose, list) or not all(isinstance(c, str) for c in choose):
+        raise UsageError("study choose_default must be a list of reading labels")
+    for label in choose:
+        if label not in labels:
+            raise UsageError(f"study choose_default names {label!r}, which is not a reading")
+    return StudySpec(tuple(readings), replications, tuple(choose))
+
+
+def chosen_default(spec: StudySpec, per_reading: dict[str, list[dict] | None]) -> tuple[str, str] | None:
+    """(label, reason) of the default the spec's rule picks, or None without candidates with claims."""
+    def score(claims: list[dict]) -> tuple[int, int]:
+        return sum(c["reproduces"] for c in claims), sum(t["holds"] for c in claims for t in c["tests"])
+
+    candidates = [(label, score(per_reading[label])) for label in spec.choose_default if per_reading.get(label)]
+    if not candidates:
+        return None
+    label, (n_claims, n_tests) = max(candidates, key=lambda c: c[1])  # the first maximum: the most literal
+    table = ", ".join(f"{c} {a} claims / {b} tests" for c, (a, b) in candidates)
+    return label, f"{n_claims} claims and {n_tests} tests hold under it ({table}; candidates most literal first)"
 
 
 @dataclass(frozen=True)
@@ -237,6 +264,10 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
             continue
         lines.append(f"| {r.label} | {sum(c['reproduces'] for c in found)} of {len(found)} | "
                      + " | ".join(_short(c) for c in found) + " |")
+    decision = chosen_default(spec, per_reading)
+    if decision is not None:
+        lines += ["", f"**The default by the spec's rule** (`choose_default`, fixed before the results): "
+                  f"**{decision[0]}**: {decision[1]}."]
     for task in TASKS:
         digits = 2 if task == "exploration" else 3
         present = [r for r in spec.readings if task in r.tasks]
@@ -279,6 +310,7 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
     report = root / "STUDY.md"
     report.write_text("\n".join(lines) + "\n")
     summary = {
+        "chosen_default": None if decision is None else decision[0],
         "readings": [{"label": r.label, "overrides": dict(r.overrides), "tasks": r.tasks, "conditions": r.conditions,
                       "claims": per_reading[r.label]} for r in spec.readings],
         "groups": {"/".join(key): [j.name for j in jobs] for key, jobs in study_plan.members.items()},
