@@ -1,0 +1,90 @@
+"""A campaign stops at once: one SIGINT to its process group (a terminal's Ctrl-C) or one SIGTERM,
+or a run's bad input, ends it within seconds with no worker left, and loses nothing."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from conftest import tiny
+
+STOP_SECONDS = 5.0  # the promise: a full-budget campaign is gone this soon after one signal
+
+
+def start_campaign(out: Path, *args: str) -> subprocess.Popen:
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "29"}
+    return subprocess.Popen([sys.executable, "-m", "led_ros", "reproduce", "--out", str(out), *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=True)  # its own process group, as a shell job has
+
+
+def wait_for_checkpoints(out: Path, n: int, process: subprocess.Popen, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while len(list((out / "runs").glob("*/checkpoint.npz"))) < n:
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline, "the campaign never wrote its first checkpoints"
+        time.sleep(0.05)
+
+
+def group_is_gone(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+@pytest.mark.parametrize("how", ["sigint-to-group", "sigterm"])
+def test_one_signal_stops_a_full_campaign_within_seconds(tmp_path, how):
+    out = tmp_path / "campaign"
+    process = start_campaign(out, "--jobs", "2")
+    pgid = os.getpgid(process.pid)
+    try:
+        wait_for_checkpoints(out, 2, process)
+        sent = time.monotonic()
+        if how == "sigint-to-group":
+            os.killpg(pgid, signal.SIGINT)
+        else:
+            process.send_signal(signal.SIGTERM)
+        _, stderr = process.communicate(timeout=30)
+        elapsed = time.monotonic() - sent
+        assert process.returncode == 130, stderr
+        assert elapsed < STOP_SECONDS, f"stopped after {elapsed:.1f} s"
+        deadline = time.monotonic() + 2.0
+        while not group_is_gone(pgid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert group_is_gone(pgid), "a worker outlived the campaign"
+        assert stderr.strip().splitlines()[-1] == "led-ros: interrupted"
+        assert "Traceback" not in stderr
+        # Queued runs never started: only the two that were running have directories, and both
+        # stopped on a whole checkpoint.
+        runs = sorted((out / "runs").iterdir())
+        assert len(runs) == 2
+        for run in runs:
+            assert (run / "checkpoint.npz").is_file() and not (run / "summary.json").exists()
+    finally:
+        if not group_is_gone(pgid):
+            os.killpg(pgid, signal.SIGKILL)
+
+
+def test_a_runs_bad_input_stops_the_campaign_at_once_and_names_the_run(tmp_path):
+    out = tmp_path / "campaign"
+    theirs = out / "runs" / "exploration-ed-seed1"
+    theirs.mkdir(parents=True)
+    (theirs / "config.yaml").write_text(yaml.safe_dump({**tiny(condition="ed"), "task": "exploration", "seed": 1}))
+    started = time.monotonic()
+    process = start_campaign(out, "--quick", "--jobs", "2")
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 2
+    assert stderr.count("\n") == 1
+    assert stderr.startswith("led-ros: error: run exploration-ed-seed1: ") and "different configuration" in stderr
+    assert time.monotonic() - started < 60  # not after the rest of the campaign
+    assert sorted(p.name for p in theirs.iterdir()) == ["config.yaml"]
+    assert not (out / "REPORT.md").exists()
