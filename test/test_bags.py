@@ -645,7 +645,11 @@ def test_killed_writer_keeps_every_completed_chunk(tmp_path, mode):
         assert len(recovered) == reports[-1][1]
     recovery = bag.recoveries[0]
     assert recovery.messages == len(recovered)
-    assert recovery.complete_chunks == len([p for p, _ in reports if p <= size]) or mode == "running"
+    reported = len([p for p, _ in reports if p <= size])
+    if mode == "pause":
+        assert recovery.complete_chunks == reported
+    else:  # killed at a random moment: one chunk may have been completed after the last report
+        assert recovery.complete_chunks in (reported, reported + 1)
     assert f"recovered {len(recovered)} messages" in str(recovery)
 
 
@@ -830,12 +834,12 @@ def test_default_runs_do_not_read_recordings(tmp_path, monkeypatch):
     exactly as before: the existing determinism tests hold them)."""
     import led_ros.bags.rollouts as rollouts
 
-    def boom(*_args, **_kwargs):
-        raise AssertionError("a recording was read")
-
-    monkeypatch.setattr(rollouts, "demonstration_pairs", boom)
+    reads: list[tuple] = []
+    monkeypatch.setattr(rollouts, "demonstration_pairs", lambda *args, **_kwargs: reads.append(args))
     for condition in ("d-offline", "ed"):
-        tiny_run(tmp_path, condition, None)
+        out = tiny_run(tmp_path, condition, None)
+        assert (out / "summary.json").is_file()
+    assert reads == []
 
 
 def test_pairs_a_rosbag2_lockstep_recording_in_publication_order(tmp_path):

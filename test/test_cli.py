@@ -23,7 +23,6 @@ from led_ros.core.network import NetworkShape
 from led_ros.engines.fast_exploration import FastExplorationEngine
 from led_ros.worlds.exploration import ExplorationConfig, make_trials
 
-PYMUNK_ENGINE = "led_ros.engines.pymunk_exploration"
 SUMMARY_STATS = ("mean", "median", "q1", "q3", "min", "max")
 
 
@@ -442,23 +441,21 @@ def test_console_script(trained_controller, cli_env, tmp_path):
 
 # --- pymunk engine and bench ----------------------------------------------------------------
 
-def test_evaluate_pymunk_close_to_fast(capsys, trained_controller):
-    pytest.importorskip(PYMUNK_ENGINE)
+def test_evaluate_pymunk_equals_fast(capsys, trained_controller):
+    """Cells are counted, not measured: the engines agree to 1e-14 in pose (test_engine_parity.py),
+    so on these trials every count is the same."""
     for args in (["--controller", str(trained_controller), "--trials", "4", "--seed", "5"],
                  ["--controller", "demonstrator", "--trials", "2", "--seed", "5"]):
         fast = evaluate_json(capsys, *args, "--engine", "fast")
         slow = evaluate_json(capsys, *args, "--engine", "pymunk")
         check_summary(slow, len(fast["per_trial"]))
         assert slow["engine"] == "pymunk" and fast["engine"] == "fast"
-        diff = np.abs(np.array(slow["per_trial"]) - np.array(fast["per_trial"]))
-        assert diff.max() <= 1.0, (fast["per_trial"], slow["per_trial"])
-        assert abs(slow["summary"]["mean"] - fast["summary"]["mean"]) <= 0.5
+        assert slow["per_trial"] == fast["per_trial"]
+        assert slow["summary"] == fast["summary"]
         assert evaluate_json(capsys, *args, "--engine", "pymunk") == slow  # deterministic too
 
 
 def test_bench_json(run_cli):
-    pytest.importorskip(PYMUNK_ENGINE)
-    pytest.importorskip("led_ros.engines.pymunk_positioning")
     result = run_cli("bench", "--json", "--seconds", "0.2", timeout=180)
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
@@ -482,5 +479,4 @@ def test_bench_json(run_cli):
 
 @pytest.mark.parametrize("seconds", ["0", "-1", "nan", "abc"])
 def test_bench_bad_seconds(run_cli, seconds):
-    pytest.importorskip(PYMUNK_ENGINE)
     assert_usage_error(run_cli("bench", "--seconds", seconds), "seconds")

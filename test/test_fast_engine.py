@@ -107,21 +107,27 @@ def test_offline_learning_is_per_pattern_backprop_on_the_demonstrators_pairs(eng
     np.testing.assert_array_equal(learned.steps, np.full(len(trials), SHORT.trial_steps))
 
 
-def test_online_learning_takes_teaching_inputs_at_the_learners_pose(engine, trials, population):
-    one = trials.subset(slice(0, 1))
-    learned = engine.train_online(population[2], one, 0.2, Driver.NETWORK)
-    # Replay by hand: step the network that is being trained, one pattern at a time.
+def test_online_learning_takes_teaching_inputs_at_the_learners_pose(population):
+    """Two steps replayed by hand.  Step 0 reads the start pose, moves by the untrained network's
+    output and updates it; step 1 reads the pose that move reached (the learner's, not the
+    demonstrator's) and updates again.  Trials start next to obstacles, where the two differ."""
+    two = FastExplorationEngine(dataclasses.replace(SHORT, trial_steps=2), SHAPE)
+    many = make_trials(SHORT, 12, 200)
     params = population[2].copy()
-    rollout_before = engine.rollout(params, one)
-    first_ir = rollout_before.ir[0, 0]
-    first_target = targets_of(rollout_before.teaching[0, 0])
-    after_one = network.backprop_online(SHAPE, params, first_ir[None], first_target[None], lr=0.2)
-    assert not np.allclose(after_one, params)
-    # The learner's trajectory follows its own (changing) outputs, not the demonstrator's.
-    demo = engine.rollout(None, one)
-    assert not np.isclose(learned.fitness[0], demo.fitness[0]) or not np.allclose(learned.params, params)
-    assert learned.mse < network.mean_squared_error(SHAPE, params, rollout_before.ir[0],
-                                                    targets_of(rollout_before.teaching[0]))
+    own_all, demo_all = two.rollout(params, many), two.rollout(None, many)
+    near = [t for t in range(len(many)) if not np.allclose(own_all.ir[t, 1], demo_all.ir[t, 1])]
+    assert len(near) >= 3
+    for t in near[:3]:
+        one = many.subset(slice(t, t + 1))
+        learned = two.train_online(params, one, 0.2, Driver.NETWORK)
+        own = two.rollout(params, one)  # the untrained network drives: poses 0 and 1 are the learner's
+        expected = params
+        for k in range(2):
+            expected = network.backprop_online(SHAPE, expected, own.ir[0, k][None],
+                                               targets_of(own.teaching[0, k])[None], lr=0.2)
+        np.testing.assert_allclose(learned.params, expected, rtol=0, atol=1e-12)
+        offline = two.train_online(params, one, 0.2, Driver.DEMONSTRATOR)
+        assert not np.allclose(offline.params, learned.params)
 
 
 def test_batch_updates_are_the_reference_batch_gradient(engine, trials, population):

@@ -200,19 +200,23 @@ def test_offline_learning_is_per_pattern_backprop_on_the_demonstrators_pairs(eng
     assert learned.steps.sum() == len(inputs) < 3 * CFG.trial_steps
 
 
-def test_online_learning_trains_the_driving_network(short, trials, population):
+def test_online_learning_trains_the_driving_network(trials, population):
+    """Two steps replayed by hand: the second pattern is read at the pose the learner's own first
+    output reached, and both updates are the reference's."""
+    two = FastPositioningEngine(dataclasses.replace(CFG, trial_steps=2), SHAPE)
     one = trials.subset(slice(0, 1))
-    before = short.rollout(population[3], one)
-    learned = short.train_online(population[3], one, 0.2, Driver.NETWORK)
-    inputs, teaching = before.patterns(0)
-    # The first pattern is the same (same start, same network); its update is the reference's.
-    first = network.backprop_online(SHAPE, population[3], inputs[:1],
-                                    speed_to_target(teaching[:1], CFG.max_wheel_speed), lr=0.2)
-    assert not np.allclose(first, population[3])
-    assert not np.allclose(learned.params, population[3])
-    targets = speed_to_target(teaching, CFG.max_wheel_speed)
-    assert learned.mse < network.mean_squared_error(SHAPE, population[3], inputs, targets)
-    assert learned.steps[0] >= 1
+    params = population[3].copy()
+    learned = two.train_online(params, one, 0.2, Driver.NETWORK)
+    inputs, teaching = two.rollout(params, one).patterns(0)
+    assert len(inputs) == 2
+    expected = params
+    for t in range(2):
+        expected = network.backprop_online(SHAPE, expected, inputs[t:t + 1],
+                                           speed_to_target(teaching[t:t + 1], CFG.max_wheel_speed), lr=0.2)
+    np.testing.assert_allclose(learned.params, expected, rtol=0, atol=1e-12)
+    demo_inputs, _ = two.rollout(None, one).patterns(0)
+    assert not np.allclose(demo_inputs[1], inputs[1])
+    np.testing.assert_array_equal(learned.steps, [2])
 
 
 # --- sensors -----------------------------------------------------------------------------------

@@ -322,10 +322,18 @@ def test_bad_messages_are_dropped_and_nodes_keep_running(graph, capfd):
     scan_pub.publish(m.ir_scan(np.full(6, 0.5), layout, m.time_from_ns(2 * 10**9)))  # a good one
     assert graph.spin_until(lambda: len(teaching) == 2)
     assert m.ns_from_time(teaching[-1].header.stamp) == 2 * 10**9
-    assert graph.spin_until(lambda: json.loads(graph.call(m.SERVICE_STATUS).message)["steps"] == 0, 1.0)
+    captured: list[str] = []
+
+    def warned(kind: str) -> bool:
+        captured.append(capfd.readouterr().err)
+        return f"dropped {kind}" in "".join(captured)
+
+    # The NaN twists arrived (the sim said it dropped them), and the sim did not step on them.
+    assert graph.spin_until(lambda: warned("cmd_vel"))
+    assert json.loads(graph.call(m.SERVICE_STATUS).message)["steps"] == 0
     cmd_pub.publish(m.twist_msg(0.05, 0.0))  # the sim still steps on a good command
     assert graph.spin_until(lambda: json.loads(graph.call(m.SERVICE_STATUS).message)["steps"] == 1)
-    err = capfd.readouterr().err
+    err = "".join(captured) + capfd.readouterr().err
     # Throttled: one warning per kind for the burst, not one per message.
     assert err.count("dropped ir") == 1, err
     assert err.count("dropped cmd_vel") == 1, err

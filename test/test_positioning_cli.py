@@ -7,10 +7,15 @@ import json
 import numpy as np
 import pytest
 
+from led_ros.analysis import action_difference
 from led_ros.cli import main
-from led_ros.config import load_run_config
+from led_ros.config import RunConfig, from_dict, load_run_config
+from led_ros.core.conditions import SELECTION_STREAM
+from led_ros.core.controller import load_controller
+from led_ros.engines.fast_positioning import FastPositioningEngine
 from led_ros.errors import UsageError
-from led_ros.worlds.positioning import PositioningConfig
+from led_ros.tasks import make_task
+from led_ros.worlds.positioning import PositioningConfig, make_post_trials
 
 TINY_POSITIONING = {
     "task": "positioning",
@@ -42,7 +47,12 @@ def test_every_condition_trains_and_counts_real_steps(positioning_runs):
     for condition, out in positioning_runs.items():
         summary = json.loads((out / "summary.json").read_text())
         assert summary["task"] == "positioning" and summary["condition"] == condition
-        assert 0.0 <= summary["best_fitness"] <= 1.0
+        # The reported score is best.npz re-evaluated on the held-out selection trials (seed, 2).
+        controller = load_controller(out / "best.npz")
+        config = from_dict(RunConfig, controller.config)
+        task = make_task(config)
+        held_out = task.trials((3, SELECTION_STREAM), config.selection.trials)
+        assert summary["best_fitness"] == float(task.engine.evaluate(controller.params[None], held_out).mean())
         # Episodes end when the robot touches red, so steps are at most 9 trials x 80 steps each.
         if condition in ("e", "ed"):
             lam = 20 + (1 if condition == "ed" else 0)
@@ -63,7 +73,12 @@ def test_systematic_protocol_runs_the_papers_180_trials(capsys, positioning_runs
                  "--protocol", "systematic", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["trials"] == 180 and len(result["per_trial"]) == 180
-    assert 0.0 <= result["action_difference"] <= 1.0
+    # Figure 6's measure, recomputed from the controller's own rollout on the same 180 trials.
+    controller = load_controller(positioning_runs["ed"] / "best.npz")
+    world = from_dict(RunConfig, controller.config).world
+    rollout = FastPositioningEngine(world, controller.shape).rollout(controller.params, make_post_trials(world, 0))
+    assert result["action_difference"] == action_difference(rollout.speeds, rollout.teaching, world.max_wheel_speed)
+    assert result["action_difference"] > 0  # a trained network is not the demonstrator
     # The reference runs in the controller's own world: 80-step trials, too short to arrive often.
     assert 0.0 < result["demonstrator_random_500"] < 0.5
     assert result["summary"]["mean"] == pytest.approx(np.mean(result["per_trial"]))

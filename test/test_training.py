@@ -16,7 +16,7 @@ import yaml
 
 from led_ros.cli import main
 from led_ros.config import CONDITIONS, load_run_config
-from led_ros.core.conditions import SELECTION_STREAM, IterationRecord
+from led_ros.core.conditions import SELECTION_STREAM, TRAIN_STREAM, IterationRecord
 from led_ros.core.controller import load_controller
 from led_ros.core.training import RUN_FILES, train
 from led_ros.core.xnes import default_popsize
@@ -86,8 +86,13 @@ def test_run_directory(tmp_path, tiny_config, condition):
     mean = [float(r["mean"]) for r in rows]
     special = [float(r["special"]) for r in rows]
     mse = [float(r["demo_mse"]) for r in rows]
-    assert all(b >= m for b, m in zip(best, mean))
-    assert all(v >= 0 for v in best + mean)
+    # Each row's best is the archived best sample of that iteration, scored on that iteration's trials.
+    with np.load(out / "checkpoint.npz") as checkpoint:
+        archive = checkpoint["archive"]
+    task = make_task(config)
+    for i, row_best in enumerate(best):
+        trials = task.trials((config.seed, TRAIN_STREAM, i + 1), config.world.trials_per_evaluation)
+        assert row_best == float(task.engine.evaluate(archive[i][None], trials).mean()), i
     if condition == "ed":
         assert all(math.isfinite(s) and s <= b for s, b in zip(special, best))
     else:
