@@ -22,6 +22,8 @@ from typing import Callable
 import pytest
 import yaml
 
+from domains import domain_id
+
 TINY = {
     "iterations": 3,
     "xnes": {"initial_candidates": 8},
@@ -81,7 +83,7 @@ def tiny_file(write_yaml) -> Callable[..., Path]:
 def cli_env() -> dict[str, str]:
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.setdefault("ROS_DOMAIN_ID", str(17 + os.getpid() % 80))
+    env["ROS_DOMAIN_ID"] = str(domain_id("cli"))
     env["PYTHONDONTWRITEBYTECODE"] = "1"
     return env
 

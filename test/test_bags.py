@@ -40,6 +40,7 @@ from led_ros.tasks import TASK_SPECS
 from led_ros.worlds.exploration import ExplorationConfig
 from led_ros.worlds.exploration import make_trials as exploration_trials
 from led_ros.worlds.positioning import PositioningConfig, make_post_trials
+from domains import domain_id
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "bags" / "sample_exploration_demonstrator"
@@ -58,7 +59,7 @@ GRAPH_TOPICS = {"/markers": "visualization_msgs/msg/MarkerArray", "/ir": "sensor
 def env() -> dict[str, str]:
     """Subprocess environment: DDS on this machine, in a domain of this module's own (151-170)."""
     return dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONDONTWRITEBYTECODE="1",
-                ROS_DOMAIN_ID=str(151 + os.getpid() % 20))
+                ROS_DOMAIN_ID=str(domain_id("bags")))
 
 
 def mcap_file(bag_dir: Path) -> Path:

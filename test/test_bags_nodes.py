@@ -8,8 +8,8 @@
   recorded timing (``--rate``), ``/clock`` from the bag, paused start and ``~/play_next``.
 * A record node killed with SIGKILL mid-episode leaves a file whose completed chunks come back.
 
-Every process gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and this module's ROS_DOMAIN_ID (in
-151-199).  All waits are bounded polls.
+Every process gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and this module's ROS_DOMAIN_ID (held by
+this process alone, test/domains.py).  All waits are bounded polls.
 """
 
 from __future__ import annotations
@@ -40,8 +40,9 @@ from led_ros.bags.reader import message_class, open_bag  # noqa: E402
 from led_ros.bags.rollouts import record_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.worlds.exploration import ExplorationConfig, make_trials  # noqa: E402
+from domains import domain_id
 
-DOMAIN_ID = int(os.environ.get("LED_ROS_BAGS_TEST_DOMAIN_ID", 172 + os.getpid() % 27))  # 172-198
+DOMAIN_ID = domain_id("bags-nodes")
 TRIAL = {"seed": 6, "index": 2, "steps": 200}
 WORLD = dataclasses.replace(ExplorationConfig(), trial_steps=TRIAL["steps"])
 TOPICS = ("/markers", "/ir", "/clock", "/odom", "/cmd_vel", "/teaching_input", "/episode/result")
@@ -104,12 +105,15 @@ class Probe:
 
 @pytest.fixture(scope="module")
 def graph(tmp_path_factory):
-    """A lockstep sim (autostart off) driven by the demonstrator, and the test's probe."""
+    """A lockstep sim (autostart off, no resend) driven by the demonstrator, and the test's probe."""
     logs = tmp_path_factory.mktemp("graph")
     procs = {
         "sim": start("sim", ["sim", "--ros-args", "-p", f"trial_seed:={TRIAL['seed']}", "-p",
                              f"trial_index:={TRIAL['index']}", "-p", f"trial_steps:={TRIAL['steps']}",
-                             "-p", "autostart:=false"], logs),
+                             "-p", "autostart:=false",
+                             # This module counts messages: no lockstep resend of a waiting step
+                             # (a slow demonstrator under load would have it recorded twice).
+                             "-p", "resend_period:=0.0"], logs),
         "demonstrator": start("demonstrator", ["demonstrator", "--ros-args", "-p", "drive:=true"], logs),
     }
     probe = Probe()

@@ -14,12 +14,13 @@ import pytest
 import yaml
 
 from conftest import tiny
+from domains import domain_id
 
 STOP_SECONDS = 5.0  # the promise: a full-budget campaign is gone this soon after one signal
 
 
 def start_campaign(out: Path, *args: str) -> subprocess.Popen:
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "29"}
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain_id("campaign-stop"))}
     return subprocess.Popen([sys.executable, "-m", "led_ros", "reproduce", "--out", str(out), *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                             start_new_session=True)  # its own process group, as a shell job has

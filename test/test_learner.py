@@ -1,7 +1,7 @@
 """The learner node: a training with the node graph up, as a process and in this one.
 
 The processes are started through the installed executable, ``<prefix>/lib/led_ros/learner``, what
-``ros2 run led_ros learner`` runs, each test on a ROS_DOMAIN_ID of its own (211-215) with
+``ros2 run led_ros learner`` runs, each test on a ROS_DOMAIN_ID of its own (test/domains.py) with
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.  The graph is inspected with rclpy's graph API (the calls
 the ros2 CLI makes).  Every wait is a bounded poll; there is no fixed sleep.
 """
@@ -41,6 +41,7 @@ from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
 from led_ros.nodes.graph_episodes import EpisodeClient, graph_trial_seed  # noqa: E402
 from led_ros.nodes.learner import PARAMETERS, PROGRESS_FIELDS, train_with_graph  # noqa: E402
 from led_ros.nodes.sim import SimNode  # noqa: E402
+from domains import domain_id
 
 AMENT_PREFIX_PATH = os.pathsep.join(dict.fromkeys(
     [sys.prefix] + [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]))
@@ -221,7 +222,7 @@ def processes():
 def test_learner_process_graph_progress_and_bit_identical_results(tmp_path, probe_factory, processes):
     """Started as `ros2 run led_ros learner` would: its nodes, topics and services on the graph,
     progress on training/progress, and results bit-identical to `led-ros train`."""
-    domain = 211
+    domain = domain_id("learner-211")
     config = write_config(tmp_path / "tiny.yaml", iterations=30)
     out = tmp_path / "graph-run"
     params = tmp_path / "params.yaml"
@@ -312,7 +313,7 @@ def engine_fitness(out: Path, seed: int) -> float:
 def test_two_learners_side_by_side_in_namespaces(tmp_path, probe_factory, processes):
     """`-r __ns:=/robotN -r /clock:=/robotN/clock` moves a learner's whole graph (its in-process sim and
     demonstrator too): two runs in one ROS domain, each driving only its own sim."""
-    domain = 216
+    domain = domain_id("learner-216")
     config = write_config(tmp_path / "tiny.yaml", iterations=20)
     procs = {}
     for r in (1, 2):
@@ -348,7 +349,7 @@ def test_two_learners_side_by_side_in_namespaces(tmp_path, probe_factory, proces
 def test_sigint_mid_iteration_stops_at_once_and_the_run_resumes(tmp_path, processes):
     """SIGINT while an iteration runs: exit 0 within 2 s, a valid checkpoint, and the same command
     resumes and ends bit-identical to `led-ros train`."""
-    domain = 213
+    domain = domain_id("learner-213")
     # Full-length trials: ~0.1 s per iteration, so the signal lands inside one.
     config = tmp_path / "mid.yaml"
     config.write_text(yaml.safe_dump({"iterations": 12, "xnes": {"initial_candidates": 8},
@@ -385,7 +386,7 @@ def test_sigint_mid_iteration_stops_at_once_and_the_run_resumes(tmp_path, proces
 def test_external_sim_that_disappears(tmp_path, probe_factory, processes):
     """use_external_sim: the learner drives a sim process; once that is killed, the learner says so in
     one line and exits 1 within sim_timeout, and its checkpoint resumes to the `led-ros train` result."""
-    domain = 212
+    domain = domain_id("learner-212")
     sim = Process([str(learner_executable().with_name("sim"))], domain, tmp_path, "sim")  # autostart on
     processes.append(sim)
     probe = probe_factory(domain)
@@ -437,7 +438,7 @@ def test_bad_parameters_exit_2_with_one_line(tmp_path):
         "unknown backend": (["backend:=warp"], "unknown backend 'warp'"),
         "positioning": (["task:=positioning"], "drives exploration episodes only, not positioning"),
     }
-    procs = {key: learner(*params, f"out:={out}", domain=214, logs=tmp_path, name=key.replace(" ", "-"))
+    procs = {key: learner(*params, f"out:={out}", domain=domain_id("learner-214"), logs=tmp_path, name=key.replace(" ", "-"))
              for key, (params, _) in runs.items()}
     for key, proc in procs.items():
         code = proc.wait(60)

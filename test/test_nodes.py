@@ -1,7 +1,7 @@
 """The node graph in one process: message conversions, lockstep parity with the engine, bad input.
 
 Every node here runs in this process on one SingleThreadedExecutor, in an rclpy Context of its own
-on ROS_DOMAIN_ID 161 with discovery kept on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
+on a ROS_DOMAIN_ID this process holds alone (test/domains.py), with discovery kept on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
 Each test puts its nodes in a namespace of its own, so tests never hear each other's topics.
 Waits are bounded polls of the executor, never fixed sleeps.
 """
@@ -38,8 +38,9 @@ from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
 from led_ros.nodes.policy import PolicyNode  # noqa: E402
 from led_ros.nodes.sim import SimNode  # noqa: E402
 from led_ros.worlds.exploration import ExplorationConfig, demonstrator_speeds, make_trials  # noqa: E402
+from domains import domain_id
 
-DOMAIN_ID = 161
+DOMAIN_ID = domain_id("nodes")
 WORLD = ExplorationConfig()
 SHAPE = NetworkShape(6, 6, 2)
 

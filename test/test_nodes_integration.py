@@ -1,7 +1,7 @@
 """The node graph as separate processes, started through the installed executables.
 
 What ``ros2 run led_ros <exe>`` would start: ``<prefix>/lib/led_ros/<exe>`` under the venv's prefix
-(AMENT_PREFIX_PATH=<venv>).  Every process gets ROS_DOMAIN_ID 171 and
+(AMENT_PREFIX_PATH=<venv>).  Every process gets this module's ROS_DOMAIN_ID (test/domains.py) and
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, whatever the caller's shell says.  The graph is inspected
 with rclpy's graph API, the calls the ros2 CLI makes (node, topic and service names and types).
 
@@ -49,8 +49,9 @@ from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.engines.pymunk_exploration import PymunkExplorationEngine  # noqa: E402
 from led_ros.nodes import messages as m  # noqa: E402
 from led_ros.worlds.exploration import ExplorationConfig, make_trials  # noqa: E402
+from domains import domain_id
 
-DOMAIN_ID = 171
+DOMAIN_ID = domain_id("nodes-integration")
 # Where `ros2 run` looks: this interpreter's prefix first (the venv that pip installed led_ros into,
 # as scripts/env.sh does), then the caller's AMENT_PREFIX_PATH (a sourced colcon workspace).
 AMENT_PREFIX_PATH = os.pathsep.join(dict.fromkeys(
@@ -290,6 +291,12 @@ def test_autostarted_episode_runs_once_its_controller_is_up(graph):
 
 def test_data_flows_in_both_graphs_without_cross_talk(graph):
     procs, probe, params = graph
+
+    def autostarted_episode_over() -> bool:  # else its result would land among this test's
+        response = probe.trigger("/robot2/episode_status")
+        return response.success and json.loads(response.message)["reason"] != "running"
+
+    assert probe.spin_until(autostarted_episode_over, 60), procs["sim2"].stderr()[-2000:]
     results = {r: probe.record(String, f"/robot{r}/episode/result") for r in (1, 2)}
     deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
     scans = {r: probe.record(LaserScan, f"/robot{r}/ir", deep) for r in (1, 2)}
@@ -318,7 +325,9 @@ def test_data_flows_in_both_graphs_without_cross_talk(graph):
         last = start + (robot["steps"] - 1) * m.dt_ns(WORLD.dt)
         assert probe.spin_until(lambda: scans[r] and m.ns_from_time(scans[r][-1].header.stamp) == last, 10)
         stamps = [m.ns_from_time(s.header.stamp) for s in scans[r] if m.ns_from_time(s.header.stamp) >= start]
-        assert all(b > a for a, b in zip(stamps, stamps[1:])), f"robot{r} heard another clock"
+        # Non-decreasing: the lockstep resend (resend_period, 1 s without a command) legitimately
+        # publishes a step's scan again, with the same stamp.
+        assert all(b >= a for a, b in zip(stamps, stamps[1:])), f"robot{r} heard another clock"
         assert all(0 <= m.step_from_stamp(t, start, WORLD.dt) < robot["steps"] for t in stamps)
     assert clocks["/clock"] and clocks["/robot2/clock"]
     assert (r1["start_stamp"], r2["start_stamp"]) == (states[1]["start_stamp"], states[2]["start_stamp"])

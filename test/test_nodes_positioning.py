@@ -1,8 +1,8 @@
 """The positioning task through the node graph, in one process: sim (task:=positioning) with the
 exact-state demonstrator and with a policy, against the pymunk positioning engine.
 
-As in test/test_nodes.py: one SingleThreadedExecutor, an rclpy Context of its own on ROS_DOMAIN_ID
-212 with discovery kept on this machine, a namespace per test, bounded polls instead of sleeps.
+As in test/test_nodes.py: one SingleThreadedExecutor, an rclpy Context of its own on a ROS_DOMAIN_ID
+of its own (test/domains.py) with discovery kept on this machine, a namespace per test, bounded polls instead of sleeps.
 """
 
 from __future__ import annotations
@@ -35,8 +35,9 @@ from led_ros.nodes.policy import PolicyNode  # noqa: E402
 from led_ros.nodes.sim import SimNode  # noqa: E402
 from led_ros.worlds import positioning  # noqa: E402
 from led_ros.worlds.positioning import PositioningConfig, make_trials  # noqa: E402
+from domains import domain_id
 
-DOMAIN_ID = 212
+DOMAIN_ID = domain_id("nodes-positioning")
 WORLD = PositioningConfig()
 SHAPE = NetworkShape(32, 6, 2)
 

@@ -15,6 +15,7 @@ import pytest
 from led_ros.reproduce.campaign import Budget, Job, plan, run_campaign
 from led_ros.reproduce.report import demonstrator_blocks as _blocks
 from led_ros.reproduce.stats import mann_whitney
+from domains import domain_id
 
 TINY = Budget(replications=2, iterations=2, exploration_post_trials=10, selection_trials=3, initial_candidates=3)
 
@@ -63,7 +64,7 @@ def cli_env(domain: int) -> dict[str, str]:
 def test_quick_end_to_end(tmp_path):
     out = tmp_path / "quick"
     result = subprocess.run([sys.executable, "-m", "led_ros", "reproduce", "--quick", "--out", str(out)],
-                            env=cli_env(61), capture_output=True, text=True, timeout=900)
+                            env=cli_env(domain_id("reproduce-quick")), capture_output=True, text=True, timeout=900)
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
     assert sum("eta" in line for line in lines) == 24  # one progress line per run
@@ -99,7 +100,7 @@ def test_killed_campaign_resumes_and_skips_finished_runs(tmp_path):
             "b = Budget(replications=2, iterations=30, exploration_post_trials=10, selection_trials=3, "
             "initial_candidates=3); run_campaign([j for j in plan(b) if j.task == 'exploration'], b, "
             "Path(sys.argv[1]), workers=2, log=lambda l: print(l, flush=True))")
-    proc = subprocess.Popen([sys.executable, "-c", code, str(out)], env=cli_env(62), start_new_session=True,
+    proc = subprocess.Popen([sys.executable, "-c", code, str(out)], env=cli_env(domain_id("reproduce-killed")), start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 300
     while len(summaries(out)) < 2 and time.monotonic() < deadline and proc.poll() is None:

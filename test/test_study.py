@@ -20,6 +20,7 @@ from led_ros.reproduce.campaign import FULL, Job
 from led_ros.reproduce.study import chosen_default, load_study_spec, plan_study
 
 from conftest import snapshot, tiny
+from domains import domain_id
 
 SHIPPED = Path(__file__).resolve().parents[1] / "config" / "study.yaml"
 
@@ -112,7 +113,7 @@ def summary_default(out: Path) -> str:
 
 def test_quick_study_of_the_shipped_grid_end_to_end(tmp_path):
     out = tmp_path / "study"
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": "23"}
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain_id("study"))}
     command = [sys.executable, "-m", "led_ros", "study", str(SHIPPED), "--quick", "--out", str(out), "--jobs", "2"]
     result = subprocess.run(command, capture_output=True, text=True, env=env, timeout=600)
     assert result.returncode == 0, result.stderr
