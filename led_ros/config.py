@@ -8,6 +8,7 @@ outside their range are ``UsageError``s naming the key and, where there is a fix
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from dataclasses import dataclass, field
@@ -134,6 +135,7 @@ class RunConfig:
     def validate(self) -> None:
         """Raise UsageError for the first value that cannot run."""
         _choice("task", self.task, TASKS)
+        _check_finite(self.resolved())
         if not isinstance(self.world, WORLD_CONFIGS[self.task]):
             raise UsageError(f"the world section does not describe the {self.task} task")
         _choice("condition", self.condition, CONDITIONS)
@@ -181,6 +183,15 @@ class RunConfig:
     def resolved(self) -> dict[str, Any]:
         """The whole configuration as plain YAML-able data, every default filled in."""
         return _plain(dataclasses.asdict(self))
+
+
+def _check_finite(data: dict[str, Any], prefix: str = "") -> None:
+    """Every number of a configuration is finite: an infinite rate or step cannot run."""
+    for key, value in data.items():
+        if isinstance(value, dict):
+            _check_finite(value, f"{prefix}{key}.")
+        elif isinstance(value, float) and not math.isfinite(value):
+            raise UsageError(f"{prefix}{key} must be a finite number, got {value}")
 
 
 def _choice(name: str, value: str, choices: tuple[str, ...]) -> None:

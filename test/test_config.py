@@ -266,3 +266,26 @@ def test_binary_config_file_is_a_usage_error(tmp_path):
     path.write_bytes(bytes(range(256)))
     with pytest.raises(UsageError, match="binary.yaml"):
         load_run_config(path, {})
+
+
+NON_FINITE = [("xnes", "eta_ind", ".inf"), ("xnes", "eta_cov", ".inf"), ("demonstration", "learning_rate", ".inf"),
+              ("ed", "learning_rate", ".nan"), ("world", "dt", ".inf"), ("world", "max_wheel_speed", "-.inf"),
+              ("d_then_e", "split", ".nan")]
+
+
+@pytest.mark.parametrize("section, key, value", NON_FINITE)
+def test_non_finite_numbers_are_refused_before_anything_is_written(tmp_path, run_cli, section, key, value):
+    config = tmp_path / "inf.yaml"
+    config.write_text(f"{section}: {{{key}: {value}}}\n")
+    with pytest.raises(UsageError, match=rf"{section}\.{key} must be a finite number"):
+        load_run_config(config, {})
+    out = tmp_path / "out"
+    result = run_cli("train", "--config", config, "--iterations", "1", "--out", out)
+    assert result.returncode == 2 and result.stderr.count("\n") == 1, result.stderr
+    assert f"{section}.{key} must be a finite number" in result.stderr
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_every_default_number_is_finite(task):
+    load_run_config(None, {"task": task}).validate()

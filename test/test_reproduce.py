@@ -137,3 +137,44 @@ def test_ties_use_the_tie_corrected_approximation():
     a, b = [100.0, 100.0, 98.0, 100.0], [20.0, 100.0, 15.0, 30.0]
     expected = stats.mannwhitneyu(a, b, alternative="two-sided", method="asymptotic")
     assert mann_whitney(a, b).p == pytest.approx(expected.pvalue)
+
+
+def synthetic(ed_shift: float) -> tuple[dict, dict, dict, list[float]]:
+    """Ten replications per condition: E&D sits ed_shift above E, which sits above D."""
+    base = [float(v) for v in range(10)]
+    post = {task: {"e": [v + 20 for v in base], "d-offline": base, "d-online": base,
+                   "ed": [v + 20 + ed_shift for v in base]} for task in ("exploration", "positioning")}
+    lat = {"e": [95.0 + v / 10 for v in base], "d-offline": [5.0 + v for v in base], "ed": [5.0 + v for v in base],
+           "d-online": base}
+    actdiff = {"e": [0.2] * 10, "d-online": [0.05 + v / 1000 for v in base], "ed": [0.01 + v / 1000 for v in base],
+               "d-offline": [0.05] * 10}
+    demo = [10.0 + v / 10 for v in base]
+    return post, lat, actdiff, demo
+
+
+def test_claims_hold_only_in_the_papers_direction_at_its_level():
+    from led_ros.reproduce.report import claims
+
+    post, lat, actdiff, demo = synthetic(ed_shift=20)
+    found = claims(post, lat, actdiff, demo)
+    assert [c["reproduces"] for c in found] == [True] * 5
+    # E&D below E by as much: the same p, the wrong direction, so the first claim fails.
+    post, lat, actdiff, demo = synthetic(ed_shift=-15)
+    found = claims(post, lat, actdiff, demo)
+    first = found[0]
+    assert not first["reproduces"]
+    e_vs_ed = [t for t in first["tests"] if t["label"].endswith("E&D vs E")]
+    assert all(t["p"] < 0.01 and not t["holds"] for t in e_vs_ed)
+    # Overlapping samples: the right direction but not at p < .01.
+    post, lat, actdiff, demo = synthetic(ed_shift=2)
+    first = claims(post, lat, actdiff, demo)[0]
+    e_vs_ed = [t for t in first["tests"] if t["label"].endswith("E&D vs E")]
+    assert all(t["U"] > 50 and t["p"] > 0.01 and not t["holds"] for t in e_vs_ed)
+    # Lateralised E&D: the third claim fails on its E vs E&D test only.
+    post, lat, actdiff, demo = synthetic(ed_shift=20)
+    lat["ed"] = lat["e"]
+    third = claims(post, lat, actdiff, demo)[2]
+    assert [t["holds"] for t in third["tests"]] == [True, False]
+    # The action difference is a "lower is closer" test: E&D above D fails the fifth claim.
+    actdiff["ed"] = [0.2 + v / 1000 for v in range(10)]
+    assert not claims(post, lat, actdiff, demo)[4]["reproduces"]
