@@ -16,6 +16,8 @@ import yaml
 from conftest import tiny
 from domains import domain_id
 
+pytestmark = pytest.mark.slow
+
 STOP_SECONDS = 5.0  # the promise: a full-budget campaign is gone this soon after one signal
 
 

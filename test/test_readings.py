@@ -407,3 +407,67 @@ def test_d_then_e_split_is_validated():
         load_run_config(None, tiny(xnes={"utility": "canonical"}))
     with pytest.raises(UsageError, match="ed.trials"):
         load_run_config(None, tiny(ed={"trials": -1}))
+
+
+# --- E&D from a recording: each recorded episode plays a trial's part --------------------------
+
+@pytest.mark.parametrize("accumulation", ["trial-mean", "sum", "mean", "sequential", "sequential-batch"])
+def test_recorded_special_sample_matches_the_numpy_reference(monkeypatch, accumulation):
+    from led_ros.bags.rollouts import Demonstrations
+
+    config = tiny_ed(ed={"accumulation": accumulation, "learning_rate": 0.3})
+    task, ed = started(config)
+    rng = np.random.default_rng(8)
+    episodes = [(rng.uniform(0, 1, (n, 6)), rng.uniform(0, 1, (n, 2))) for n in (7, 3, 5)]
+    ed.recorded = Demonstrations("synthetic", tuple(x for x, _ in episodes), tuple(y for _, y in episodes), ())
+    ind, shape, lr = ed.optimizer.mean.copy(), task.shape, 0.3
+    if accumulation == "sequential":
+        expected = ind.copy()
+        for x, y in episodes:
+            expected = backprop_online(shape, expected, x, y, lr)
+    elif accumulation == "sequential-batch":
+        expected = ind.copy()
+        for x, y in episodes:
+            expected = expected + backprop_batch(shape, expected, x, y, lr) / len(x)
+    else:
+        changes = [backprop_batch(shape, ind, x, y, lr) for x, y in episodes]
+        expected = ind + {"trial-mean": sum(c / len(x) for c, (x, _) in zip(changes, episodes)),
+                          "sum": sum(changes), "mean": sum(changes) / 15}[accumulation]
+    special, mse = ed.special_sample(ed.backprop_trials(1))
+    np.testing.assert_allclose(special, expected, rtol=0, atol=1e-12)
+    all_x, all_y = np.concatenate([x for x, _ in episodes]), np.concatenate([y for _, y in episodes])
+    if accumulation != "sequential":  # the error of ind on the recording (sequential: of each pattern as met)
+        assert mse == pytest.approx(mean_squared_error(shape, ind, all_x, all_y), rel=1e-12)
+    assert ed.demo_steps == 15
+
+
+def test_recording_reaches_the_conditions(monkeypatch, tmp_path):
+    """demonstration.recording is read with the run's task and world, for d-offline and E&D."""
+    import led_ros.bags.rollouts as rollouts
+
+    pairs = rollouts.Demonstrations("rec", (np.zeros((2, 6)),), (np.zeros((2, 2)),), ("2 pairs from rec",))
+    calls = []
+    monkeypatch.setattr(rollouts, "demonstration_pairs", lambda *args: calls.append(args) or pairs)
+    for condition in ("d-offline", "ed"):
+        config = load_run_config(None, tiny(condition=condition, demonstration={"recording": str(tmp_path)}))
+        task = make_task(config)
+        made = make_condition(config, task)
+        assert made.recorded is pairs and made.notes == ("2 pairs from rec",)
+        assert calls[-1] == (str(tmp_path), "exploration", task.world)
+
+
+# --- xNES settings reach the optimizer -----------------------------------------------------------
+
+@pytest.mark.parametrize("condition", ["e", "ed", "d-then-e"])
+def test_xnes_settings_reach_the_optimizer(condition):
+    from led_ros.core.xnes import default_eta_cov
+
+    config = load_run_config(None, tiny(condition=condition, xnes={"initial_candidates": 8, "eta_cov": "paper",
+                                                                   "eta_ind": 0.7, "popsize": 9,
+                                                                   "utility": "baseline"}))
+    params = make_condition(config, make_task(config)).params
+    assert (params.popsize, params.eta_ind, params.utility.value) == (9, 0.7, "baseline")
+    assert params.eta_cov == default_eta_cov("paper", 56, 16) == 0.125
+    shipped = load_run_config(None, tiny(condition=condition, xnes={"initial_candidates": 8}))
+    params = make_condition(shipped, make_task(shipped)).params
+    assert params.popsize == 16 and params.eta_cov == pytest.approx(0.5 / 56)  # authors-code: 0.5 min(1/4, 1/p)

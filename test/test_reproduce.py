@@ -61,6 +61,7 @@ def cli_env(domain: int) -> dict[str, str]:
     return {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain)}
 
 
+@pytest.mark.slow
 def test_quick_end_to_end(tmp_path):
     out = tmp_path / "quick"
     result = subprocess.run([sys.executable, "-m", "led_ros", "reproduce", "--quick", "--out", str(out)],
@@ -93,6 +94,7 @@ def summaries(root: Path) -> dict[str, float]:
     return {p.parent.name: p.stat().st_mtime_ns for p in (root / "runs").glob("*/summary.json")}
 
 
+@pytest.mark.slow
 def test_killed_campaign_resumes_and_skips_finished_runs(tmp_path):
     """Kill the campaign mid-way; started again, finished runs are not redone."""
     out = tmp_path / "campaign"
@@ -119,6 +121,7 @@ def test_killed_campaign_resumes_and_skips_finished_runs(tmp_path):
     assert all(after[name] == mtime for name, mtime in before.items())  # finished runs untouched
 
 
+@pytest.mark.slow
 def test_ray_executor_on_a_local_instance(tmp_path):
     ray = pytest.importorskip("ray")
     jobs = [Job("exploration", "d-online", 1), Job("positioning", "e", 1)]

@@ -111,6 +111,7 @@ def summary_default(out: Path) -> str:
     return json.loads((out / "study.json").read_text())["chosen_default"]
 
 
+@pytest.mark.slow
 def test_quick_study_of_the_shipped_grid_end_to_end(tmp_path):
     out = tmp_path / "study"
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain_id("study"))}
