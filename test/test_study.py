@@ -16,7 +16,7 @@ from led_ros.config import CONDITIONS, load_run_config
 from led_ros.core.conditions import SECTIONS_READ, results_fingerprint
 from led_ros.core.training import train
 from led_ros.errors import UsageError
-from led_ros.reproduce.campaign import FULL, Job
+from led_ros.reproduce.campaign import QUICK, Job
 from led_ros.reproduce.study import chosen_default, load_study_spec, plan_study
 
 from conftest import snapshot, tiny
@@ -34,7 +34,7 @@ def spec_file(tmp_path: Path, data: dict) -> Path:
 def test_shipped_grid_runs_each_distinct_run_once():
     """config/study.yaml: every reading names every condition, and only what it changes is trained."""
     spec = load_study_spec(SHIPPED)
-    study_plan = plan_study(spec, FULL)
+    study_plan = plan_study(spec)
     names = [j.name for j in study_plan.jobs]
     assert len(names) == len(set(names))
     per_task = {"default": 5, "sequential": 1, "sequential-batch": 1, "baseline": 3}  # ed / e, ed, d-then-e
@@ -119,7 +119,7 @@ def test_quick_study_of_the_shipped_grid_end_to_end(tmp_path):
     result = subprocess.run(command, capture_output=True, text=True, env=env, timeout=600)
     assert result.returncode == 0, result.stderr
     spec = load_study_spec(SHIPPED)
-    n_runs = len(plan_study(spec, FULL).jobs) * 3 // 10
+    n_runs = len(plan_study(spec, QUICK).jobs)
     assert f"{n_runs} distinct runs" in result.stdout
     assert result.stdout.count("] ") >= n_runs  # one progress line per run
     report = (out / "STUDY.md").read_text()
@@ -183,3 +183,18 @@ def test_the_default_rule_counts_claims_then_tests_then_literalness(tmp_path):
 
 def test_the_shipped_rule_names_the_readings_of_s_d_most_literal_first():
     assert load_study_spec(SHIPPED).choose_default == ("sequential", "sequential-batch", "default")
+
+
+def test_a_reading_may_have_more_replications_and_shares_the_first_ones(tmp_path):
+    spec = load_study_spec(spec_file(tmp_path, {
+        "replications": 2, "tasks": ["exploration"], "conditions": ["e", "ed"],
+        "readings": [{"label": "a"}, {"label": "b", "set": {"ed.accumulation": "sequential"}, "replications": 4}]}))
+    members = plan_study(spec).members
+    assert [j.seed for j in members[("a", "exploration", "ed")]] == [1, 2]
+    assert [j.name for j in members[("b", "exploration", "e")]] == [f"exploration-e-seed{s}" for s in (1, 2, 3, 4)]
+    assert members[("b", "exploration", "e")][:2] == members[("a", "exploration", "e")]
+    assert [j.name for j in members[("b", "exploration", "ed")]][-1] == "exploration-ed-b-seed4"
+    assert len(plan_study(spec).jobs) == 2 + 2 + 4 + 2  # a: e, ed; b: e 3-4 and ed 1-4
+    assert all(len(v) == 3 for v in plan_study(spec, QUICK).members.values())  # --quick: 3 of every reading
+    with pytest.raises(UsageError, match="'b': replications must be a positive integer"):
+        load_study_spec(spec_file(tmp_path, {"readings": [{"label": "b", "replications": 0}]}))

@@ -14,6 +14,9 @@ a short label, the tasks, the conditions and the replications::
         set: {world.position_norm: fixed}
         tasks: [positioning]
         conditions: [e]
+      - label: sequential-20           # more replications of a reading (the first 10 are shared)
+        set: {ed.accumulation: sequential}
+        replications: 20
     choose_default: [sequential, sequential-batch, default]
 
 ``choose_default`` is the rule for the default, fixed before the results are seen: the readings the
@@ -31,6 +34,7 @@ under every reading that has both tasks and the four paper conditions.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -52,7 +56,7 @@ __all__ = ["Reading", "StudyPlan", "StudySpec", "chosen_default", "load_study_sp
            "write_study_report"]
 
 _SPEC_KEYS = ("replications", "tasks", "conditions", "readings", "choose_default")
-_READING_KEYS = ("label", "set", "tasks", "conditions")
+_READING_KEYS = ("label", "set", "tasks", "conditions", "replications")
 
 
 @dataclass(frozen=True)
@@ -63,6 +67,7 @@ class Reading:
     overrides: tuple[tuple[str, Any], ...]
     tasks: tuple[str, ...]
     conditions: tuple[str, ...]
+    replications: int
 
 
 @dataclass(frozen=True)
@@ -81,15 +86,19 @@ def _names(value: Any, what: str, choices: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(value)
 
 
+def _replications(value: Any, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise UsageError(f"{what} must be a positive integer, got {value!r}")
+    return value
+
+
 def load_study_spec(path: Path) -> StudySpec:
     """Read and check a study spec (see the module docstring); UsageError names the bad entry."""
     data = load_yaml(path)
     unknown = [k for k in data if k not in _SPEC_KEYS]
     if unknown:
         raise UsageError(f"unknown study key {unknown[0]!s}; valid keys: {', '.join(_SPEC_KEYS)}")
-    replications = data.get("replications", FULL.replications)
-    if isinstance(replications, bool) or not isinstance(replications, int) or replications < 1:
-        raise UsageError(f"study replications must be a positive integer, got {replications!r}")
+    replications = _replications(data.get("replications", FULL.replications), "study replications")
     tasks = _names(data.get("tasks", list(TASKS)), "tasks", TASKS)
     conditions = _names(data.get("conditions", list(PAPER_CONDITIONS)), "conditions", CONDITIONS)
     entries = data.get("readings")
@@ -115,7 +124,9 @@ def load_study_spec(path: Path) -> StudySpec:
             raise UsageError(f"study reading {label!r}: task, condition, seed and iterations are the study's own")
         readings.append(Reading(label, tuple(sorted(overrides.items())),
                                 _names(entry.get("tasks", list(tasks)), "tasks", TASKS),
-                                _names(entry.get("conditions", list(conditions)), "conditions", CONDITIONS)))
+                                _names(entry.get("conditions", list(conditions)), "conditions", CONDITIONS),
+                                _replications(entry.get("replications", replications),
+                                              f"study reading {label!r}: replications")))
     choose = data.get("choose_default", [])
     if not isinstance(choose, list) or not all(isinstance(c, str) for c in choose):
         raise UsageError("study choose_default must be a list of reading labels")
@@ -146,10 +157,12 @@ class StudyPlan:
     members: dict[tuple[str, str, str], list[Job]]
 
 
-def plan_study(spec: StudySpec, budget: Budget) -> StudyPlan:
+def plan_study(spec: StudySpec, budget: Budget | None = None) -> StudyPlan:
     """Every job of the study, each distinct run once, in the order of the spec's readings.
 
-    Every configuration is built (and so checked) here, before anything is written.
+    ``budget`` None: the paper's, with each reading's replications; a budget (``--quick``) sets
+    the replications of every reading.  Every configuration is built (and so checked) here, before
+    anything is written.
     """
     by_fingerprint: dict[str, Job] = {}
     members: dict[tuple[str, str, str], list[Job]] = {}
@@ -157,14 +170,15 @@ def plan_study(spec: StudySpec, budget: Budget) -> StudyPlan:
         for task in reading.tasks:
             for condition in reading.conditions:
                 group = members.setdefault((reading.label, task, condition), [])
-                for seed in range(1, budget.replications + 1):
+                run_budget = budget or dataclasses.replace(FULL, replications=reading.replications)
+                for seed in range(1, run_budget.replications + 1):
                     plain = Job(task, condition, seed)
                     job = Job(task, condition, seed, reading.label, reading.overrides)
                     try:
-                        fingerprint = results_fingerprint(job_config(job, budget))
+                        fingerprint = results_fingerprint(job_config(job, run_budget))
                     except UsageError as exc:
                         raise UsageError(f"study reading {reading.label!r}, {task}: {exc}") from None
-                    if fingerprint == results_fingerprint(job_config(plain, budget)):
+                    if fingerprint == results_fingerprint(job_config(plain, run_budget)):
                         job = plain
                     group.append(by_fingerprint.setdefault(fingerprint, job))
     # One task after the other (the spec's reading order within each), so a study stopped half-way
@@ -187,13 +201,12 @@ def study(spec_path: Path, out: Path, quick: bool = False, executor: str = "loca
           address: str | None = None, log: Callable[[str], None] = print) -> Path:
     """Run (or resume) the study into ``out`` and return the path of its STUDY.md."""
     spec = load_study_spec(spec_path)
-    budget = QUICK if quick else Budget(spec.replications, FULL.iterations, FULL.exploration_post_trials)
-    study_plan = plan_study(spec, budget)
+    budget = QUICK if quick else FULL
+    study_plan = plan_study(spec, QUICK if quick else None)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a directory")
-    log(f"study: {len(spec.readings)} readings, {len(study_plan.jobs)} distinct runs "
-        f"({budget.replications} replications{', quick budget' if quick else ''}) with {workers} {executor} "
-        f"workers into {out}")
+    log(f"study: {len(spec.readings)} readings, {len(study_plan.jobs)} distinct runs"
+        f"{' (quick budget)' if quick else ''} with {workers} {executor} workers into {out}")
     started = time.perf_counter()
     results = run_campaign(study_plan.jobs, budget, out, executor=executor, workers=workers, address=address,
                            log=log)
@@ -210,7 +223,7 @@ def _values(study_plan: StudyPlan, by_job: dict[Job, dict], reading: str, task: 
 
 
 def _reading_claims(spec_reading: Reading, study_plan: StudyPlan, by_job: dict[Job, dict],
-                    demonstrators: dict[tuple[str, str], dict], replications: int) -> list[dict] | None:
+                    demonstrators: dict[tuple[str, str], dict]) -> list[dict] | None:
     """The paper's five claims under one reading, or None if it lacks a task or condition they need."""
     label = spec_reading.label
     if set(TASKS) - set(spec_reading.tasks) or set(PAPER_CONDITIONS) - set(spec_reading.conditions):
@@ -218,7 +231,7 @@ def _reading_claims(spec_reading: Reading, study_plan: StudyPlan, by_job: dict[J
     post = {t: {c: _values(study_plan, by_job, label, t, c, "mean") for c in PAPER_CONDITIONS} for t in TASKS}
     lat = {c: _values(study_plan, by_job, label, "exploration", c, "lateralisation") for c in PAPER_CONDITIONS}
     actdiff = {c: _values(study_plan, by_job, label, "positioning", c, "action_difference") for c in PAPER_CONDITIONS}
-    blocks = demonstrator_blocks(demonstrators[(label, "positioning")]["fitness"], replications)
+    blocks = demonstrator_blocks(demonstrators[(label, "positioning")]["fitness"], len(post["positioning"]["ed"]))
     return claims(post, lat, actdiff, blocks)
 
 
@@ -236,22 +249,21 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
                        demonstrators: dict[tuple[str, str], dict], root: Path, wall_seconds: float,
                        quick: bool) -> Path:
     """Write ``root/STUDY.md``, a boxplot per task and ``root/study.json``; return the report's path."""
-    replications = max(j.seed for j in study_plan.jobs)
-    per_reading = {r.label: _reading_claims(r, study_plan, by_job, demonstrators, replications)
-                   for r in spec.readings}
+    per_reading = {r.label: _reading_claims(r, study_plan, by_job, demonstrators) for r in spec.readings}
     results = list(by_job.values())
     steps = sum(r["summary"]["evaluation_steps"] + r["summary"]["demonstration_steps"]
                 + r["summary"]["selection_steps"] for r in results)
     run_seconds = sum(r["summary"]["wall_seconds"] for r in results)
     lines = [f"# Study of the paper's open choices{' (quick budget)' if quick else ''}", "",
-             f"{len(spec.readings)} readings, {len(study_plan.jobs)} distinct training runs of "
-             f"{replications} replications{' at a reduced budget (--quick)' if quick else ' at the paper budgets'}. "
+             f"{len(spec.readings)} readings, {len(study_plan.jobs)} distinct training runs"
+             f"{' at a reduced budget (--quick)' if quick else ' at the paper budgets'}. "
              f"Wall time {wall_seconds / 60:.1f} min; the runs took {run_seconds / 60:.1f} min of process time "
-             f"and simulated {steps:.3g} robot-steps.", "", "## Readings", "", "| reading | overrides | tasks | conditions |",
-             "|---|---|---|---|"]
+             f"and simulated {steps:.3g} robot-steps.", "", "## Readings", "", "| reading | overrides | tasks | conditions | replications |",
+             "|---|---|---|---|---|"]
     for r in spec.readings:
         overrides = ", ".join(f"`{k}: {v}`" for k, v in r.overrides) or "none (the shipped configs)"
-        lines.append(f"| {r.label} | {overrides} | {', '.join(r.tasks)} | {', '.join(r.conditions)} |")
+        n = len(next(iter(study_plan.members.get((r.label, t, c)) for t in r.tasks for c in r.conditions)))
+        lines.append(f"| {r.label} | {overrides} | {', '.join(r.tasks)} | {', '.join(r.conditions)} | {n} |")
     claim_names = ["E&D beats E and D", "E beats D (positioning)", "E lateralised, D and E&D not",
                    "E&D above the demonstrator (positioning)", "E&D closer to the demonstrator than D"]
     lines += ["", "## The paper's five claims under each reading", "",
