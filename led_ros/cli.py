@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Sequence
 
-from led_ros.config import CONDITIONS, TASKS, load_run_config
+from led_ros.config import CONDITIONS, TASKS, check_seed, load_run_config
 from led_ros.evaluation import PROTOCOLS
 from led_ros.errors import UsageError
 
@@ -38,12 +39,11 @@ def _positive(text: str) -> int:
 
 def _seed(text: str) -> int:
     try:
-        value = int(text)
+        return check_seed(int(text), "a seed")
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
-    return value
+        raise argparse.ArgumentTypeError(f"expected an integer from 0 to 2**63 - 1, got {text!r}") from None
+    except UsageError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _build_parser() -> _Parser:
@@ -103,6 +103,17 @@ def _build_parser() -> _Parser:
     return parser
 
 
+def _print(line: str) -> None:
+    """Print a progress line; a closed pipe (``| head``) silences the output, never the work."""
+    try:
+        print(line, flush=True)
+    except BrokenPipeError:
+        # Point stdout at /dev/null so that later prints, and the interpreter's final flush, are quiet.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+
 def _train(args: argparse.Namespace) -> int:
     from led_ros.core.training import train
 
@@ -112,7 +123,7 @@ def _train(args: argparse.Namespace) -> int:
         overrides["demonstration.recording"] = str(args.demonstrations)
     config = load_run_config(args.config, overrides)
     out = args.out or Path("runs") / f"{config.task}-{config.condition}-seed{config.seed}"
-    log = (lambda _line: None) if args.quiet else (lambda line: print(line, flush=True))
+    log = (lambda _line: None) if args.quiet else _print
     summary = train(config, out, log=log)
     if args.quiet:
         print(json.dumps(summary))
@@ -148,7 +159,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     if args.address and args.executor != "ray":
         raise UsageError("--address needs --executor ray")
     reproduce(args.out, quick=args.quick, executor=args.executor, workers=args.jobs, address=args.address,
-              log=lambda line: print(line, flush=True))
+              log=_print)
     return 0
 
 
@@ -158,13 +169,13 @@ def _study(args: argparse.Namespace) -> int:
     if args.address and args.executor != "ray":
         raise UsageError("--address needs --executor ray")
     study(args.spec, args.out, quick=args.quick, executor=args.executor, workers=args.jobs, address=args.address,
-          log=lambda line: print(line, flush=True))
+          log=_print)
     return 0
 
 
 def _bench(args: argparse.Namespace) -> int:
-    if not args.seconds > 0:
-        raise UsageError(f"--seconds must be > 0, got {args.seconds}")
+    if not 0 < args.seconds < 3600:
+        raise UsageError(f"--seconds must be a number of seconds in (0, 3600), got {args.seconds}")
     from led_ros.bench import run_bench
 
     report = run_bench(args.seconds)

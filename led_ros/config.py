@@ -24,6 +24,7 @@ from led_ros.worlds.positioning import PositioningConfig
 __all__ = [
     "CONDITIONS",
     "PAPER_CONDITIONS",
+    "MAX_SEED",
     "TASKS",
     "DThenEConfig",
     "DemonstrationConfig",
@@ -31,6 +32,7 @@ __all__ = [
     "RunConfig",
     "SelectionConfig",
     "XNESConfig",
+    "check_seed",
     "from_dict",
     "load_run_config",
 ]
@@ -43,6 +45,8 @@ PAPER_CONDITIONS = ("e", "d-offline", "d-online", "ed")
 CONDITIONS = PAPER_CONDITIONS + ("d-then-e",)
 ETA_COV_VARIANTS = ("paper", "authors-code")
 UTILITIES = ("paper", "baseline")
+# Seeds key numpy SeedSequences and are stored in int64 trial arrays.
+MAX_SEED = 2**63 - 1
 ACCUMULATIONS = ("trial-mean", "sum", "mean", "sequential", "sequential-batch")
 
 
@@ -135,6 +139,7 @@ class RunConfig:
     def validate(self) -> None:
         """Raise UsageError for the first value that cannot run."""
         _choice("task", self.task, TASKS)
+        check_seed(self.seed, "seed")
         _check_finite(self.resolved())
         if not isinstance(self.world, WORLD_CONFIGS[self.task]):
             raise UsageError(f"the world section does not describe the {self.task} task")
@@ -183,6 +188,13 @@ class RunConfig:
     def resolved(self) -> dict[str, Any]:
         """The whole configuration as plain YAML-able data, every default filled in."""
         return _plain(dataclasses.asdict(self))
+
+
+def check_seed(value: int, name: str) -> int:
+    """A seed: an integer in [0, 2**63 - 1]."""
+    if not 0 <= value <= MAX_SEED:
+        raise UsageError(f"{name} must be an integer from 0 to 2**63 - 1, got {value}")
+    return value
 
 
 def _check_finite(data: dict[str, Any], prefix: str = "") -> None:

@@ -70,6 +70,9 @@ TRAIN_BAD = {
     "zero iterations in file": (["--config", "{tmp}/zero_iterations.yaml"], ["iterations", "positive"]),
     "bad condition in file": (["--config", "{tmp}/bad_condition.yaml"], ["sideways", *CONDITIONS]),
     "config not a mapping": (["--config", "{tmp}/not_mapping.yaml"], ["not_mapping.yaml", "mapping"]),
+    "negative seed in file": (["--config", "{tmp}/negative_seed.yaml"], ["seed", "2**63 - 1", "-4"]),
+    "seed past 2**63 - 1": (["--seed", "99999999999999999999999"], ["--seed", "2**63 - 1"]),
+    "infinite rate in file": (["--config", "{tmp}/infinite_rate.yaml"], ["xnes.eta_ind", "finite"]),
 }
 
 
@@ -84,6 +87,8 @@ def bad_config_dir(tmp_path: Path, tiny_data) -> Path:
         "zero_iterations.yaml": yaml.safe_dump(tiny_data(iterations=0)),
         "bad_condition.yaml": yaml.safe_dump(tiny_data(condition="sideways")),
         "not_mapping.yaml": "- 1\n- 2\n",
+        "negative_seed.yaml": yaml.safe_dump(tiny_data(seed=-4)),
+        "infinite_rate.yaml": yaml.safe_dump(tiny_data(xnes={"eta_ind": float("inf")})),
     }
     for name, text in files.items():
         (tmp_path / name).write_text(text)
@@ -117,6 +122,37 @@ def test_train_bad_input_existing_run_unchanged(run_cli, bad_config_dir, copy_ru
     result = run_cli(*base, *flags, "--out", out)
     assert_usage_error(result, *needles)
     assert snapshot(out) == before
+
+
+@pytest.mark.parametrize("damage", ["garbage", "cut short", "not ours"])
+def test_train_on_a_damaged_checkpoint_is_refused_and_nothing_changes(run_cli, copy_run, snapshot, damage):
+    out = copy_run()
+    (out / "summary.json").unlink()  # an unfinished run: train resumes from the checkpoint
+    checkpoint = out / "checkpoint.npz"
+    if damage == "garbage":
+        checkpoint.write_bytes(b"garbage")
+    elif damage == "cut short":
+        checkpoint.write_bytes(checkpoint.read_bytes()[:500])
+    else:
+        np.savez(checkpoint, x=np.zeros(3))
+    before = snapshot(out)
+    result = run_cli("train", "--config", out / "config.yaml", "--out", out)
+    assert_usage_error(result, str(checkpoint), "damaged", "move it away")
+    assert snapshot(out) == before
+
+
+def test_train_into_a_closed_pipe_goes_on_and_finishes(tiny_config, tmp_path, cli_env, cli_command):
+    """`led-ros train ... | head -1`: the output ends quietly, the training does not."""
+    import subprocess
+
+    out = tmp_path / "run"
+    pipe = subprocess.Popen(cli_command("train", "--config", tiny_config, "--out", out), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, env=cli_env)
+    pipe.stdout.readline()
+    pipe.stdout.close()  # the reader is gone, as head -1 leaves
+    assert pipe.wait(timeout=120) == 0, pipe.stderr.read().decode()
+    assert pipe.stderr.read() == b""
+    assert (out / "summary.json").is_file()
 
 
 @pytest.mark.parametrize("tag", ["!!python/object/apply:os.system", "!!python/object/new:os.system"])
@@ -477,6 +513,17 @@ def test_bench_json(run_cli):
     assert report["lines"][-1].startswith("graph lockstep, across processes: ")
 
 
-@pytest.mark.parametrize("seconds", ["0", "-1", "nan", "abc"])
+@pytest.mark.parametrize("seconds", ["0", "-1", "nan", "abc", "inf", "1e9"])
 def test_bench_bad_seconds(run_cli, seconds):
     assert_usage_error(run_cli("bench", "--seconds", seconds), "seconds")
+
+
+def test_evaluate_seed_past_the_limit(run_cli):
+    assert_usage_error(run_cli("evaluate", "--controller", "demonstrator", "--seed", str(2**63)), "--seed", "2**63 - 1")
+
+
+def test_reproduce_into_a_file_is_refused(run_cli, tmp_path):
+    target = tmp_path / "a-file"
+    target.write_text("mine")
+    assert_usage_error(run_cli("reproduce", "--quick", "--out", target), str(target), "not a directory")
+    assert target.read_text() == "mine"

@@ -29,6 +29,7 @@ import io
 import json
 import os
 import time
+import zipfile
 from pathlib import Path
 from typing import Callable
 
@@ -123,12 +124,18 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
     elapsed = 0.0
     started = time.perf_counter()
     if checkpoint.exists():
-        with np.load(checkpoint, allow_pickle=False) as data:
-            state = {k: data[k] for k in data.files}
-        condition.load_state_dict(state)
-        rows = [IterationRecord(int(r[0]), *map(float, r[1:5]), int(r[5]), int(r[6])) for r in state["rows"]]
-        archive = state["archive"]
-        elapsed = float(state["elapsed"])
+        try:
+            with np.load(checkpoint, allow_pickle=False) as data:
+                state = {k: data[k] for k in data.files}
+            condition.load_state_dict(state)
+            rows = [IterationRecord(int(r[0]), *map(float, r[1:5]), int(r[5]), int(r[6])) for r in state["rows"]]
+            archive = state["archive"]
+            elapsed = float(state["elapsed"])
+        except (OSError, ValueError, KeyError, IndexError, EOFError, zipfile.BadZipFile) as exc:
+            # Nothing is touched: the user decides whether to restore the file or start over.
+            reason = f"missing {exc}" if isinstance(exc, KeyError) else type(exc).__name__
+            raise UsageError(f"{checkpoint} is damaged or not a led_ros checkpoint ({reason}); move it away "
+                             "to start the run again") from None
         log(f"{label} resuming after iteration {len(rows)} of {config.iterations}")
     else:
         try:

@@ -23,7 +23,7 @@ from led_ros.core.training import train
 from led_ros.errors import UsageError
 from led_ros.reproduce.postevaluation import post_evaluate
 
-__all__ = ["Budget", "Job", "FULL", "QUICK", "plan", "run_campaign", "run_job"]
+__all__ = ["Budget", "Job", "FULL", "QUICK", "check_campaign_dir", "plan", "run_campaign", "run_job"]
 
 
 @dataclass(frozen=True)
@@ -115,6 +115,12 @@ def run_job(job: Job, budget: Budget, root: str) -> dict[str, Any]:
     return {"job": job.__dict__, "summary": summary, "post": post}
 
 
+def check_campaign_dir(root: Path) -> None:
+    """A campaign's --out is a directory, or does not exist yet."""
+    if root.exists() and not root.is_dir():
+        raise UsageError(f"--out {root} exists and is not a directory")
+
+
 def _format_duration(seconds: float) -> str:
     return f"{int(seconds // 60)}m{int(seconds % 60):02d}s"
 
@@ -122,6 +128,7 @@ def _format_duration(seconds: float) -> str:
 def run_campaign(jobs: list[Job], budget: Budget, root: Path, executor: str = "local", workers: int = 2,
                  address: str | None = None, log: Callable[[str], None] = print) -> list[dict[str, Any]]:
     """Run every job; print a line with an ETA as each one ends; return the results in job order."""
+    check_campaign_dir(root)
     root.mkdir(parents=True, exist_ok=True)
     total_cost = sum(j.cost for j in jobs)
     done_cost, results, started = 0.0, {}, time.perf_counter()
