@@ -59,6 +59,8 @@ def _build_parser() -> _Parser:
     train.add_argument("--config", type=Path, help="YAML file of RunConfig keys")
     train.add_argument("--out", type=Path, help="run directory (default runs/<task>-<condition>-seed<N>)")
     train.add_argument("--quiet", action="store_true", help="no per-iteration progress lines")
+    train.add_argument("--force", action="store_true",
+                       help="train into --out even if it is not this run's directory (its run files are replaced)")
     train.add_argument("--demonstrations", type=Path, metavar="DIR_OR_FILE",
                        help="a recording (bag directory or .mcap) whose (ir, cmd_vel) pairs d-offline and "
                             "E&D's special sample learn from, instead of the built-in demonstrator")
@@ -124,7 +126,7 @@ def _train(args: argparse.Namespace) -> int:
     config = load_run_config(args.config, overrides)
     out = args.out or Path("runs") / f"{config.task}-{config.condition}-seed{config.seed}"
     log = (lambda _line: None) if args.quiet else _print
-    summary = train(config, out, log=log)
+    summary = train(config, out, log=log, force=args.force)
     if args.quiet:
         print(json.dumps(summary))
     return 0

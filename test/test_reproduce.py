@@ -181,3 +181,13 @@ def test_claims_hold_only_in_the_papers_direction_at_its_level():
     # The action difference is a "lower is closer" test: E&D above D fails the fifth claim.
     actdiff["ed"] = [0.2 + v / 1000 for v in range(10)]
     assert not claims(post, lat, actdiff, demo)[4]["reproduces"]
+
+
+def test_a_report_we_did_not_write_is_never_overwritten(tmp_path, run_cli):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "REPORT.md").write_text("my report")
+    result = run_cli("reproduce", "--quick", "--out", out)
+    assert result.returncode == 2 and result.stderr.count("\n") == 1
+    assert "REPORT.md was not written by a led_ros campaign" in result.stderr
+    assert (out / "REPORT.md").read_text() == "my report" and sorted(p.name for p in out.iterdir()) == ["REPORT.md"]

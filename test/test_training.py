@@ -391,3 +391,64 @@ def test_on_iteration_sees_every_record_after_its_checkpoint(tmp_path, tiny_conf
     assert [s[0] for s in seen] == [1, 2, 3]
     assert all(iteration == rows for iteration, rows, _ in seen)  # checkpoint and csv written first
     assert all(shape == (56,) for _, _, shape in seen)
+
+
+# --- who owns an output directory ----------------------------------------------------------------
+
+def test_a_directory_that_is_not_ours_is_refused_and_left_alone(tmp_path, tiny_config, snapshot):
+    """A user's progress.csv and best.npz, or a lone summary.json, are not a run: refused, untouched."""
+    config = tiny_run_config(tiny_config, "e")
+    for files in ({"progress.csv": "my notes\n", "best.npz": "my controller"}, {"summary.json": "{}"}):
+        out = tmp_path / f"theirs-{len(files)}"
+        out.mkdir()
+        for name, text in files.items():
+            (out / name).write_text(text)
+        before = snapshot(out)
+        with pytest.raises(UsageError, match="is not empty and is not a led_ros run directory"):
+            train(config, out, log=lambda _line: None)
+        assert snapshot(out) == before
+
+
+def test_force_trains_into_a_foreign_directory_and_keeps_other_files(tmp_path, tiny_config):
+    out = tmp_path / "theirs"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")
+    (out / "notes.txt").write_text("mine")
+    lines: list[str] = []
+    summary = train(tiny_run_config(tiny_config, "e"), out, log=lines.append, force=True)
+    assert summary["iterations"] == 3 and (out / "best.npz").is_file()
+    assert (out / "notes.txt").read_text() == "mine"
+    assert any("--force" in line for line in lines)
+    train(tiny_run_config(tiny_config, "e"), tmp_path / "clean", log=lambda _line: None)
+    assert (out / "progress.csv").read_bytes() == (tmp_path / "clean" / "progress.csv").read_bytes()
+
+
+def test_a_run_of_another_configuration_is_replaced_only_with_force(tmp_path, tiny_config, snapshot):
+    out = tmp_path / "run"
+    train(tiny_run_config(tiny_config, "e"), out, log=lambda _line: None)
+    before = snapshot(out)
+    with pytest.raises(UsageError, match="different configuration"):
+        train(tiny_run_config(tiny_config, "ed"), out, log=lambda _line: None)
+    assert snapshot(out) == before
+    train(tiny_run_config(tiny_config, "ed"), out, log=lambda _line: None, force=True)
+    assert load_summary(out)["condition"] == "ed"
+
+
+def test_a_run_written_before_the_marker_is_still_ours(tmp_path, tiny_config):
+    """Run directories of earlier versions (config.yaml and a checkpoint, no marker) resume."""
+    config = tiny_run_config(tiny_config, "ed", iterations=5)
+    train(config, tmp_path / "whole", log=lambda _line: None)
+    out = tmp_path / "old"
+
+    def stop(record, _params):
+        if record.iteration == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(config, out, log=lambda _line: None, on_iteration=stop)
+    (out / "led_ros-run.json").unlink()
+    train(config, out, log=lambda _line: None)
+    assert (out / "progress.csv").read_bytes() == (tmp_path / "whole" / "progress.csv").read_bytes()
+    with pytest.raises(UsageError, match="different configuration"):
+        (out / "led_ros-run.json").unlink()
+        train(tiny_run_config(tiny_config, "e"), out, log=lambda _line: None)

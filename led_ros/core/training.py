@@ -2,6 +2,9 @@
 
 A run directory holds:
 
+* ``led_ros-run.json``: the marker that makes it a led_ros run directory (format version and the
+  results fingerprint of its configuration).  A directory that is not empty and has no marker is
+  not ours and is refused, unless ``force``;
 * ``config.yaml``: the resolved configuration (every default filled in);
 * ``progress.csv``: one row per iteration (``IterationRecord`` fields);
 * ``checkpoint.npz``: the whole state after the last finished iteration, written atomically;
@@ -25,9 +28,11 @@ checkpointed or from trial keys derived from (seed, iteration).
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import os
+import shutil
 import time
 import zipfile
 from pathlib import Path
@@ -45,7 +50,9 @@ from led_ros.tasks import make_task
 
 __all__ = ["train", "RUN_FILES"]
 
-RUN_FILES = ("config.yaml", "progress.csv", "checkpoint.npz", "best.npz", "summary.json", "bags")
+MANIFEST = "led_ros-run.json"
+MANIFEST_FORMAT = 1
+RUN_FILES = (MANIFEST, "config.yaml", "progress.csv", "checkpoint.npz", "best.npz", "summary.json", "bags")
 RECORDED_TRIALS = 3  # episodes of the best controller recorded into bags/best
 
 
@@ -67,46 +74,88 @@ def _csv_text(rows: list[IterationRecord]) -> str:
     return buffer.getvalue()
 
 
-def _check_owner(out: Path, fingerprint: str) -> None:
-    """Refuse a directory that holds a run of another configuration (nothing is written over).
+def _digest(fingerprint: str) -> str:
+    return hashlib.sha256(fingerprint.encode()).hexdigest()
+
+
+def _write_manifest(out: Path, fingerprint: str) -> None:
+    _atomic_write_text(out / MANIFEST, json.dumps({"format": MANIFEST_FORMAT, "fingerprint": _digest(fingerprint)})
+                       + "\n")
+
+
+def _legacy_run(out: Path, fingerprint: str) -> bool | None:
+    """A run directory written before the marker existed (its config and a checkpoint): whether it
+    holds this run; None if it is not one."""
+    config_file = out / "config.yaml"
+    if not (config_file.is_file() and (out / "checkpoint.npz").is_file()):
+        return None
+    try:
+        return results_fingerprint(from_dict(RunConfig, yaml.safe_load(config_file.read_text()))) == fingerprint
+    except (yaml.YAMLError, UsageError, TypeError, AttributeError, UnicodeDecodeError):
+        return None
+
+
+def _claim(out: Path, fingerprint: str, force: bool) -> bool:
+    """Whether ``out`` may hold this run; True if it must be started afresh (``force``).
 
     Configurations are compared by ``results_fingerprint``: a run is the same run whatever the
     sections its condition never reads say (an E run does not depend on ``ed.*``), so a campaign
-    under a new E&D default reuses its E and D runs.
+    under a new E&D default reuses its E and D runs.  Nothing is written here.
     """
-    config_file = out / "config.yaml"
-    if not config_file.exists():
-        return
-    try:
-        theirs = results_fingerprint(from_dict(RunConfig, yaml.safe_load(config_file.read_text())))
-    except (yaml.YAMLError, UsageError, TypeError, AttributeError):
-        theirs = None
-    if theirs != fingerprint:
-        raise UsageError(f"{out} holds a run with a different configuration; choose another --out")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a directory")
+    if not out.exists() or not any(out.iterdir()):
+        return False
+    manifest = out / MANIFEST
+    if manifest.exists():
+        try:
+            theirs = json.loads(manifest.read_text())
+            same = theirs["format"] == MANIFEST_FORMAT and theirs["fingerprint"] == _digest(fingerprint)
+        except (OSError, ValueError, KeyError, TypeError):
+            raise UsageError(f"{manifest} is damaged; move it away, or pass --force to train into {out} afresh") from None
+    else:
+        same = _legacy_run(out, fingerprint)
+    if same:
+        return False
+    if force:
+        return True
+    if same is None:
+        raise UsageError(f"{out} is not empty and is not a led_ros run directory; choose another out directory, "
+                         "or pass --force to train into it")
+    raise UsageError(f"{out} holds a run with a different configuration; choose another out directory, "
+                     "or pass --force to replace it")
 
 
 def train(config: RunConfig, out: Path, log: Callable[[str], None] = print,
-          on_iteration: Callable[[IterationRecord, np.ndarray], None] | None = None) -> dict:
+          on_iteration: Callable[[IterationRecord, np.ndarray], None] | None = None, force: bool = False) -> dict:
     """Run (or resume, or report) the training that ``config`` describes in directory ``out``.
 
     ``log`` receives the progress lines; ``on_iteration``, if given, each iteration's record and
-    best parameters after its checkpoint is written (the learner node publishes them).
+    best parameters after its checkpoint is written (the learner node publishes them).  ``force``
+    trains into a directory that is not this run's, replacing the run files there.
     """
     # xNES decomposes a p x p covariance every iteration.  Multithreaded BLAS on so small a matrix
     # only fights the evaluation (and parallel runs) for the cores: 0.66 s instead of 8 ms for
     # p = 212 on a loaded 2-core machine.
     with threadpool_limits(limits=1, user_api="blas"):
-        return _train(config, out, log, on_iteration)
+        return _train(config, out, log, on_iteration, force)
 
 
 def _train(config: RunConfig, out: Path, log: Callable[[str], None],
-           on_iteration: Callable[[IterationRecord, np.ndarray], None] | None) -> dict:
+           on_iteration: Callable[[IterationRecord, np.ndarray], None] | None, force: bool) -> dict:
     config.validate()
     out = Path(out)
     fingerprint = results_fingerprint(config)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} exists and is not a directory")
-    _check_owner(out, fingerprint)
+    if _claim(out, fingerprint, force):
+        for name in RUN_FILES:
+            target = out / name
+            if target.is_dir():
+                shutil.rmtree(target)
+            elif target.exists():
+                target.unlink()
+        log(f"{out}: --force: its run files are replaced by this run's")
+    elif out.is_dir() and any(out.iterdir()) and not (out / MANIFEST).exists():
+        _write_manifest(out, fingerprint)  # a run of an earlier version, adopted
     summary_file = out / "summary.json"
     if summary_file.exists():
         log(f"{out}: run already complete")
@@ -142,6 +191,7 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise UsageError(f"cannot create --out {out}: {exc.strerror}") from None
+        _write_manifest(out, fingerprint)
         _atomic_write_text(out / "config.yaml", yaml.safe_dump(config.resolved(), sort_keys=False))
         log(f"{label} {task.shape} network, {n_params} parameters, {config.iterations} iterations")
         condition.start()

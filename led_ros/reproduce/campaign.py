@@ -23,7 +23,8 @@ from led_ros.core.training import train
 from led_ros.errors import UsageError
 from led_ros.reproduce.postevaluation import post_evaluate
 
-__all__ = ["Budget", "Job", "FULL", "QUICK", "check_campaign_dir", "plan", "run_campaign", "run_job"]
+__all__ = ["Budget", "Job", "FULL", "QUICK", "check_campaign_dir", "claim_campaign_dir", "plan", "run_campaign",
+           "run_job"]
 
 
 @dataclass(frozen=True)
@@ -115,10 +116,29 @@ def run_job(job: Job, budget: Budget, root: str) -> dict[str, Any]:
     return {"job": job.__dict__, "summary": summary, "post": post}
 
 
+CAMPAIGN_MARKER = "led_ros-campaign.json"
+
+
 def check_campaign_dir(root: Path) -> None:
     """A campaign's --out is a directory, or does not exist yet."""
     if root.exists() and not root.is_dir():
         raise UsageError(f"--out {root} exists and is not a directory")
+
+
+def claim_campaign_dir(root: Path, report: str) -> None:
+    """Make ``root`` a campaign directory of ours, refusing one whose ``report`` we did not write.
+
+    The marker says led_ros writes the reports there; a REPORT.md or STUDY.md without it is a
+    user's, and is never overwritten.
+    """
+    check_campaign_dir(root)
+    marker = root / CAMPAIGN_MARKER
+    if (root / report).exists() and not marker.exists():
+        raise UsageError(f"{root / report} was not written by a led_ros campaign in {root}; "
+                         "choose another --out, or move it away")
+    root.mkdir(parents=True, exist_ok=True)
+    if not marker.exists():
+        marker.write_text(json.dumps({"format": 1}) + "\n")
 
 
 def _format_duration(seconds: float) -> str:

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Callable
 
 from led_ros.config import TASKS
-from led_ros.reproduce.campaign import FULL, QUICK, check_campaign_dir, plan, run_campaign
+from led_ros.reproduce.campaign import FULL, QUICK, claim_campaign_dir, plan, run_campaign
 from led_ros.reproduce.postevaluation import post_evaluate
 from led_ros.reproduce.report import write_report
 
@@ -18,9 +18,9 @@ __all__ = ["reproduce"]
 def reproduce(out: Path, quick: bool = False, executor: str = "local", workers: int = 2,
               address: str | None = None, log: Callable[[str], None] = print) -> Path:
     """Run (or resume) the whole study into ``out`` and return the path of its REPORT.md."""
-    check_campaign_dir(out)
     budget = QUICK if quick else FULL
     jobs = plan(budget)
+    claim_campaign_dir(out, "REPORT.md")
     log(f"reproduce: {len(jobs)} runs ({budget.replications} replications of {len(TASKS)} tasks x 4 "
         f"conditions{', quick budget' if quick else ''}) with {workers} {executor} workers into {out}")
     started = time.perf_counter()

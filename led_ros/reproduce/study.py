@@ -47,7 +47,7 @@ from led_ros.config import CONDITIONS, PAPER_CONDITIONS, TASKS, load_yaml
 from led_ros.core.conditions import results_fingerprint
 from led_ros.errors import UsageError
 from led_ros.reproduce import figures
-from led_ros.reproduce.campaign import FULL, QUICK, Budget, Job, check_campaign_dir, job_config, run_campaign
+from led_ros.reproduce.campaign import FULL, QUICK, Budget, Job, claim_campaign_dir, job_config, run_campaign
 from led_ros.reproduce.postevaluation import post_evaluate
 from led_ros.reproduce.report import BETTER_D, claims, demonstrator_blocks
 from led_ros.reproduce.stats import mann_whitney
@@ -203,7 +203,7 @@ def study(spec_path: Path, out: Path, quick: bool = False, executor: str = "loca
     spec = load_study_spec(spec_path)
     budget = QUICK if quick else FULL
     study_plan = plan_study(spec, QUICK if quick else None)
-    check_campaign_dir(out)
+    claim_campaign_dir(out, "STUDY.md")
     log(f"study: {len(spec.readings)} readings, {len(study_plan.jobs)} distinct runs"
         f"{' (quick budget)' if quick else ''} with {workers} {executor} workers into {out}")
     started = time.perf_counter()
