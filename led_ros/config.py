@@ -52,7 +52,7 @@ ACCUMULATIONS = ("trial-mean", "sum", "mean", "sequential", "sequential-batch")
 
 @dataclass(frozen=True)
 class XNESConfig:
-    """xNES as the paper's Algorithm 1 (READING.md gives the open points)."""
+    """xNES as the paper's Algorithm 1 (docs/choices.md gives the open points)."""
 
     eta_cov: Union[str, float] = "authors-code"  # "paper" | "authors-code" | a number
     eta_ind: float = 1.0

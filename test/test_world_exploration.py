@@ -80,7 +80,7 @@ class TestTrials:
 class TestIRModel:
     @pytest.mark.parametrize("distance, expected", [(15, 1.0), (21, 0.80), (25, 0.47), (29, 0.28), (33, 0.12)])
     def test_wall_response_facing(self, distance, expected):
-        # The real Khepera's sampled table (READING.md), sensor facing the wall.
+        # The real Khepera's sampled table (docs/choices.md), sensor facing the wall.
         assert reading(WALL, distance) == pytest.approx(expected, abs=1e-9)
 
     @pytest.mark.parametrize("distance, expected", [(13, 1.0), (17, 0.78), (21, 0.43), (25, 0.27), (29, 0.09)])
@@ -93,7 +93,7 @@ class TestIRModel:
         assert reading(WALL, 5, 95) == 0.0  # behind the sensor's plane
 
     def test_angular_widths_match_the_real_robot(self):
-        # READING.md: >0.3 over ~100 deg at 9 mm from a wall, 50-60 deg at 21 mm; for a small
+        # docs/choices.md: >0.3 over ~100 deg at 9 mm from a wall, 50-60 deg at 21 mm; for a small
         # cylinder ~60 deg at 9 mm and 30-40 deg at 17 mm.  1 degree of slack for the sampling.
         assert width_above(WALL, 9) == pytest.approx(100, abs=3)
         assert 49 <= width_above(WALL, 21) <= 61

@@ -2,7 +2,7 @@
 
 Everything that decides what a trial *is* lives here: the arena and robot geometry, the IR sensor
 model, the seeded trial generator, the kinematics and collision rule, the cell-visit fitness and the
-hand-designed demonstrator (Pagliuca & Nolfi 2015, section 2; READING.md).  Engines differ only in
+hand-designed demonstrator (Pagliuca & Nolfi 2015, section 2; docs/choices.md).  Engines differ only in
 how they find the geometric facts (distances, bearings, overlaps): the fast engine computes them in
 closed form, the pymunk engine asks pymunk.  The scalar rules that turn those facts into sensor
 activations, wheel speeds and motion are the compiled functions below, shared by both engines, so
@@ -43,7 +43,7 @@ _MAX_PLACEMENT_DRAWS = 10_000
 
 @dataclass(frozen=True)
 class IRModel:
-    """Khepera IR response, fitted to the real robot's sampled tables (READING.md).
+    """Khepera IR response, fitted to the real robot's sampled tables (docs/choices.md).
 
     An object at body distance ``d`` whose direction makes angle ``phi`` with a sensor's axis adds
     ``strength(d) * max(0, cos(phi)) ** exponent`` to that sensor; the sum over objects is clipped at 1.
@@ -93,7 +93,7 @@ class IRModel:
 
 @dataclass(frozen=True)
 class ExplorationConfig:
-    """Every number of the exploration world.  Values are the paper's or READING.md's."""
+    """Every number of the exploration world.  Values are the paper's or the authors' simulators' (docs/choices.md)."""
 
     arena_size: float = 1.0  # m, square, walled
     n_cylinders: int = 5

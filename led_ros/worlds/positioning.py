@@ -1,6 +1,6 @@
 """The marXbot "positioning with heading" world: one definition that every engine uses.
 
-Pagliuca & Nolfi (2015), sections 4-5 (READING.md, "Positioning with heading").  A marXbot must
+Pagliuca & Nolfi (2015), sections 4-5 (docs/choices.md, "Positioning world").  A marXbot must
 reach the pose from which it could push a red cylinder straight onto a blue one: behind red (on
 the side away from blue), touching it, facing blue.  Everything that decides what a trial *is*
 lives here: the arena, the trial areas, the seeded trial generators (training and the paper's
