@@ -47,7 +47,7 @@ def _seed(text: str) -> int:
 
 
 def _build_parser() -> _Parser:
-    parser = _Parser(prog="led-ros", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="led-ros", description=__doc__.splitlines()[0].replace("``", ""))
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     train = sub.add_parser("train", help="train a controller and write its run directory")
@@ -81,7 +81,7 @@ def _build_parser() -> _Parser:
 
     reproduce = sub.add_parser("reproduce", help="run the paper's whole study and write REPORT.md")
     reproduce.add_argument("--out", type=Path, default=Path("runs/reproduce"))
-    reproduce.add_argument("--quick", action="store_true", help="a reduced budget of a few minutes")
+    reproduce.add_argument("--quick", action="store_true", help="3 replications of 12 iterations, every output (about a minute)")
     reproduce.add_argument("--executor", choices=("local", "ray"), default="local")
     reproduce.add_argument("--jobs", type=_positive, default=2, help="parallel runs (default 2)")
     reproduce.add_argument("--address", help="Ray cluster address (--executor ray); default: a local Ray")
