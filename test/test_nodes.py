@@ -369,7 +369,8 @@ def test_policy_drops_bad_scans_and_answers_good_ones(graph, tmp_path, capfd):
 
 def test_realtime_mode_steps_on_a_timer_and_markers_are_latched(graph):
     steps = 12
-    sim = graph.add(SimNode, mode="realtime", trial_steps=steps, trial_seed=2, autostart=False)
+    # A timeout longer than the episode: the one command holds to the end.
+    sim = graph.add(SimNode, mode="realtime", trial_steps=steps, trial_seed=2, autostart=False, cmd_vel_timeout=60.0)
     cmd_pub = graph.probe.create_publisher(Twist, m.TOPIC_CMD_VEL, m.QOS_STREAM)
     odom = graph.record(Odometry, m.TOPIC_ODOM)
     assert graph.spin_until(lambda: sim.count_publishers(m.TOPIC_CMD_VEL) >= 1
@@ -394,6 +395,25 @@ def test_realtime_mode_steps_on_a_timer_and_markers_are_latched(graph):
     for k in range(1, 4):
         cmd_pub.publish(m.twist_msg(0.05, 0.0))
         assert graph.spin_until(lambda: json.loads(graph.call(m.SERVICE_STATUS).message)["steps"] == k)
+
+
+def test_realtime_wheels_stop_when_commands_stop(graph):
+    """cmd_vel_timeout: one reverse command, then silence; the robot backs off, then stands still."""
+    steps = 24  # 1.2 s at 20 Hz, against a 0.3 s timeout
+    sim = graph.add(SimNode, mode="realtime", trial_steps=steps, trial_seed=2, autostart=False, cmd_vel_timeout=0.3)
+    cmd_pub = graph.probe.create_publisher(Twist, m.TOPIC_CMD_VEL, m.QOS_STREAM)
+    odom = graph.record(Odometry, m.TOPIC_ODOM)
+    assert graph.spin_until(lambda: sim.count_publishers(m.TOPIC_CMD_VEL) >= 1)
+    before = len(graph.results)
+    assert graph.call(m.SERVICE_RESET).success
+    cmd_pub.publish(m.twist_msg(-0.05, 0.0))
+    assert graph.spin_until(lambda: len(graph.results) > before, 10)
+    assert graph.spin_until(lambda: len(odom) == steps + 1)
+    speeds = [o.twist.twist.linear.x for o in odom]
+    assert any(v == pytest.approx(-0.05) for v in speeds[:8])  # it obeyed the command ...
+    assert speeds[-6:] == [0.0] * 6  # ... and stopped once no command came for 0.3 s
+    bad = [Parameter("cmd_vel_timeout", value=0.0), Parameter("cmd_vel_timeout", value=math.inf)]
+    assert not any(r.successful for r in (sim.set_parameters([b])[0] for b in bad))
 
 
 def test_lockstep_resends_the_waiting_observation_to_a_late_controller(graph):

@@ -127,22 +127,26 @@ def _claim(out: Path, fingerprint: str, force: bool) -> bool:
 
 
 def train(config: RunConfig, out: Path, log: Callable[[str], None] = print,
-          on_iteration: Callable[[IterationRecord, np.ndarray], None] | None = None, force: bool = False) -> dict:
+          on_iteration: Callable[[IterationRecord, np.ndarray], None] | None = None, force: bool = False,
+          on_create: Callable[[Path], None] | None = None) -> dict:
     """Run (or resume, or report) the training that ``config`` describes in directory ``out``.
 
     ``log`` receives the progress lines; ``on_iteration``, if given, each iteration's record and
     best parameters after its checkpoint is written (the learner node publishes them).  ``force``
-    trains into a directory that is not this run's, replacing the run files there.
+    trains into a directory that is not this run's, replacing the run files there.  ``on_create``,
+    if given, is called with ``out`` once a new run directory is made (the learner marks its
+    backend there).
     """
     # xNES decomposes a p x p covariance every iteration.  Multithreaded BLAS on so small a matrix
     # only fights the evaluation (and parallel runs) for the cores: 0.66 s instead of 8 ms for
     # p = 212 on a loaded 2-core machine.
     with threadpool_limits(limits=1, user_api="blas"):
-        return _train(config, out, log, on_iteration, force)
+        return _train(config, out, log, on_iteration, force, on_create)
 
 
 def _train(config: RunConfig, out: Path, log: Callable[[str], None],
-           on_iteration: Callable[[IterationRecord, np.ndarray], None] | None, force: bool) -> dict:
+           on_iteration: Callable[[IterationRecord, np.ndarray], None] | None, force: bool,
+           on_create: Callable[[Path], None] | None) -> dict:
     config.validate()
     out = Path(out)
     fingerprint = results_fingerprint(config)
@@ -193,6 +197,8 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
             raise UsageError(f"cannot create --out {out}: {exc.strerror}") from None
         _write_manifest(out, fingerprint)
         _atomic_write_text(out / "config.yaml", yaml.safe_dump(config.resolved(), sort_keys=False))
+        if on_create is not None:
+            on_create(out)
         log(f"{label} {task.shape} network, {n_params} parameters, {config.iterations} iterations")
         condition.start()
 

@@ -201,13 +201,13 @@ def train_with_graph(config: Any, out: Path, *, backend: str, client: Any, log: 
 
     if backend == "fast":
         return train(config, out, log=log, on_iteration=on_iteration)
-    out = Path(out)
-    if not (out / "config.yaml").exists():
-        out.mkdir(parents=True, exist_ok=True)
-        (out / GRAPH_MARKER).write_text("This run's fitness evaluations ran through the node graph "
+
+    def mark(run: Path) -> None:
+        (run / GRAPH_MARKER).write_text("This run's fitness evaluations ran through the node graph "
                                         "(learner backend:=graph), on the sim's trial sets.\n")
+
     with tasks_wrapped(lambda task: graph_task(task, client, on_evaluate)):
-        return train(config, out, log=log, on_iteration=on_iteration)
+        return train(config, out, log=log, on_iteration=on_iteration, on_create=mark)
 
 
 class LearnerNode(Node):

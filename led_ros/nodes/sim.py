@@ -114,6 +114,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "trial_index": (0, "int >= 0: the trial of that set the next reset starts"),
     "trial_steps": (0, "int >= 0: steps per episode; 0 = the task's own (1500 for exploration, 1000 for positioning)"),
     "resend_period": (1.0, "s >= 0 of wall time: lockstep republishes the waiting observation; 0 = never"),
+    "cmd_vel_timeout": (0.5, "s > 0 of wall time: in realtime mode the wheels stop when no cmd_vel came for so long"),
     "autostart": (True, "bool: start an episode on the configured trial at start-up"),
 }
 
@@ -128,6 +129,7 @@ class SimSettings:
     trial_index: int
     trial_steps: int
     resend_period: float
+    cmd_vel_timeout: float
     autostart: bool
     world: Any
 
@@ -142,6 +144,8 @@ def check_parameter(name: str, value: Any) -> None:
         raise ValueError(f"{name} must be >= 0, got {value}")
     if name == "resend_period" and not value >= 0.0:
         raise ValueError(f"resend_period must be >= 0 s, got {value}")
+    if name == "cmd_vel_timeout" and not 0.0 < value < float("inf"):
+        raise ValueError(f"cmd_vel_timeout must be a positive number of seconds, got {value}")
 
 
 def settings_from_parameters(values: dict[str, Any]) -> SimSettings:
@@ -153,8 +157,8 @@ def settings_from_parameters(values: dict[str, Any]) -> SimSettings:
         world = dataclasses.replace(world, trial_steps=int(values["trial_steps"]))
     world.validate()
     return SimSettings(values["task"], values["mode"], int(values["trial_seed"]), int(values["trial_index"]),
-                       int(values["trial_steps"]), float(values["resend_period"]), bool(values["autostart"]),
-                       world)
+                       int(values["trial_steps"]), float(values["resend_period"]),
+                       float(values["cmd_vel_timeout"]), bool(values["autostart"]), world)
 
 
 class SimNode(Node):
@@ -211,6 +215,7 @@ class SimNode(Node):
         self._stamp_ns = 0  # stamp of the latest observation
         self._next_start_ns = 0
         self._command = (0.0, 0.0)  # wheels, m/s (realtime mode)
+        self._command_time = 0.0  # time.monotonic() of the latest command (realtime mode)
         self._twist = (0.0, 0.0)  # body twist of the last applied step
         self._last_publish = 0.0  # time.monotonic() of the last observation set
         # One message per per-step topic, rewritten every step (see messages.ir_scan).
@@ -382,10 +387,13 @@ class SimNode(Node):
         if self._mode == "lockstep":
             self.advance(wheels)
         else:
-            self._command = wheels
+            self._command, self._command_time = wheels, time.monotonic()
 
     def realtime_callback(self) -> None:
         if self._running and self._mode == "realtime":
+            # As diff_drive_controller's cmd_vel_timeout: a robot whose commands stopped stops.
+            if time.monotonic() - self._command_time > self._episode.cmd_vel_timeout:
+                self._command = (0.0, 0.0)
             self.advance(self._command)
 
     def resend_callback(self) -> None:
