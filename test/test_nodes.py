@@ -117,6 +117,10 @@ def test_odometry_quaternion_and_frames():
         assert (msg.pose.pose.position.x, msg.pose.pose.position.y, msg.pose.pose.position.z) == (0.25, 0.75, 0.0)
         assert (msg.twist.twist.linear.x, msg.twist.twist.angular.z) == (0.05, -0.4)
         assert m.pose_from_odometry(msg) == pytest.approx([0.25, 0.75, wrapped], abs=1e-12)
+        # Small diagonal covariances (x, y, z, roll, pitch, yaw): 1e-6 in the plane, 1e-9 off it.
+        for covariance in (msg.pose.covariance, msg.twist.covariance):
+            matrix = np.asarray(covariance).reshape(6, 6)
+            assert np.array_equal(matrix, np.diag([1e-6, 1e-6, 1e-9, 1e-9, 1e-9, 1e-6]))
 
 
 def test_stamps_recover_the_step():

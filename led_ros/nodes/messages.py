@@ -286,6 +286,15 @@ def yaw_from_quaternion(q: Quaternion) -> float:
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
+# Covariances of odom, row-major 6 x 6 over (x, y, z, roll, pitch, yaw): small, for an exact
+# simulator (robot_localization and nav2 reject zeros).  Std 1 mm and 1 mrad in the plane; the
+# planar z, roll and pitch are known to far better.
+PLANAR_VARIANCE = 1e-6
+OFF_PLANE_VARIANCE = 1e-9
+ODOM_COVARIANCE = tuple(
+    (PLANAR_VARIANCE if i in (0, 1, 5) else OFF_PLANE_VARIANCE) if i == j else 0.0 for i in range(6) for j in range(6))
+
+
 def odometry(pose: Sequence[float], linear_x: float, angular_z: float, stamp: Time,
              out: Odometry | None = None) -> Odometry:
     """Odometry of the robot at ``pose`` (x, y, heading) moving with the given body twist.
@@ -298,6 +307,8 @@ def odometry(pose: Sequence[float], linear_x: float, angular_z: float, stamp: Ti
         msg = Odometry()
         msg.header.frame_id = ODOM_FRAME
         msg.child_frame_id = BASE_FRAME
+        msg.pose.covariance = list(ODOM_COVARIANCE)
+        msg.twist.covariance = list(ODOM_COVARIANCE)
     msg.header.stamp = stamp
     p = msg.pose.pose
     p.position.x = float(pose[0])
