@@ -513,3 +513,27 @@ def test_backend_graph_fitness_is_the_pymunk_engines(tmp_path):
     assert (tmp_path / "run" / "backend-graph").exists() and summary["iterations"] == 2
     print(f"\nbackend graph: {episodes} episodes of 40 steps in {seconds:.2f} s "
           f"({episodes * 40 / seconds:.0f} steps/s including resets)")
+
+
+def test_every_parameter_has_a_value_so_param_dump_shows_it(tmp_path):
+    """`ros2 param dump /learner` lists and gets every parameter: none may be unset (rclpy then answers
+    the whole request with nothing).  Read-only, with ranges where they apply."""
+    from led_ros.config import MAX_SEED
+    from led_ros.nodes.learner import LearnerNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id("learner-parameters"))
+    node = LearnerNode(context=context, parameter_overrides=[Parameter("out", value=str(tmp_path / "run")),
+                                                             Parameter("use_external_sim", value=True)])
+    try:
+        values = node.get_parameters(list(PARAMETERS))
+        assert all(p.type_ != Parameter.Type.NOT_SET for p in values)
+        assert {p.name: p.value for p in values}["seed"] == -1  # the config file's seed
+        assert node.settings.config.seed == 1 and node.settings.config.condition == "ed"
+        descriptors = {d.name: d for d in node.describe_parameters(list(PARAMETERS))}
+        assert all(d.read_only for d in descriptors.values())
+        seed_range = descriptors["seed"].integer_range[0]
+        assert (seed_range.from_value, seed_range.to_value) == (-1, MAX_SEED)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)

@@ -48,12 +48,13 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.exceptions import InvalidParameterTypeException, ParameterUninitializedException
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
+from led_ros.config import MAX_SEED
 from led_ros.errors import UsageError
 from led_ros.nodes import messages as m
 from led_ros.nodes._ros import apply_loopback_default, finish
@@ -69,15 +70,17 @@ PROGRESS_FIELDS = ("iteration", "best", "mean", "special", "demo_mse", "eval_ste
 GRAPH_MARKER = "backend-graph"  # in the out directory of a backend:=graph run
 STARTUP_WAIT = 10.0  # s: the shortest wait for the sim at start-up, whatever sim_timeout is
 
-# name: (type or default, description).  A type alone: not set unless given, then the config file's
-# value (or RunConfig's default) applies, as with the flags of `led-ros train`.
-_STRING, _INTEGER = "string", "integer"
+# name: (default, description).  Every parameter has a typed default, so that `ros2 param dump`
+# shows them all; for task, condition, seed, iterations and threads the default ("" or -1 / 0)
+# ('' or -1) means "the config file's value, or RunConfig's default", as the flags of `led-ros
+# train` do.
+UNSET_STRING, UNSET_NUMBER = "", -1
 PARAMETERS: dict[str, tuple[Any, str]] = {
-    "task": (_STRING, "the task (default: the config file's, else exploration); the sim runs exploration"),
-    "condition": (_STRING, "e, d-offline, d-online, ed or d-then-e (default: the config file's, else ed)"),
-    "seed": (_INTEGER, "int >= 0: the run's seed (default: the config file's, else 1)"),
-    "iterations": (_INTEGER, "int >= 1 (default: the config file's, else 500)"),
-    "threads": (_INTEGER, "int >= 1: numba threads for evaluation (default: the config file's, else 1)"),
+    "task": (UNSET_STRING, "the task; '' = the config file's, else exploration"),
+    "condition": (UNSET_STRING, "e, d-offline, d-online, ed or d-then-e; '' = the config file's, else ed"),
+    "seed": (UNSET_NUMBER, "int: the run's seed, 0 to 2**63 - 1; -1 = the config file's, else 1"),
+    "iterations": (UNSET_NUMBER, "int >= 1; -1 = the config file's, else 500"),
+    "threads": (UNSET_NUMBER, "int >= 1: numba threads for evaluation; -1 = the config file's, else 1"),
     "config": ("", "YAML file of RunConfig keys, as led-ros train --config (relative: to the working "
                    "directory, else to the package's share directory)"),
     "out": ("", "run directory (default runs/<task>-<condition>-seed<N>, with -graph for backend graph)"),
@@ -124,10 +127,10 @@ def _resolve_config(value: str) -> Path:
 
 def settings_from_values(values: dict[str, Any]) -> LearnerSettings:
     """LearnerSettings from parameter values (None: not set); UsageError naming the first bad one."""
-    from led_ros.config import load_run_config
+    from led_ros.config import check_seed, load_run_config
 
-    if values["seed"] is not None and values["seed"] < 0:
-        raise UsageError(f"seed must be a non-negative integer, got {values['seed']}")
+    if values["seed"] is not None:
+        check_seed(values["seed"], "seed")
     for name in ("iterations", "threads"):
         if values[name] is not None and values[name] < 1:
             raise UsageError(f"{name} must be a positive integer, got {values[name]}")
@@ -216,19 +219,22 @@ class LearnerNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("learner", **kwargs)
-        types = {_STRING: Parameter.Type.STRING, _INTEGER: Parameter.Type.INTEGER}
+        ranges = {"seed": IntegerRange(from_value=UNSET_NUMBER, to_value=MAX_SEED, step=1),
+                  "iterations": IntegerRange(from_value=UNSET_NUMBER, to_value=2**31 - 1, step=1),
+                  "threads": IntegerRange(from_value=UNSET_NUMBER, to_value=1024, step=1),
+                  "show_every": IntegerRange(from_value=0, to_value=2**31 - 1, step=1)}
         try:
             for name, (default, text) in PARAMETERS.items():
-                self.declare_parameter(name, types.get(default, default),
-                                       ParameterDescriptor(description=text, read_only=True))
-        except InvalidParameterTypeException as exc:
-            raise UsageError(str(exc)) from None
-        values: dict[str, Any] = {}
-        for name in PARAMETERS:
-            try:
-                values[name] = self.get_parameter(name).value
-            except ParameterUninitializedException:
-                values[name] = None
+                descriptor = ParameterDescriptor(description=text, read_only=True)
+                if name in ranges:
+                    descriptor.integer_range = [ranges[name]]
+                self.declare_parameter(name, default, descriptor)
+        except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+            raise UsageError(str(exc).splitlines()[0]) from None
+        values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        unset = {"task": UNSET_STRING, "condition": UNSET_STRING, "seed": UNSET_NUMBER, "iterations": UNSET_NUMBER,
+                 "threads": UNSET_NUMBER}
+        values.update({name: None for name, marker in unset.items() if values[name] == marker})
         self.settings = settings_from_values(values)
         self.progress_pub = self.create_publisher(String, TOPIC_PROGRESS, m.QOS_LATCHED)
         self.client = EpisodeClient(self, timeout=self.settings.sim_timeout)
@@ -350,7 +356,7 @@ def _terminate(signum: int, frame: Any) -> None:
 
 
 HELP_PARAMETERS = "parameters:\n" + "\n".join(
-    f"  {name} ({'not set' if default in (_STRING, _INTEGER) else f'default {default!r}'}): {text}"
+    f"  {name} (default {default!r}): {text}"
     for name, (default, text) in PARAMETERS.items())
 
 
