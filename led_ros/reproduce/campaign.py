@@ -5,18 +5,27 @@ the task's ``config/<task>.yaml``.  A finished run (it has ``summary.json``) is 
 interrupted one resumes from its checkpoint (``led_ros.core.training``), so the campaign can be
 killed at any moment and started again.  Post-evaluation results are cached next to each run in
 ``post.json``.
+
+Stopping.  The first Ctrl-C (SIGINT, to the process group as a terminal sends it) or SIGTERM stops
+the campaign within a few seconds: queued runs are cancelled, running ones stop after their next
+checkpoint (the local workers ignore SIGINT and watch a shared event instead), and the command
+exits 130.  A run's bad-input error stops the campaign the same way and is reported with the run's
+name.  Started again, the campaign resumes.
 """
 
 from __future__ import annotations
 
 import json
+import signal
 import sys
+import threading
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor, as_completed, wait
+from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Iterator
 
 from led_ros.config import PAPER_CONDITIONS, TASKS, RunConfig, load_run_config
 from led_ros.core.training import train
@@ -103,10 +112,34 @@ def plan(budget: Budget, tasks: Iterable[str] = TASKS) -> list[Job]:
     return sorted(jobs, key=lambda j: -j.cost)
 
 
+STOP_GRACE_SECONDS = 3.0  # after a stop, how long running workers get to reach their checkpoint
+
+
+class CampaignStopped(Exception):
+    """Raised in a worker's run after its checkpoint, once the campaign is asked to stop."""
+
+
+# Set in each local worker by ``_init_worker``: the campaign's stop event.
+_STOP: Any = None
+
+
+def _init_worker(stop: Any) -> None:
+    global _STOP
+    _STOP = stop
+    # Ctrl-C reaches the whole process group; the parent decides, and tells the workers by _STOP.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_after_checkpoint(_record: Any, _params: Any) -> None:
+    if _STOP is not None and _STOP.is_set():
+        raise CampaignStopped
+
+
 def run_job(job: Job, budget: Budget, root: str) -> dict[str, Any]:
     """Train (or resume, or skip) one run and post-evaluate its best controller; return both."""
+    _stop_after_checkpoint(None, None)  # a run the pool had already queued when the campaign stopped
     out = Path(root) / "runs" / job.name
-    summary = train(job_config(job, budget), out, log=lambda _line: None)
+    summary = train(job_config(job, budget), out, log=lambda _line: None, on_iteration=_stop_after_checkpoint)
     post_file = out / "post.json"
     if post_file.exists():
         post = json.loads(post_file.read_text())
@@ -163,24 +196,87 @@ def run_campaign(jobs: list[Job], budget: Budget, root: Path, executor: str = "l
             f"post-evaluated {result['post']['mean']:.3f}; elapsed {_format_duration(elapsed)}, "
             f"eta {_format_duration(eta)}")
 
-    if executor == "local":
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(run_job, job, budget, str(root)): job for job in jobs}
-            for future in as_completed(futures):
-                finished(futures[future], future.result())
-    elif executor == "ray":
-        try:
-            import ray
-        except ImportError:
-            raise UsageError("--executor ray needs Ray: pip install 'led_ros[ray]'") from None
-        ray.init(address=address, ignore_reinit_error=True, log_to_driver=False,
-                 **({} if address else {"num_cpus": workers}))
-        remote = ray.remote(run_job)
-        refs = {remote.remote(job, budget, str(root)): job for job in jobs}
-        pending = list(refs)
+    if executor not in ("local", "ray"):
+        raise UsageError(f"unknown executor {executor!r}; valid choices: local, ray")
+    run = _run_local if executor == "local" else _run_ray
+    with _sigterm_as_interrupt():
+        run(jobs, budget, root, workers, address, finished)
+    return [results[job] for job in jobs]
+
+
+def _failed(job: Job, exc: BaseException) -> BaseException:
+    """A run's bad input, named by the run; anything else (a bug) as it is."""
+    if isinstance(exc, UsageError):
+        return UsageError(f"run {job.name}: {exc}")
+    return exc
+
+
+def _run_local(jobs: list[Job], budget: Budget, root: Path, workers: int, _address: str | None,
+               finished: Callable[[Job, dict[str, Any]], None]) -> None:
+    context = get_context("spawn")
+    stop = context.Event()
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
+                               initargs=(stop,))
+    futures: dict[Any, Job] = {}
+    try:
+        futures = {pool.submit(run_job, job, budget, str(root)): job for job in jobs}
+        for future in as_completed(futures):
+            exc = future.exception()
+            if exc is not None:
+                raise _failed(futures[future], exc) from None
+            finished(futures[future], future.result())
+    except BaseException:
+        stop.set()  # running workers stop after their next checkpoint; queued runs never start
+        running = [f for f in futures if not f.cancel() and not f.done()]
+        wait(running, timeout=STOP_GRACE_SECONDS)
+        # A worker still busy (compiling a kernel, or in a long evaluation) is killed: its last
+        # checkpoint is whole.  (ProcessPoolExecutor.kill_workers arrives in Python 3.14.)
+        for process in list((getattr(pool, "_processes", None) or {}).values()):
+            if process.is_alive():
+                process.kill()
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_ray(jobs: list[Job], budget: Budget, root: Path, workers: int, address: str | None,
+             finished: Callable[[Job, dict[str, Any]], None]) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise UsageError("--executor ray needs Ray: pip install 'led_ros[ray]'") from None
+    ray.init(address=address, ignore_reinit_error=True, log_to_driver=False,
+             **({} if address else {"num_cpus": workers}))
+    remote = ray.remote(run_job)
+    refs = {remote.remote(job, budget, str(root)): job for job in jobs}
+    pending = list(refs)
+    try:
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
-            finished(refs[ready[0]], ray.get(ready[0]))
-    else:
-        raise UsageError(f"unknown executor {executor!r}; valid choices: local, ray")
-    return [results[job] for job in jobs]
+            try:
+                result = ray.get(ready[0])
+            except ray.exceptions.RayTaskError as exc:
+                raise _failed(refs[ready[0]], exc.cause if exc.cause is not None else exc) from None
+            finished(refs[ready[0]], result)
+    finally:
+        for ref in pending:  # a cancelled run is interrupted mid-iteration: its checkpoint is whole
+            ray.cancel(ref)
+        if address is None:
+            ray.shutdown()
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM stops a campaign as Ctrl-C does (in the main thread, where signals arrive)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(_signum: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
