@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import types
 import typing
 from dataclasses import dataclass, field
@@ -35,6 +36,7 @@ __all__ = [
     "check_seed",
     "from_dict",
     "load_run_config",
+    "resolve_config",
 ]
 
 # Each task's world configuration class: the `world` section of a config is read with it.
@@ -280,6 +282,38 @@ def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     return cls(**{k: _coerce(f"{prefix}{k}", v, hints[k]) for k, v in data.items()})
 
 
+def _share_directories() -> list[Path]:
+    """Where the shipped files are: the source checkout, then the installed share/led_ros."""
+    places = [Path(__file__).resolve().parents[1]]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        places.append(Path(get_package_share_directory("led_ros")))
+    # No ROS wheels, no AMENT_PREFIX_PATH, or not in the index: the pip prefix's share directory.
+    except (ImportError, LookupError, OSError, ValueError):
+        pass
+    places.append(Path(sys.prefix) / "share" / "led_ros")
+    return places
+
+
+def resolve_config(value: str | Path) -> Path:
+    """A config file: a path as given, else a shipped one by file or by name (``positioning``).
+
+    Shipped configs are found in the source checkout's ``config/`` or the installed
+    ``share/led_ros/config`` (pip, editable or colcon), from any working directory.  A value that
+    names nothing is returned as given, for ``load_yaml`` to report.
+    """
+    path = Path(value)
+    if path.is_absolute() or path.exists():
+        return path
+    names = [path, Path("config") / path] + ([Path("config") / f"{path}.yaml"] if not path.suffix else [])
+    for place in _share_directories():
+        for name in names:
+            if (place / name).is_file():
+                return place / name
+    return path
+
+
 def load_yaml(path: Path) -> dict[str, Any]:
     """A YAML mapping from ``path`` (safe loader: a config file never runs code)."""
     try:
@@ -301,7 +335,7 @@ def load_yaml(path: Path) -> dict[str, Any]:
 
 def load_run_config(path: Path | None, overrides: dict[str, Any]) -> RunConfig:
     """The run configuration from an optional YAML file, with command-line ``overrides`` on top."""
-    data = load_yaml(path) if path is not None else {}
+    data = load_yaml(resolve_config(path)) if path is not None else {}
     for key, value in overrides.items():
         if value is None:
             continue

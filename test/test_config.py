@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import pytest
@@ -289,3 +290,18 @@ def test_non_finite_numbers_are_refused_before_anything_is_written(tmp_path, run
 @pytest.mark.parametrize("task", TASKS)
 def test_every_default_number_is_finite(task):
     load_run_config(None, {"task": task}).validate()
+
+
+def test_shipped_configs_by_name_from_any_directory(tmp_path, monkeypatch, run_cli):
+    monkeypatch.chdir(tmp_path)
+    assert load_run_config("positioning", {}).task == "positioning"
+    assert load_run_config("config/positioning.yaml", {}).world.trials_per_evaluation == 9
+    assert load_run_config("exploration.yaml", {}).task == "exploration"
+    (tmp_path / "positioning").write_text("task: exploration\n")  # a file of the user's wins over the name
+    assert load_run_config("positioning", {}).task == "exploration"
+    with pytest.raises(UsageError, match="cannot read config"):
+        load_run_config("swimming", {})
+    result = run_cli("train", "--config", "positioning", "--iterations", "1", "--out", tmp_path / "r", "--quiet",
+                     "--seed", "3", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["task"] == "exploration"  # (the user's file, from cwd)

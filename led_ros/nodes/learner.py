@@ -107,24 +107,6 @@ class LearnerSettings:
     exit_when_done: bool
 
 
-def _resolve_config(value: str) -> Path:
-    """The config file ``value``: as given, else under the package's share directory."""
-    path = Path(value)
-    if path.is_absolute() or path.exists():
-        return path
-    share = Path(sys.prefix) / "share" / "led_ros"
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        share = Path(get_package_share_directory("led_ros"))
-    except Exception:  # noqa: BLE001 (no ament index: the pip prefix's share directory)
-        pass
-    for candidate in (share / path, share / "config" / path):
-        if candidate.is_file():
-            return candidate
-    return path  # load_run_config reports it missing
-
-
 def settings_from_values(values: dict[str, Any]) -> LearnerSettings:
     """LearnerSettings from parameter values (None: not set); UsageError naming the first bad one."""
     from led_ros.config import check_seed, load_run_config
@@ -141,7 +123,7 @@ def settings_from_values(values: dict[str, Any]) -> LearnerSettings:
     if not (values["sim_timeout"] > 0 and math.isfinite(values["sim_timeout"])):
         raise UsageError(f"sim_timeout must be a positive number of seconds, got {values['sim_timeout']}")
     overrides = {k: values[k] for k in ("task", "condition", "seed", "iterations", "threads")}
-    config = load_run_config(_resolve_config(values["config"]) if values["config"] else None, overrides)
+    config = load_run_config(values["config"] or None, overrides)
     # Graph episodes feed the network from `ir` alone, which is all an exploration network sees.
     if config.task not in LEARNER_TASKS:
         raise UsageError(f"the learner drives {', '.join(LEARNER_TASKS)} episodes only, not {config.task}; "

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import signal
-import sys
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed, wait
@@ -27,7 +26,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
-from led_ros.config import PAPER_CONDITIONS, TASKS, RunConfig, load_run_config
+from led_ros.config import PAPER_CONDITIONS, TASKS, RunConfig, load_run_config, resolve_config
 from led_ros.core.training import train
 from led_ros.errors import UsageError
 from led_ros.reproduce.postevaluation import post_evaluate
@@ -84,13 +83,11 @@ class Job:
 
 
 def config_file(task: str) -> Path:
-    """``config/<task>.yaml`` of a source checkout, or of an installed ``share/led_ros``."""
-    candidates = [Path(__file__).resolve().parents[2] / "config" / f"{task}.yaml",
-                  Path(sys.prefix) / "share" / "led_ros" / "config" / f"{task}.yaml"]
-    for path in candidates:
-        if path.is_file():
-            return path
-    raise UsageError(f"cannot find config/{task}.yaml (looked in {', '.join(map(str, candidates))})")
+    """The shipped ``config/<task>.yaml`` (source checkout or installed ``share/led_ros``)."""
+    path = resolve_config(task)
+    if not path.is_file():
+        raise UsageError(f"cannot find the shipped config/{task}.yaml")
+    return path
 
 
 def job_config(job: Job, budget: Budget) -> RunConfig:
