@@ -139,8 +139,12 @@ def test_quick_study_of_the_shipped_grid_end_to_end(tmp_path):
     assert len(summary["runs"]) == n_runs
     assert not any(isinstance(v, list) for run in summary["runs"].values() for v in run["post"].values())
     assert summary["groups"]["sequential/exploration/e"] == summary["groups"]["default/exploration/e"]
-    # The world a sensitivity reading changes has its own demonstrator score.
-    assert (out / "demonstrator-positioning-noise.json").exists()
+    # The world a sensitivity reading changes has its own demonstrator scores, the paper's 500 random
+    # trials among them.
+    noisy = json.loads((out / "demonstrator-positioning-noise.json").read_text())
+    plain = json.loads((out / "demonstrator-positioning.json").read_text())
+    assert 0 < noisy["random_500"] < plain["random_500"] < 1
+    assert f"| {plain['mean']:.3f} / {plain['random_500']:.3f} |" in report
 
     # Started again, the study trains nothing: every run and post-evaluation is left as it was.
     before = snapshot(out / "runs")

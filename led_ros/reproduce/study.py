@@ -45,12 +45,15 @@ import numpy as np
 
 from led_ros.config import CONDITIONS, PAPER_CONDITIONS, TASKS, load_yaml
 from led_ros.core.conditions import results_fingerprint
+from led_ros.core.network import NetworkShape
 from led_ros.errors import UsageError
+from led_ros.evaluation import DEMONSTRATOR_REFERENCE_TRIALS
 from led_ros.reproduce import figures
 from led_ros.reproduce.campaign import FULL, QUICK, Budget, Job, claim_campaign_dir, job_config, run_campaign
-from led_ros.reproduce.postevaluation import post_evaluate
+from led_ros.reproduce.postevaluation import POST_SEED, post_evaluate
 from led_ros.reproduce.report import BETTER_D, claims, demonstrator_blocks
 from led_ros.reproduce.stats import mann_whitney
+from led_ros.tasks import TASK_SPECS
 
 __all__ = ["Reading", "StudyPlan", "StudySpec", "chosen_default", "load_study_spec", "plan_study", "study",
            "write_study_report"]
@@ -194,7 +197,14 @@ def _demonstrator(task: str, reading: Reading, budget: Budget, root: Path) -> di
     cached = root / (f"demonstrator-{task}.json" if world == default else f"demonstrator-{task}-{reading.label}.json")
     if not cached.exists():
         cached.write_text(json.dumps(post_evaluate(task, None, budget.exploration_post_trials, world=world)))
-    return json.loads(cached.read_text())
+    result = json.loads(cached.read_text())
+    if "random_500" not in result:  # the figure the paper quotes for positioning (0.79): 500 random trials
+        spec = TASK_SPECS[task]
+        engine = spec.fast_engine(world, NetworkShape(world.network_inputs, 6, 2))
+        trials = spec.make_trials(world, POST_SEED, DEMONSTRATOR_REFERENCE_TRIALS)
+        result["random_500"] = float(engine.evaluate_demonstrator(trials).mean())
+        cached.write_text(json.dumps(result))
+    return result
 
 
 def study(spec_path: Path, out: Path, quick: bool = False, executor: str = "local", workers: int = 2,
@@ -287,7 +297,7 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
         conditions = [c for c in CONDITIONS if any(c in r.conditions for r in present)]
         lines += ["", f"## {task}: mean post-evaluated score per condition", "",
                   "| reading | " + " | ".join(figures.LABELS[c] for c in conditions)
-                  + " | demonstrator | E&D turns (lateralisation) | E&D vs E | E&D vs D then E |",
+                  + " | demonstrator (post / 500 random) | E&D turns (lateralisation) | E&D vs E | E&D vs D then E |",
                   "|---|" + "---|" * (len(conditions) + 4)]
         for r in present:
             cells = [_mean(_values(study_plan, by_job, r.label, task, c, "mean"), digits) for c in conditions]
@@ -300,10 +310,11 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
                     tests.append(f"U={t.u:.0f}, p={t.p:.2g}")
                 else:
                     tests.append("–")
+            demo = demonstrators[(r.label, task)]
             turns = (_mean(_values(study_plan, by_job, r.label, task, "ed", "lateralisation"), 1)
                      if task == "exploration" else "–")
             lines.append(f"| {r.label} | " + " | ".join(cells)
-                         + f" | {demonstrators[(r.label, task)]['mean']:.{digits}f} | {turns} | {' | '.join(tests)} |")
+                         + f" | {demo['mean']:.{digits}f} / {demo['random_500']:.{digits}f} | {turns} | {' | '.join(tests)} |")
         if task == "exploration":
             lines += ["", "E turns (lateralisation) per reading: " + ", ".join(
                 f"{r.label} {_mean(_values(study_plan, by_job, r.label, task, 'e', 'lateralisation'), 1)}"
