@@ -304,9 +304,9 @@ def _make_bad_controller(kind: str, tmp_path: Path, good: Path) -> Path:
 
 
 BAD_CONTROLLERS = {
-    "random_bytes": [],
-    "empty": [],
-    "truncated": [],
+    "random_bytes": ["is not an .npz file"],
+    "empty": ["is not an .npz file"],
+    "truncated": ["is not an .npz file"],
     "missing_keys": ["config", "shape"],
     "short_params": ["params", "(55,)", "(56,)"],
     "long_params": ["params", "(57,)", "(56,)"],
@@ -527,3 +527,12 @@ def test_reproduce_into_a_file_is_refused(run_cli, tmp_path):
     target.write_text("mine")
     assert_usage_error(run_cli("reproduce", "--quick", "--out", target), str(target), "not a directory")
     assert target.read_text() == "mine"
+
+
+def test_evaluate_a_text_file_or_a_run_directory_as_controller(run_cli, tmp_path, trained_run):
+    text = tmp_path / "notes.txt"
+    text.write_text("hello\n")
+    line = assert_usage_error(run_cli("evaluate", "--controller", text), str(text), "is not an .npz file")
+    assert "pickle" not in line  # numpy's advice to load it unsafely is never passed on
+    assert_usage_error(run_cli("evaluate", "--controller", trained_run), "is a directory",
+                       str(trained_run / "best.npz"))

@@ -68,6 +68,9 @@ def save_controller(path: Path, controller: Controller) -> None:
 def load_controller(path: Path) -> Controller:
     """Read a controller file; any problem is a UsageError naming the file and what is wrong."""
     path = Path(path)
+    if path.is_dir():
+        hint = f"; its controller is {path / 'best.npz'}" if (path / "best.npz").is_file() else ""
+        raise UsageError(f"controller {path} is a directory, not a controller file{hint}")
     if not path.is_file():
         raise UsageError(f"controller file {path} does not exist")
     try:
@@ -76,8 +79,9 @@ def load_controller(path: Path) -> Controller:
             raise UsageError(f"controller file {path} is a single array, not an .npz from led-ros train")
         with loaded as data:
             arrays = {k: data[k] for k in data.files}
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
-        raise UsageError(f"controller file {path} is not a readable .npz ({exc})") from None
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError):
+        # numpy's own message would advise loading the file "unsafely" with pickle: never.
+        raise UsageError(f"controller file {path} is not an .npz file (led-ros train writes best.npz)") from None
     required = ("params", "shape", "task", "condition", "seed", "selection_fitness", "config")
     missing = [k for k in required if k not in arrays]
     if missing:
