@@ -892,3 +892,18 @@ def test_positioning_pairs_join_the_three_scans(serialized):
         np.testing.assert_allclose(y, 0.5 * (e.commands / world.max_wheel_speed + 1), rtol=0, atol=1e-12)
     with pytest.raises(BagError, match="network reads 6"):
         demonstration_pairs(bag_dir, "exploration", ExplorationConfig())
+
+
+def test_plot_bag_output_names_and_namespaces(tmp_path):
+    """--out is a PNG (checked before any work; a name without suffix gets .png, and that is what is
+    printed), and a namespace that holds nothing names the topic it looked for."""
+    from led_ros.bags.plot import plot_bag
+    from led_ros.errors import UsageError
+
+    with pytest.raises(UsageError, match=r"plot-bag writes PNG files \(.png\), not .txt"):
+        plot_bag(SAMPLE, tmp_path / "x.txt")
+    assert not (tmp_path / "x.txt").exists()
+    written = plot_bag(SAMPLE, tmp_path / "plain")
+    assert written == tmp_path / "plain.png" and written.is_file()
+    with pytest.raises(Exception, match=r"lacks the topic /robot9/odom \(recorded: "):
+        plot_bag(SAMPLE, tmp_path / "a.png", namespace="/robot9")

@@ -179,6 +179,11 @@ def plot_bag(path: Path | str, out: Path | str | None = None, namespace: str | N
 
     ``warn`` receives a line per file that was cut short (what was recovered).
     """
+    target = Path(out) if out is not None else default_output(path)
+    if target.suffix.lower() != ".png":  # checked before any work, and what is printed is what is written
+        if target.suffix:
+            raise UsageError(f"--out {target}: plot-bag writes PNG files (.png), not {target.suffix}")
+        target = target.with_suffix(".png")
     bag = open_bag(path)
     for line in bag.recovery_lines():
         if warn is not None:
@@ -204,7 +209,6 @@ def plot_bag(path: Path | str, out: Path | str | None = None, namespace: str | N
         heading += f" (first {len(shown)} of {len(found)} episodes)"
     fig.suptitle(heading, fontsize=10)
     fig.tight_layout()
-    target = Path(out) if out is not None else default_output(path)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(target, dpi=110)

@@ -358,8 +358,9 @@ class Bag:
             self.decoder(topic)  # an undecodable topic fails here, not halfway through
             found[name] = topic
         if missing:
-            raise BagError(f"{self.path} lacks the topic{'s' if len(missing) > 1 else ''} "
-                           f"{', '.join(missing)} (recorded: {', '.join(self.topics) or 'none'})")
+            wanted = ", ".join(f"{namespace.rstrip('/')}/{name}" if namespace else name for name in missing)
+            raise BagError(f"{self.path} lacks the topic{'s' if len(missing) > 1 else ''} {wanted} "
+                           f"(recorded: {', '.join(self.topics) or 'none'})")
         return found
 
     # --- messages ------------------------------------------------------------------------------
