@@ -231,6 +231,9 @@ def test_train_progress_lines(tiny_config, tmp_path, capsys):
         assert re.search(rf"best\s+{float(values[1]):.3f}\b", line)
         assert re.search(rf"mean\s+{float(values[2]):.3f}\b", line)
         assert re.search(rf"S_d\s+{float(values[3]):.3f}\b", line)
+    # No ETA from the first iteration (it includes the start and the kernels' compile), then one.
+    assert iteration_lines[0].endswith("eta -")
+    assert all(re.search(r"eta \d+m\d\ds$", line) for line in iteration_lines[1:])
 
 
 def test_default_out_directory(tiny_config, tmp_path, monkeypatch, capsys):

@@ -212,12 +212,21 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
 
     if not rows:
         save_checkpoint()
-    for iteration in range(len(rows) + 1, config.iterations + 1):
+    first = len(rows) + 1
+    # The ETA is timed from the end of this session's first iteration: the start (100 random
+    # candidates) and the first iteration (numba compiling its kernels) are not the pace.
+    paced_from: float | None = None
+    for iteration in range(first, config.iterations + 1):
         record, best_params = condition.iterate(iteration)
         rows.append(record)
         archive = np.vstack([archive, best_params[None]])
         save_checkpoint()
-        log(_progress_line(label, record, config.iterations, elapsed + time.perf_counter() - started))
+        now = time.perf_counter()
+        if paced_from is None:
+            paced_from, eta = now, None
+        else:
+            eta = (now - paced_from) / (iteration - first) * (config.iterations - iteration)
+        log(_progress_line(label, record, config.iterations, eta))
         if on_iteration is not None:
             on_iteration(record, best_params)
 
@@ -279,13 +288,13 @@ def _record_best(config: RunConfig, task, params: np.ndarray, out: Path, log: Ca
     log(f"{label} recorded the best controller on {RECORDED_TRIALS} {protocol} evaluation trials -> {target}")
 
 
-def _progress_line(label: str, r: IterationRecord, total: int, seconds: float) -> str:
-    eta = seconds / r.iteration * (total - r.iteration)
+def _progress_line(label: str, r: IterationRecord, total: int, eta: float | None) -> str:
+    """One iteration's progress line; ``eta`` in s, None while there is no pace to go by."""
     parts = [f"{label} iter {r.iteration:4d}/{total}", f"best {r.best:7.3f}", f"mean {r.mean:7.3f}"]
     if not np.isnan(r.special):
         parts.append(f"S_d {r.special:7.3f}")
     if not np.isnan(r.demo_mse):
         parts.append(f"mse {r.demo_mse:.4f}")
     parts.append(f"steps {r.eval_steps + r.demo_steps:.3g}")
-    parts.append(f"eta {int(eta // 60)}m{int(eta % 60):02d}s")
+    parts.append("eta -" if eta is None else f"eta {int(eta // 60)}m{int(eta % 60):02d}s")
     return "  ".join(parts)
