@@ -471,3 +471,26 @@ def test_xnes_settings_reach_the_optimizer(condition):
     shipped = load_run_config(None, tiny(condition=condition, xnes={"initial_candidates": 8}))
     params = make_condition(shipped, make_task(shipped)).params
     assert params.popsize == 16 and params.eta_cov == pytest.approx(0.5 / 56)  # authors-code: 0.5 min(1/4, 1/p)
+
+
+@pytest.mark.parametrize("condition", ["e", "ed"])
+def test_an_iterations_best_is_its_fittest_sample(monkeypatch, condition):
+    """The record's best, and the parameters archived for selection, are the fittest of the samples
+    told to xNES (S_d included), not any other one."""
+    config = load_run_config(None, tiny(condition=condition, task="positioning",
+                                        world={"trial_steps": 60, "trials_per_evaluation": 3}))
+    _, cond = started(config)
+    told = []
+    real_tell = XNES.tell
+    monkeypatch.setattr(XNES, "tell", lambda self, f, special=None: told.append((np.array(f), special)) or real_tell(
+        self, f, special=special))
+    samples_seen = []
+    real_ask = XNES.ask
+    monkeypatch.setattr(XNES, "ask", lambda self, n=None: samples_seen.append(real_ask(self, n)) or samples_seen[-1])
+    for iteration in (1, 2):
+        record, best = cond.iterate(iteration)
+        fitnesses, special = told[-1]
+        everyone = np.vstack([samples_seen[-1]] + ([special.x[None]] if special is not None else []))
+        values = np.append(fitnesses, special.fitness) if special is not None else fitnesses
+        assert record.best == values.max() and record.mean == pytest.approx(values.mean())
+        np.testing.assert_array_equal(best, everyone[int(np.argmax(values))])

@@ -363,7 +363,7 @@ def results_fingerprint(config: RunConfig) -> str:
 
     Two configurations with the same results fingerprint train the same run (a study runs it once).
     """
-    defaults = RunConfig(task=config.task)
+    defaults = RunConfig()  # the unread sections do not depend on the task
     unread = {s: getattr(defaults, s) for s in _OPTIONAL_SECTIONS if s not in SECTIONS_READ[config.condition]}
     return config_fingerprint(dataclasses.replace(config, **unread))
 
