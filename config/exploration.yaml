@@ -15,7 +15,9 @@ ed:
   demonstration: offline   # the demonstrator drives while w accumulates (offline was D's better mode here)
   special: extra           # S_d is a 17th sample beside lambda = 16
   special_rank: always-second
-  accumulation: trial-mean
+  # sequential: a copy of ind trained as D trains (the most literal reading), chosen by the rule fixed
+  # before the study's results (docs/results/study/STUDY.md: 1 of the 5 claims, against 0 for trial-mean)
+  accumulation: sequential
 selection:
   candidates: 10
   trials: 100

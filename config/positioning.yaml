@@ -12,7 +12,9 @@ ed:
   demonstration: online    # the learner drives while w accumulates (online was D's better mode here)
   special: extra
   special_rank: always-second
-  accumulation: trial-mean
+  # sequential: a copy of ind trained as D trains (the most literal reading), chosen by the rule fixed
+  # before the study's results (docs/results/study/STUDY.md: 1 of the 5 claims, against 0 for trial-mean)
+  accumulation: sequential
   learning_rate: 0.2
 selection:
   candidates: 10

@@ -7,14 +7,19 @@
 replications: 10
 tasks: [exploration, positioning]
 conditions: [e, d-offline, d-online, ed, d-then-e]
+# Every reading pins what it reads, so the grid means the same whatever the shipped default is.
+# The grid ran with `trial-mean` as the shipped default; by the rule below `sequential` became it,
+# and has 20 replications (the first 10 are the grid's).
 readings:
-  - label: default            # the shipped configs: w sums each trial's mean change at ind
   - label: sequential         # reading 1: a copy of ind trained pattern by pattern, as D trains
     set: {ed.accumulation: sequential}
+    replications: 20
   - label: sequential-batch   # reading 2: each trial's mean change applied before the next trial
     set: {ed.accumulation: sequential-batch}
+  - label: trial-mean         # the earlier default: w sums each trial's mean change computed at ind
+    set: {ed.accumulation: trial-mean}
   - label: baseline           # reading 3: equation 4 minus 1/lambda (changes E as well as E&D)
-    set: {xnes.utility: baseline}
+    set: {xnes.utility: baseline, ed.accumulation: trial-mean}
   - label: position-fixed     # sensitivity: the fixed 1.5 m position scale instead of the initial distance
     set: {world.position_norm: fixed}
     tasks: [positioning]
@@ -28,4 +33,4 @@ readings:
 # across both tasks wins; ties go to more of the claims' tests holding, then to the more literal.
 # xnes.utility stays `paper` (the printed equation has no offset) and the sensitivity readings are
 # never defaults.
-choose_default: [sequential, sequential-batch, default]
+choose_default: [sequential, sequential-batch, trial-mean]

@@ -53,10 +53,12 @@ def test_choices_are_the_spec_ones():
     assert CONDITIONS == PAPER_CONDITIONS + ("d-then-e",)
 
 
-def test_new_readings_default_to_the_previous_behaviour():
-    """The readings of issue 9 exist, and their defaults are the reading the project had."""
+def test_defaults_of_the_readings_follow_the_study():
+    """The readings of issue 9 exist; ed.accumulation's default is the study's choice (sequential,
+    docs/results/study/STUDY.md), in RunConfig and in both shipped configs; the rest stay literal."""
     config = load_run_config(None, {})
-    assert config.ed.accumulation == "trial-mean"
+    assert config.ed.accumulation == "sequential"
+    assert {load_run_config(task, {}).ed.accumulation for task in TASKS} == {"sequential"}
     assert config.xnes.utility == "paper"
     assert config.ed.trials == 0
     assert (config.d_then_e.split, config.d_then_e.demonstration) == (0.5, "offline")

@@ -434,7 +434,7 @@ def test_policy_refuses_a_bad_controller(context, tmp_path):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip")
     for value, needle in [("", "required"), (str(tmp_path / "missing.npz"), "does not exist"),
-                          (str(bad), "not a readable .npz")]:
+                          (str(bad), "is not an .npz file")]:
         with pytest.raises(UsageError, match=needle):
             PolicyNode(context=context, namespace="/bad_policy",
                        parameter_overrides=[Parameter("controller", value=value)])

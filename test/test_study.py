@@ -37,17 +37,20 @@ def test_shipped_grid_runs_each_distinct_run_once():
     study_plan = plan_study(spec)
     names = [j.name for j in study_plan.jobs]
     assert len(names) == len(set(names))
-    per_task = {"default": 5, "sequential": 1, "sequential-batch": 1, "baseline": 3}  # ed / e, ed, d-then-e
-    assert len(study_plan.jobs) == 10 * (2 * sum(per_task.values()) + 2)  # + 2 positioning sensitivity readings
+    # sequential (the shipped default since the study): all five conditions, 20 replications;
+    # sequential-batch and trial-mean: their E&D; baseline: E, E&D and D-then-E; plus the two
+    # positioning sensitivity readings of E.
+    assert len(study_plan.jobs) == 2 * (5 * 20 + 10 + 10 + 3 * 10) + 2 * 10
     members = study_plan.members
     for task in ("exploration", "positioning"):
         for condition in ("e", "d-offline", "d-online", "d-then-e"):  # none of them reads ed.*
-            assert members[("sequential", task, condition)] == members[("default", task, condition)]
-        assert members[("baseline", task, "d-online")] == members[("default", task, "d-online")]
+            assert members[("trial-mean", task, condition)] == members[("sequential", task, condition)][:10]
+        assert members[("baseline", task, "d-online")] == members[("sequential", task, "d-online")][:10]
         assert members[("baseline", task, "e")][0].name == f"{task}-e-baseline-seed1"
-        assert members[("sequential", task, "ed")][0] == Job(task, "ed", 1, "sequential",
-                                                            (("ed.accumulation", "sequential"),))
-        assert members[("default", task, "ed")][0] == Job(task, "ed", 1)  # the reproduce layout
+        assert members[("trial-mean", task, "ed")][0] == Job(task, "ed", 1, "trial-mean",
+                                                            (("ed.accumulation", "trial-mean"),))
+        assert members[("sequential", task, "ed")][0] == Job(task, "ed", 1)  # the shipped default's layout
+        assert [j.seed for j in members[("sequential", task, "e")]] == list(range(1, 21))
     # Tasks one after the other, so a half-run study has whole readings of the first.
     tasks = [j.task for j in study_plan.jobs]
     assert tasks == sorted(tasks)
@@ -125,11 +128,11 @@ def test_quick_study_of_the_shipped_grid_end_to_end(tmp_path):
     report = (out / "STUDY.md").read_text()
     claim_rows = [line for line in report.splitlines() if line.startswith("| ") and " of 5 |" in line]
     # One claims row per reading that has both tasks and the paper's conditions.
-    assert [row.split(" | ")[0][2:] for row in claim_rows] == ["default", "sequential", "sequential-batch", "baseline"]
+    assert [row.split(" | ")[0][2:] for row in claim_rows] == ["sequential", "sequential-batch", "trial-mean", "baseline"]
     for row in claim_rows:
         assert row.count("U=") == 9  # 4 + 1 + 2 + 1 + 1 tests
     assert "**The default by the spec's rule**" in report
-    assert summary_default(out) in ("sequential", "sequential-batch", "default")
+    assert summary_default(out) in ("sequential", "sequential-batch", "trial-mean")
     assert "## exploration: mean post-evaluated score per condition" in report
     assert "| position-fixed |" in report and "| noise |" in report
     for task in ("exploration", "positioning"):
@@ -138,7 +141,7 @@ def test_quick_study_of_the_shipped_grid_end_to_end(tmp_path):
     assert {r["label"] for r in summary["readings"]} == {r.label for r in spec.readings}
     assert len(summary["runs"]) == n_runs
     assert not any(isinstance(v, list) for run in summary["runs"].values() for v in run["post"].values())
-    assert summary["groups"]["sequential/exploration/e"] == summary["groups"]["default/exploration/e"]
+    assert summary["groups"]["sequential/exploration/e"] == summary["groups"]["trial-mean/exploration/e"]
     # The world a sensitivity reading changes has its own demonstrator scores, the paper's 500 random
     # trials among them.
     noisy = json.loads((out / "demonstrator-positioning-noise.json").read_text())
@@ -186,13 +189,13 @@ def test_the_default_rule_counts_claims_then_tests_then_literalness(tmp_path):
 
 
 def test_the_shipped_rule_names_the_readings_of_s_d_most_literal_first():
-    assert load_study_spec(SHIPPED).choose_default == ("sequential", "sequential-batch", "default")
+    assert load_study_spec(SHIPPED).choose_default == ("sequential", "sequential-batch", "trial-mean")
 
 
 def test_a_reading_may_have_more_replications_and_shares_the_first_ones(tmp_path):
     spec = load_study_spec(spec_file(tmp_path, {
         "replications": 2, "tasks": ["exploration"], "conditions": ["e", "ed"],
-        "readings": [{"label": "a"}, {"label": "b", "set": {"ed.accumulation": "sequential"}, "replications": 4}]}))
+        "readings": [{"label": "a"}, {"label": "b", "set": {"ed.accumulation": "trial-mean"}, "replications": 4}]}))
     members = plan_study(spec).members
     assert [j.seed for j in members[("a", "exploration", "ed")]] == [1, 2]
     assert [j.name for j in members[("b", "exploration", "e")]] == [f"exploration-e-seed{s}" for s in (1, 2, 3, 4)]

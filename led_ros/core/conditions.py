@@ -359,20 +359,15 @@ _OPTIONAL_SECTIONS = ("xnes", "demonstration", "ed", "d_then_e")
 
 
 def results_fingerprint(config: RunConfig) -> str:
-    """``config_fingerprint`` with the sections the condition never reads set to their defaults.
+    """The run configuration as canonical JSON, without what cannot change the run's results.
 
-    Two configurations with the same results fingerprint train the same run (a study runs it once).
-    """
-    defaults = RunConfig()  # the unread sections do not depend on the task
-    unread = {s: getattr(defaults, s) for s in _OPTIONAL_SECTIONS if s not in SECTIONS_READ[config.condition]}
-    return config_fingerprint(dataclasses.replace(config, **unread))
-
-
-def config_fingerprint(config: RunConfig) -> str:
-    """The run configuration as canonical JSON, to tell whether a checkpoint belongs to it.
-
-    ``threads`` is left out: results do not depend on it, so a run may resume with other threads.
+    ``threads`` is left out (results do not depend on it, so a run may resume with other threads),
+    and so are the sections the condition never reads, whatever they say or default to.  Two
+    configurations with the same results fingerprint train the same run (a study runs it once).
     """
     resolved = config.resolved()
     resolved.pop("threads")
+    for section in _OPTIONAL_SECTIONS:
+        if section not in SECTIONS_READ[config.condition]:
+            resolved.pop(section)
     return json.dumps(resolved, sort_keys=True)

@@ -83,6 +83,13 @@ def _write_manifest(out: Path, fingerprint: str) -> None:
                        + "\n")
 
 
+def _manifest_says(out: Path, fingerprint: str) -> bool:
+    try:
+        return json.loads((out / MANIFEST).read_text())["fingerprint"] == _digest(fingerprint)
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+
+
 def _legacy_run(out: Path, fingerprint: str) -> bool | None:
     """A run directory written before the marker existed (its config and a checkpoint): whether it
     holds this run; None if it is not one."""
@@ -113,6 +120,8 @@ def _claim(out: Path, fingerprint: str, force: bool) -> bool:
             same = theirs["format"] == MANIFEST_FORMAT and theirs["fingerprint"] == _digest(fingerprint)
         except (OSError, ValueError, KeyError, TypeError):
             raise UsageError(f"{manifest} is damaged; move it away, or pass --force to train into {out} afresh") from None
+        # The run's own config.yaml decides (a manifest of an earlier fingerprint form is renewed).
+        same = same or _legacy_run(out, fingerprint)
     else:
         same = _legacy_run(out, fingerprint)
     if same:
@@ -158,7 +167,7 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
             elif target.exists():
                 target.unlink()
         log(f"{out}: --force: its run files are replaced by this run's")
-    elif out.is_dir() and any(out.iterdir()) and not (out / MANIFEST).exists():
+    elif out.is_dir() and any(out.iterdir()) and not _manifest_says(out, fingerprint):
         _write_manifest(out, fingerprint)  # a run of an earlier version, adopted
     summary_file = out / "summary.json"
     if summary_file.exists():

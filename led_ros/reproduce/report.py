@@ -167,7 +167,8 @@ def write_report(results: list[dict[str, Any]], demonstrators: dict[str, dict[st
     lines = [f"# Reproduction of Pagliuca & Nolfi (2015){' (quick budget)' if quick else ''}", "",
              f"{len(results)} training runs: {', '.join(tasks)} x {len(CONDITIONS)} conditions x "
              f"{replications} replications{' at a reduced budget (--quick)' if quick else ' at the paper budgets'}.",
-             f"Campaign wall time {wall_seconds / 60:.1f} min; the runs took {run_seconds / 60:.1f} min of "
+             f"This invocation took {wall_seconds / 60:.1f} min of wall time (runs finished earlier are reused); "
+             f"the runs took {run_seconds / 60:.1f} min of "
              f"process time and simulated {steps:.3g} robot-steps.", "",
              f"Post-evaluation: the best robot of each replication, on {len(demonstrators['exploration']['fitness'])} "
              "trials (exploration) or the 180-trial systematic protocol (positioning), held out from training. "

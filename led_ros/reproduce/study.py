@@ -266,7 +266,8 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
     lines = [f"# Study of the paper's open choices{' (quick budget)' if quick else ''}", "",
              f"{len(spec.readings)} readings, {len(study_plan.jobs)} distinct training runs"
              f"{' at a reduced budget (--quick)' if quick else ' at the paper budgets'}. "
-             f"Wall time {wall_seconds / 60:.1f} min; the runs took {run_seconds / 60:.1f} min of process time "
+             f"This invocation took {wall_seconds / 60:.1f} min of wall time (runs finished earlier are reused); "
+             f"the runs took {run_seconds / 60:.1f} min of process time "
              f"and simulated {steps:.3g} robot-steps.", "", "## Readings", "", "| reading | overrides | tasks | conditions | replications |",
              "|---|---|---|---|---|"]
     for r in spec.readings:
