@@ -362,7 +362,7 @@ def _figure_groups(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job, dic
             key = tuple(j.name for j in jobs)
             if key not in groups:
                 variant = jobs[0].variant
-                label = figures.LABELS[condition] + (f"\n{variant}" if variant else "")
+                label = figures.LABELS[condition] + (f"\n{variant}" if variant else "") + f"\nn={len(jobs)}"
                 groups[key] = (label, condition, [by_job[j]["post"]["mean"] for j in jobs])
     better_d = BETTER_D[task]
     order = {"e": 0, better_d: 1, "ed": 2, "d-then-e": 3}
