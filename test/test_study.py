@@ -205,3 +205,14 @@ def test_a_reading_may_have_more_replications_and_shares_the_first_ones(tmp_path
     assert all(len(v) == 3 for v in plan_study(spec, QUICK).members.values())  # --quick: 3 of every reading
     with pytest.raises(UsageError, match="'b': replications must be a positive integer"):
         load_study_spec(spec_file(tmp_path, {"readings": [{"label": "b", "replications": 0}]}))
+
+
+def test_a_study_report_we_did_not_write_is_never_overwritten(tmp_path, run_cli):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "STUDY.md").write_text("my notes")
+    spec = spec_file(tmp_path, {"tasks": ["exploration"], "conditions": ["e"], "readings": [{"label": "a"}]})
+    result = run_cli("study", spec, "--quick", "--out", out)
+    assert result.returncode == 2 and result.stderr.count("\n") == 1
+    assert "STUDY.md was not written by a led_ros campaign" in result.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["STUDY.md"] and (out / "STUDY.md").read_text() == "my notes"
