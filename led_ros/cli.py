@@ -46,6 +46,23 @@ def _seed(text: str) -> int:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _campaign_options(parser: argparse.ArgumentParser, out: Path) -> None:
+    """The options of the campaign commands, reproduce and study."""
+    parser.add_argument("--out", type=Path, default=out)
+    parser.add_argument("--quick", action="store_true",
+                        help="3 replications of 12 iterations, every output (about a minute)")
+    parser.add_argument("--executor", choices=("local", "ray"), default="local")
+    parser.add_argument("--jobs", type=_positive, default=2, help="parallel runs (default 2)")
+    parser.add_argument("--address", help="Ray cluster address (--executor ray); default: a local Ray")
+
+
+def _campaign_kwargs(args: argparse.Namespace) -> dict:
+    if args.address and args.executor != "ray":
+        raise UsageError("--address needs --executor ray")
+    return {"quick": args.quick, "executor": args.executor, "workers": args.jobs, "address": args.address,
+            "log": _print}
+
+
 def _build_parser() -> _Parser:
     parser = _Parser(prog="led-ros", description=__doc__.splitlines()[0].replace("``", ""))
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -80,19 +97,10 @@ def _build_parser() -> _Parser:
     evaluate.add_argument("--force", action="store_true", help="let --record overwrite an existing recording")
 
     reproduce = sub.add_parser("reproduce", help="run the paper's whole study and write REPORT.md")
-    reproduce.add_argument("--out", type=Path, default=Path("runs/reproduce"))
-    reproduce.add_argument("--quick", action="store_true", help="3 replications of 12 iterations, every output (about a minute)")
-    reproduce.add_argument("--executor", choices=("local", "ray"), default="local")
-    reproduce.add_argument("--jobs", type=_positive, default=2, help="parallel runs (default 2)")
-    reproduce.add_argument("--address", help="Ray cluster address (--executor ray); default: a local Ray")
-
+    _campaign_options(reproduce, Path("runs/reproduce"))
     study = sub.add_parser("study", help="run the paper's campaign under several readings and write STUDY.md")
     study.add_argument("spec", type=Path, metavar="SPEC.yaml", help="the study spec (e.g. config/study.yaml)")
-    study.add_argument("--out", type=Path, default=Path("runs/study"))
-    study.add_argument("--quick", action="store_true", help="3 replications of 12 iterations, every output")
-    study.add_argument("--executor", choices=("local", "ray"), default="local")
-    study.add_argument("--jobs", type=_positive, default=2, help="parallel runs (default 2)")
-    study.add_argument("--address", help="Ray cluster address (--executor ray); default: a local Ray")
+    _campaign_options(study, Path("runs/study"))
 
     bench = sub.add_parser("bench", help="robot-steps per second of the engines")
     bench.add_argument("--seconds", type=float, default=2.0, help="minimum timing per figure")
@@ -158,20 +166,14 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _reproduce(args: argparse.Namespace) -> int:
     from led_ros.reproduce.command import reproduce
 
-    if args.address and args.executor != "ray":
-        raise UsageError("--address needs --executor ray")
-    reproduce(args.out, quick=args.quick, executor=args.executor, workers=args.jobs, address=args.address,
-              log=_print)
+    reproduce(args.out, **_campaign_kwargs(args))
     return 0
 
 
 def _study(args: argparse.Namespace) -> int:
     from led_ros.reproduce.study import study
 
-    if args.address and args.executor != "ray":
-        raise UsageError("--address needs --executor ray")
-    study(args.spec, args.out, quick=args.quick, executor=args.executor, workers=args.jobs, address=args.address,
-          log=_print)
+    study(args.spec, args.out, **_campaign_kwargs(args))
     return 0
 
 

@@ -83,11 +83,16 @@ def _write_manifest(out: Path, fingerprint: str) -> None:
                        + "\n")
 
 
-def _manifest_says(out: Path, fingerprint: str) -> bool:
+def _manifest_says(out: Path, fingerprint: str) -> bool | None:
+    """Whether the marker of ``out`` names this run; None without a marker (UsageError if damaged)."""
+    manifest = out / MANIFEST
+    if not manifest.exists():
+        return None
     try:
-        return json.loads((out / MANIFEST).read_text())["fingerprint"] == _digest(fingerprint)
+        theirs = json.loads(manifest.read_text())
+        return theirs["format"] == MANIFEST_FORMAT and theirs["fingerprint"] == _digest(fingerprint)
     except (OSError, ValueError, KeyError, TypeError):
-        return False
+        raise UsageError(f"{manifest} is damaged; move it away, or pass --force to train into {out} afresh") from None
 
 
 def _legacy_run(out: Path, fingerprint: str) -> bool | None:
@@ -113,17 +118,9 @@ def _claim(out: Path, fingerprint: str, force: bool) -> bool:
         raise UsageError(f"--out {out} exists and is not a directory")
     if not out.exists() or not any(out.iterdir()):
         return False
-    manifest = out / MANIFEST
-    if manifest.exists():
-        try:
-            theirs = json.loads(manifest.read_text())
-            same = theirs["format"] == MANIFEST_FORMAT and theirs["fingerprint"] == _digest(fingerprint)
-        except (OSError, ValueError, KeyError, TypeError):
-            raise UsageError(f"{manifest} is damaged; move it away, or pass --force to train into {out} afresh") from None
-        # The run's own config.yaml decides (a manifest of an earlier fingerprint form is renewed).
-        same = same or _legacy_run(out, fingerprint)
-    else:
-        same = _legacy_run(out, fingerprint)
+    # The run's own config.yaml decides where the marker does not (no marker yet, or one of an
+    # earlier fingerprint form, which is then renewed).
+    same = _manifest_says(out, fingerprint) or _legacy_run(out, fingerprint)
     if same:
         return False
     if force:
