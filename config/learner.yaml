@@ -3,18 +3,17 @@
 #
 #   ros2 run led_ros learner --ros-args --params-file config/learner.yaml [-p seed:=3 ...]
 #
-# The run directory (out) is runs/<task>-<condition>-seed<N>, as for led-ros train.  Relative paths
-# are taken from the working directory (config: also from the package's share directory, where colcon
-# and pip install config/).  Leave task, condition, seed, iterations or threads out to take the config
-# file's values; -p NAME:=VALUE after the file overrides it.
+# The task, condition and seed are the config file's (config/exploration.yaml: exploration, and
+# RunConfig's defaults ed and 1); -p task:=, condition:=, seed:=, iterations:= or threads:= after
+# this file override them.  The run directory (out) is runs/<task>-<condition>-seed<N>, as for
+# led-ros train.  Relative paths are taken from the working directory (config: also from the
+# package's share directory, where colcon and pip install config/).
 learner:
   ros__parameters:
-    task: exploration
-    condition: ed
-    seed: 1
     config: config/exploration.yaml
     use_external_sim: false   # true: drive the sim already on the graph
     show_every: 50            # a visible episode of the best network every 50 iterations (each costs ~1 s)
-    backend: fast             # graph: every fitness evaluation through the sim (slow)
+    backend: fast             # graph: every fitness and learning episode through the sim (slow)
+    teacher: teaching_input   # the topic backend graph learns from (the demonstrator node's)
     sim_timeout: 10.0         # s
     exit_when_done: true      # false: keep the graph up after the training, until Ctrl-C

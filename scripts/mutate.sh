@@ -4,8 +4,9 @@
 #   bash scripts/mutate.sh                              # every configured module (about an hour)
 # Then `mutmut results` lists the survivors and `mutmut show NAME` prints one as a diff.
 # mutmut works in ./mutants (git-ignored), a copy of the tree with every mutant built in.
+LED_ROS_EXTRAS="ros,test,dev"
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
-command -v mutmut >/dev/null || { echo "installing mutmut ..."; python -m pip install --quiet -e "$ROOT[dev]"; }
+cd "$ROOT"
 if [ $# -gt 0 ]; then
     exec mutmut run "$1*"
 fi

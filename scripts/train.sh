@@ -1,10 +1,17 @@
 #!/usr/bin/env bash
-# The main job: train E&D on the exploration task with the default config, writing
-# runs/exploration-ed-seed1/, with the node graph up.  The learner node runs the training of
-# `led-ros train` (same results, bit for bit) and starts the sim and demonstrator nodes in its own
-# process; its parameters are config/learner.yaml's.  Extra arguments: the flags of `led-ros train`
-# (--task, --condition, --seed, --iterations, --threads, --config, --out) become the learner's
-# parameters, and everything after --ros-args goes to ROS as it is (e.g. --ros-args -p show_every:=50).
+# The main job: `ros2 run led_ros learner` with config/learner.yaml's parameters, which train E&D on
+# the exploration task (config/exploration.yaml, seed 1) into runs/exploration-ed-seed1/ with the
+# node graph up.  The learner runs the training of `led-ros train` (same results, bit for bit) and
+# starts the sim and demonstrator nodes in its own process.
+#
+#   bash scripts/train.sh [--config FILE] [--task T] [--condition C] [--seed N] [--iterations N]
+#                         [--threads N] [--out DIR] [--ros-args ...]
+#
+# The flags are those of `led-ros train`: the config file's task, condition and seed hold unless a
+# flag names another.  Relative paths are the caller's (a shipped config is also found by name, e.g.
+# --config config/positioning.yaml from anywhere).  Everything after --ros-args goes to ROS as it is
+# (e.g. --ros-args -p show_every:=50).  Exit status: 0 done, 130 interrupted (the checkpoint resumes),
+# 2 bad input.
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 params=()
 ros=()
@@ -16,10 +23,10 @@ while [ $# -gt 0 ]; do
             params+=(-p "${1#--}:=$2"); shift 2 ;;
         --task=*|--condition=*|--seed=*|--iterations=*|--threads=*|--config=*|--out=*)
             name="${1%%=*}"; params+=(-p "${name#--}:=${1#*=}"); shift ;;
-        -h|--help) exec learner --help ;;
+        -h|--help) exec "$VENV/lib/led_ros/learner" --help ;;
         *) echo "train.sh: unknown argument $1 (use led-ros train's --task, --condition, --seed, --iterations," \
                 "--threads, --config, --out, or --ros-args ...)" >&2; exit 2 ;;
     esac
 done
-exec learner --ros-args --params-file config/learner.yaml -p exit_when_done:=true \
+exec "$VENV/lib/led_ros/learner" --ros-args --params-file "$ROOT/config/learner.yaml" -p exit_when_done:=true \
     ${params[@]+"${params[@]}"} ${ros[@]+"${ros[@]}"}

@@ -347,8 +347,8 @@ def test_two_learners_side_by_side_in_namespaces(tmp_path, probe_factory, proces
 
 
 def test_sigint_mid_iteration_stops_at_once_and_the_run_resumes(tmp_path, processes):
-    """SIGINT while an iteration runs: exit 0 within 2 s, a valid checkpoint, and the same command
-    resumes and ends bit-identical to `led-ros train`."""
+    """SIGINT while an iteration runs: exit 130 (as `led-ros train`) within 2 s, a valid checkpoint,
+    and the same command resumes and ends bit-identical to `led-ros train`."""
     domain = domain_id("learner-213")
     # Full-length trials: ~0.1 s per iteration, so the signal lands inside one.
     config = tmp_path / "mid.yaml"
@@ -363,7 +363,7 @@ def test_sigint_mid_iteration_stops_at_once_and_the_run_resumes(tmp_path, proces
     proc.popen.send_signal(signal.SIGINT)
     sent = time.monotonic()
     code = proc.wait(2.0)
-    assert code == 0, (code, proc.stderr()[-2000:])
+    assert code == 130, (code, proc.stderr()[-2000:])
     print(f"\nlearner stopped {time.monotonic() - sent:.2f} s after SIGINT mid-training")
     err = proc.stderr()
     assert "Traceback" not in err and "rosout" not in err, err[-2000:]
@@ -436,7 +436,7 @@ def test_bad_parameters_exit_2_with_one_line(tmp_path):
         "bad config": ([f"config:={bad_yaml}"], "is not valid YAML"),
         "wrong type": (["seed:=abc"], "seed"),
         "unknown backend": (["backend:=warp"], "unknown backend 'warp'"),
-        "positioning": (["task:=positioning"], "drives exploration episodes only, not positioning"),
+        "bad teacher": (["teacher:=no spaces"], "teacher must be a topic name"),
     }
     procs = {key: learner(*params, f"out:={out}", domain=domain_id("learner-214"), logs=tmp_path, name=key.replace(" ", "-"))
              for key, (params, _) in runs.items()}
@@ -448,7 +448,7 @@ def test_bad_parameters_exit_2_with_one_line(tmp_path):
     assert not out.exists()
     # --help lists every parameter.
     shown = subprocess.run([str(learner_executable()), "--help"], capture_output=True, text=True, timeout=60,
-                           env=node_env(214))
+                           env=node_env(domain_id("learner-214")))
     assert shown.returncode == 0 and all(f"  {name} (" in shown.stdout for name in PARAMETERS)
 
 
@@ -457,9 +457,10 @@ def test_params_file_in_config_is_the_main_job():
     data = yaml.safe_load((ROOT / "config" / "learner.yaml").read_text())
     params = data["learner"]["ros__parameters"]
     assert set(params) <= set(PARAMETERS)
-    assert (params["task"], params["condition"], params["seed"], params["config"]) == \
-        ("exploration", "ed", 1, "config/exploration.yaml")
-    load_run_config(ROOT / params["config"], {})
+    # The task, condition and seed are the config file's, so `train.sh --config F` trains F's task.
+    assert not {"task", "condition", "seed", "iterations", "threads"} & set(params)
+    config = load_run_config(ROOT / params["config"], {})
+    assert (config.task, config.condition, config.seed) == ("exploration", "ed", 1)
 
 
 # --- backend:=graph in this process ---------------------------------------------------------------
@@ -475,7 +476,7 @@ def test_backend_graph_fitness_is_the_pymunk_engines(tmp_path):
         selection=dataclasses.replace(config.selection, candidates=2, trials=2),
         world=dataclasses.replace(config.world, trial_steps=40, trials_per_evaluation=2))
     context = Context()
-    rclpy.init(context=context, domain_id=215)
+    rclpy.init(context=context, domain_id=domain_id("learner-graph-backend"))
     namespace = f"/graph_backend_{os.getpid()}"
     overrides = {"context": context, "namespace": namespace}
     sim = SimNode(**overrides, parameter_overrides=[Parameter("autostart", value=False)])

@@ -33,7 +33,7 @@ from led_ros.bags.writer import BagWriter, check_target, graph_offered_qos
 from led_ros.core.network import NetworkShape, forward
 
 __all__ = ["Demonstrations", "EpisodeRecord", "demonstration_pairs", "episodes_from_pymunk",
-           "episodes_from_rollout", "record_controller", "topic_names", "write_episodes"]
+           "episodes_from_rollout", "observation_scans", "record_controller", "topic_names", "write_episodes"]
 
 @dataclass(frozen=True)
 class EpisodeRecord:
@@ -184,6 +184,11 @@ class _Layout:
         blue.color = ColorRGBA(r=0.1, g=0.2, b=0.85, a=1.0)
         blue.scale.x = blue.scale.y = 2.0 * float(w.blue_radius)
         return out
+
+
+def observation_scans(task: str, world: Any) -> list[tuple[str, int]]:
+    """(topic, size) of each LaserScan a ``task`` observation is published as, in input order."""
+    return [(topic, columns.stop - columns.start) for topic, _layout, columns in _Layout(task, world).scans]
 
 
 # --- Writing --------------------------------------------------------------------------------

@@ -7,14 +7,24 @@ in this process or another), exactly as any ROS controller would:
    the episode's, it sets them through the sim's standard parameter service
    (``<sim>/set_parameters_atomically``);
 2. it calls the sim's ``reset`` service, which answers with the episode's ``start_stamp``;
-3. it answers each ``ir`` observation of that episode once with a ``cmd_vel`` command from the
-   network (lockstep: every command is one step);
+3. it answers each observation of that episode once with a ``cmd_vel`` command from the network
+   (lockstep: every command is one step).  An observation is the scans of one stamp: ``ir`` for
+   exploration; ``ir``, ``camera/red`` and ``camera/blue`` for positioning, answered once all
+   three have arrived (``led_ros.bags.rollouts.observation_scans``);
 4. the episode is over when the sim publishes its ``episode/result`` (same ``start_stamp``).
 
 Observations of other episodes (older stamps, the sim's autostarted episode) are never answered,
 and the step-0 observation, which the sim publishes before its reset response is sent, is kept until
 that response says which episode it belongs to.  Every wait (the service, its answer, the next
 observation) is bounded by ``timeout``; a sim that stops answering raises ``SimUnavailable``.
+
+**Learning episodes** (``run(..., learning=Learning(...))``) also learn from a teacher: whoever
+publishes ``teaching_input`` (the client's ``teacher`` topic; the demonstrator node, a teleop
+node, a person), a geometry_msgs/TwistStamped stamped like the observation it answers.  Each
+(observation, teaching input) pair is one pattern of per-pattern backprop, as in the fast engine:
+when the network drives, its next action waits until the pattern of the step before has been
+learned; when the teacher drives (offline learning), its teaching input is sent on as the command.
+A teacher that stops answering for ``timeout`` s raises ``SimUnavailable``.
 
 The client waits in one of two ways:
 
@@ -28,10 +38,11 @@ Either way the completion test is a plain flag checked after every callback, not
 round trip in one process.
 
 ``GraphEngine`` wraps a task's fast engine so that its fitness evaluations (``evaluate``,
-``evaluate_with_steps``) run every (sample, trial) episode through the graph, while everything
-else (demonstration learning) stays in the fast engine.  The sim names a trial by one int64 set
-seed and an index, so ``graph_task`` also maps the training's trial sets, which are keyed by tuples
-such as (seed, purpose, iteration), onto sim sets (``graph_trial_seed``).
+``evaluate_with_steps``) and its demonstration learning (``train_online``, ``batch_updates``)
+run every episode through the graph, while everything else stays in the fast engine.  The sim
+names a trial by one int64 set seed and an index, so ``graph_task`` also maps the training's trial
+sets, which are keyed by tuples such as (seed, purpose, iteration), onto sim sets
+(``graph_trial_seed``).
 """
 
 from __future__ import annotations
@@ -45,7 +56,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 import numpy as np
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import Twist, TwistStamped
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -53,12 +64,17 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from led_ros.core.network import NetworkShape
+from led_ros.core.network import NetworkShape, forward, gradient
+from led_ros.engines.fast_exploration import Driver, LearnResult
 from led_ros.engines.pymunk_common import NetworkPolicy
 from led_ros.nodes import messages as m
+from led_ros.worlds.drive import speed_to_target
 
-__all__ = ["EpisodeClient", "EpisodeResult", "GraphEngine", "SimUnavailable", "graph_task", "graph_trial_seed",
+__all__ = ["EpisodeClient", "EpisodeResult", "GraphEngine", "Learning", "SimUnavailable", "graph_task", "graph_trial_seed",
            "sim_trial"]
+
+
+_MAX_TEACHING = 64  # teaching inputs kept for observations not yet answered
 
 
 class SimUnavailable(RuntimeError):
@@ -82,31 +98,79 @@ class EpisodeResult:
         return self.steps / self.seconds if self.seconds > 0 else math.inf
 
 
-class _Episode:
-    """The state of the episode being run (shared between the callbacks and the caller)."""
+class Learning:
+    """Demonstration learning during a graph episode, from the teacher's ``teaching_input``.
 
-    def __init__(self, policy: NetworkPolicy, vmax: float, axle: float, n_inputs: int) -> None:
-        self.policy, self.vmax, self.axle, self.n_inputs = policy, vmax, axle, n_inputs
+    ``driver``: who drives (``Driver.NETWORK``: the network, which learns online as it drives;
+    ``Driver.DEMONSTRATOR``: the teacher, whose teaching input is sent on as the command).
+    ``online`` True: each pattern updates the network before its next action (per-pattern
+    backprop, as the fast engine's ``train_online``); False: the patterns' weight changes are
+    summed into ``change`` and the network is left as it was (``batch_updates``).  After the
+    episode, ``params`` and ``change`` hold the result and ``squared_error`` the summed squared
+    teaching error (outputs in [0, 1]), ``patterns`` how many patterns were learned.
+    """
+
+    def __init__(self, params: np.ndarray, shape: NetworkShape, lr: float, driver: Driver, online: bool) -> None:
+        self.shape, self.lr, self.driver, self.online = shape, float(lr), Driver(driver), bool(online)
+        self.params = np.array(params, dtype=np.float64)  # the network the episode runs, updated in place
+        self.change = np.zeros(shape.n_params)
+        self.squared_error = 0.0
+        self.patterns = 0
+
+    def learn(self, inputs: np.ndarray, teaching: tuple[float, float], vmax: float) -> None:
+        """One pattern: the inputs and the teacher's wheel speeds (m/s) at that state."""
+        target = np.array([[speed_to_target(teaching[0], vmax), speed_to_target(teaching[1], vmax)]])
+        x = inputs[None, :]
+        out = forward(self.shape, self.params, x)
+        step = self.lr * gradient(self.shape, self.params, x, target)
+        (self.params if self.online else self.change)[:] += step
+        self.squared_error += float(np.sum((target - out) ** 2))
+        self.patterns += 1
+
+
+class _Episode:
+    """The state of the episode being run (shared between the callbacks and the caller).
+
+    An observation (the scans of one stamp) is ``waiting`` until it can be answered: at once when
+    nothing is learned; when the teacher drives, once its teaching input for that stamp came; when
+    the network learns online as it drives, once the teaching input of the step before has been
+    learned (so every action comes from the network updated by every earlier pattern, as in the
+    fast engine).
+    """
+
+    def __init__(self, policy: NetworkPolicy, vmax: float, axle: float, scans: Sequence[tuple[str, int]],
+                 learning: Learning | None) -> None:
+        self.policy, self.vmax, self.axle, self.learning = policy, vmax, axle, learning
+        self.observations = m.ObservationAssembler(scans)
         self.start_ns: int | None = None  # known once the reset response arrived
         self.answered = -1  # stamp (ns) of the last observation answered
         self.steps = 0  # observations answered
+        self.waiting: tuple[int, np.ndarray] | None = None  # an observation not yet answered
+        self.untaught: tuple[int, np.ndarray] | None = None  # answered, its teaching input not yet learned
+        self.teaching: dict[int, tuple[float, float]] = {}  # teaching inputs by stamp, not yet used
         self.result: dict | None = None
         self.last_progress = time.monotonic()
+
+    @property
+    def done(self) -> bool:
+        return self.result is not None and self.untaught is None
 
 
 class EpisodeClient:
     """Runs lockstep episodes of a network on the sim whose services and topics ``node`` sees.
 
-    ``node``: the node that owns the client's entities (a ``cmd_vel`` publisher, ``ir`` and
-    ``episode/result`` subscriptions, the ``reset`` and parameter service clients), under the
-    relative names of ``msg_docs/topics.md``, so the node's namespace picks the graph.
-    ``sim_node``: the sim's node name (relative, resolved in that namespace) for its parameter
-    service.  ``executor``: see the module docstring.  ``timeout``: s of wall time for every wait.
+    ``node``: the node that owns the client's entities (a ``cmd_vel`` publisher; subscriptions to
+    the observation scans, ``episode/result`` and the teacher; the ``reset`` and parameter service
+    clients), under the relative names of ``msg_docs/topics.md``, so the node's namespace picks the
+    graph.  ``sim_node``: the sim's node name (relative, resolved in that namespace) for its
+    parameter service.  ``teacher``: the topic of teaching inputs (geometry_msgs/TwistStamped,
+    stamped like the observation they answer) that learning episodes learn from.
+    ``executor``: see the module docstring.  ``timeout``: s of wall time for every wait.
     ``callback_group``: for the entities, when a multi-threaded executor spins ``node``.
     """
 
-    def __init__(self, node: Node, *, sim_node: str = "sim", executor: Any = None, timeout: float = 10.0,
-                 callback_group: Any = None) -> None:
+    def __init__(self, node: Node, *, sim_node: str = "sim", teacher: str = m.TOPIC_TEACHING, executor: Any = None,
+                 timeout: float = 10.0, callback_group: Any = None) -> None:
         if not timeout > 0:
             raise ValueError(f"timeout must be > 0 s, got {timeout}")
         self.node = node
@@ -114,23 +178,38 @@ class EpisodeClient:
         self.timeout = float(timeout)
         self._cv = threading.Condition()
         self._episode: _Episode | None = None
-        self._early: LaserScan | None = None  # an observation that came before the reset response
+        self._early: list[tuple[str, LaserScan]] = []  # scans that came before the reset response
         self._sim_parameters: dict[str, Any] | None = None  # what the sim was last seen to run
-        group = {"callback_group": callback_group}
+        self._group = {"callback_group": callback_group}
         self._cmd_pub = node.create_publisher(Twist, m.TOPIC_CMD_VEL, m.QOS_STREAM,
-                                              event_callbacks=m.fast_publisher_events(), **group)
-        self._ir_sub = node.create_subscription(LaserScan, m.TOPIC_IR, self._ir_callback, m.QOS_STREAM,
-                                                event_callbacks=m.fast_subscription_events(), **group)
+                                              event_callbacks=m.fast_publisher_events(), **self._group)
+        self._scan_subs: dict[str, Any] = {}
+        self._subscribe_scans([m.TOPIC_IR])
         self._result_sub = node.create_subscription(String, m.TOPIC_RESULT, self._result_callback, m.QOS_STREAM,
-                                                    **group)
-        self._reset = node.create_client(Trigger, m.SERVICE_RESET, **group)
+                                                    **self._group)
+        self._teacher_sub = node.create_subscription(TwistStamped, teacher, self._teaching_callback, m.QOS_STREAM,
+                                                     event_callbacks=m.fast_subscription_events(), **self._group)
+        self._reset = node.create_client(Trigger, m.SERVICE_RESET, **self._group)
         self._set_parameters = node.create_client(SetParametersAtomically, f"{sim_node}/set_parameters_atomically",
-                                                  **group)
+                                                  **self._group)
+
+    @property
+    def teacher_topic(self) -> str:
+        return self._teacher_sub.topic_name
+
+    def _subscribe_scans(self, topics: Sequence[str]) -> None:
+        """A subscription per scan topic, made when a task first needs it (as the sim's publishers)."""
+        for topic in topics:
+            if topic not in self._scan_subs:
+                self._scan_subs[topic] = self.node.create_subscription(
+                    LaserScan, topic, lambda msg, topic=topic: self._scan_callback(topic, msg), m.QOS_STREAM,
+                    event_callbacks=m.fast_subscription_events(), **self._group)
 
     def destroy(self) -> None:
         for entity, destroy in ((self._cmd_pub, self.node.destroy_publisher),
-                                (self._ir_sub, self.node.destroy_subscription),
+                                *((sub, self.node.destroy_subscription) for sub in self._scan_subs.values()),
                                 (self._result_sub, self.node.destroy_subscription),
+                                (self._teacher_sub, self.node.destroy_subscription),
                                 (self._reset, self.node.destroy_client),
                                 (self._set_parameters, self.node.destroy_client)):
             destroy(entity)
@@ -175,7 +254,7 @@ class EpisodeClient:
         node = self.node
 
         def ready() -> bool:
-            return (self._reset.service_is_ready() and self._ir_sub.get_publisher_count() >= 1
+            return (self._reset.service_is_ready() and self._scan_subs[m.TOPIC_IR].get_publisher_count() >= 1
                     and self._cmd_pub.get_subscription_count() >= 1
                     and node.count_publishers(self._result_sub.topic_name) >= 1)
 
@@ -183,37 +262,86 @@ class EpisodeClient:
 
     # --- callbacks ----------------------------------------------------------------------------
 
-    def _ir_callback(self, msg: LaserScan) -> None:
+    def _scan_callback(self, topic: str, msg: LaserScan) -> None:
         episode = self._episode
-        if episode is None:
+        if episode is None or topic not in episode.observations.topics:
             return
-        if episode.start_ns is None:
-            with self._cv:
-                if episode.start_ns is None:  # the step-0 observation, before the reset response
-                    self._early = msg
-                    return
-        self._answer(episode, msg)
+        with self._cv:
+            if episode.start_ns is None:  # the step-0 observation, before the reset response
+                self._early.append((topic, msg))
+                return
+            self._take_scan(episode, topic, msg)
 
-    def _answer(self, episode: _Episode, msg: LaserScan) -> None:
+    def _take_scan(self, episode: _Episode, topic: str, msg: LaserScan) -> None:
+        stamp = m.ns_from_time(msg.header.stamp)
+        if stamp < episode.start_ns or stamp <= episode.answered or episode.result is not None:
+            return  # another episode's, or a resend of one already answered
+        try:
+            complete = episode.observations.add(topic, msg)
+        except m.MalformedMessage as exc:
+            self.node.get_logger().warn(f"dropped {topic}: {exc}", throttle_duration_sec=2.0)
+            return
+        if complete is not None:
+            episode.waiting = complete
+            self._advance(episode)
+
+    def _teaching_callback(self, msg: TwistStamped) -> None:
+        episode = self._episode
+        if episode is None or episode.learning is None:
+            return
+        try:
+            v, w = m.twist_from_msg(msg.twist)
+        except m.MalformedMessage as exc:
+            self.node.get_logger().warn(f"dropped teaching input: {exc}", throttle_duration_sec=2.0)
+            return
         stamp = m.ns_from_time(msg.header.stamp)
         with self._cv:
-            if stamp < episode.start_ns or stamp <= episode.answered or episode.result is not None:
-                return  # another episode's, or a resend of one already answered
-            try:
-                ir = m.ir_from_scan(msg, episode.n_inputs)
-            except m.MalformedMessage as exc:
-                self.node.get_logger().warn(f"dropped ir: {exc}", throttle_duration_sec=2.0)
-                return
-            # Until cmd_vel has a subscriber a command would be lost: the stamp then stays
-            # unanswered, and the sim's resend of it gets the answer.
-            if self._cmd_pub.get_subscription_count() == 0:
-                return
-            v_left, v_right = episode.policy.wheel_speeds(ir, episode.vmax)
-            episode.answered = stamp
-            episode.steps += 1
+            if stamp <= episode.answered and (episode.untaught is None or stamp != episode.untaught[0]):
+                return  # a teaching input already used, or one for an older episode
+            episode.teaching[stamp] = m.twist_to_wheels(v, w, episode.axle, episode.vmax)
+            while len(episode.teaching) > _MAX_TEACHING:
+                del episode.teaching[min(episode.teaching)]
+            if episode.start_ns is not None:
+                self._advance(episode)
+
+    def _advance(self, episode: _Episode) -> None:
+        """Learn and answer what can be learned and answered now (called holding the lock)."""
+        learning = episode.learning
+        if episode.untaught is not None:
+            stamp, inputs = episode.untaught
+            teaching = episode.teaching.pop(stamp, None)
+            if teaching is None:
+                return  # the next action must wait for this pattern
+            learning.learn(inputs, teaching, episode.vmax)
+            episode.untaught = None
             episode.last_progress = time.monotonic()
+            self._cv.notify_all()
+        if episode.waiting is None or episode.result is not None:
+            return
+        # Until cmd_vel has a subscriber a command would be lost: the observation then stays
+        # waiting, and the sim's resend of it gets the answer.
+        if self._cmd_pub.get_subscription_count() == 0:
+            return
+        stamp, inputs = episode.waiting
+        if learning is not None and learning.driver == Driver.DEMONSTRATOR:
+            teaching = episode.teaching.pop(stamp, None)
+            if teaching is None:
+                return  # the teacher drives: wait for its action
+            learning.learn(inputs, teaching, episode.vmax)
+            v_left, v_right = teaching
+        else:
+            v_left, v_right = episode.policy.wheel_speeds(inputs, episode.vmax)
+            if learning is not None:
+                episode.untaught = (stamp, inputs)
+        episode.waiting = None
+        episode.observations.forget_until(stamp)
+        episode.answered = stamp
+        episode.steps += 1
+        episode.last_progress = time.monotonic()
         v, w = m.wheels_to_twist(v_left, v_right, episode.axle)
         self._cmd_pub.publish(m.twist_msg(v, w))
+        if episode.untaught is not None and stamp in episode.teaching:
+            self._advance(episode)  # the teaching input came first
 
     def _result_callback(self, msg: String) -> None:
         episode = self._episode
@@ -241,24 +369,42 @@ class EpisodeClient:
             raise SimUnavailable(f"the sim refused the episode's parameters {wanted}: {response.result.reason}")
         self._sim_parameters = dict(wanted)
 
+    def _wait_for_publishers(self, topics: Sequence[str], what: str) -> None:
+        subs = [self._teacher_sub if topic is None else self._scan_subs[topic] for topic in topics]
+        if not self._wait(lambda: all(sub.get_publisher_count() >= 1 for sub in subs), self.timeout):
+            missing = [sub.topic_name for sub in subs if sub.get_publisher_count() < 1]
+            raise SimUnavailable(f"no {what} publishes on {', '.join(missing)} ({self.timeout:g} s)")
+
     def run(self, params: np.ndarray, shape: NetworkShape, world: Any, trial_seed: int, trial_index: int,
-            task: str = "exploration") -> EpisodeResult:
+            task: str = "exploration", learning: Learning | None = None) -> EpisodeResult:
         """One lockstep episode of the network ``params`` (``shape``) on trial ``trial_index`` of the sim's
         set (``trial_seed``,), ``world.trial_steps`` steps; the sim's result.
 
-        ``world`` gives the episode's length and the wheel rule (``max_wheel_speed``, ``axle``): it
-        must be the world the sim runs.  Raises SimUnavailable if the sim stops answering for
-        ``timeout`` s, RuntimeError if the episode is ended by someone else.
+        ``world`` gives the episode's length, the wheel rule (``max_wheel_speed``, ``axle``) and the
+        observation's scans: it must be the world the sim runs.  With ``learning`` the network
+        learns from the teacher during the episode (then ``params`` is ignored: the episode runs
+        ``learning.params``, which it updates).  Raises SimUnavailable if the sim or the teacher
+        stops answering for ``timeout`` s, RuntimeError if the episode is ended by someone else.
         """
+        from led_ros.bags.rollouts import observation_scans
+
         wanted = {"task": task, "trial_seed": int(trial_seed), "trial_index": int(trial_index),
                   "trial_steps": int(world.trial_steps)}
-        policy = NetworkPolicy(shape, params)
+        scans = observation_scans(task, world)
+        self._subscribe_scans([topic for topic, _ in scans])
+        policy = NetworkPolicy(shape, params if learning is None else learning.params)
+        if learning is not None:
+            policy.params = learning.params  # the same array: each update reaches the next action
         started = time.perf_counter()
         for _attempt in range(2):
             self._ensure_parameters(wanted)
-            episode = _Episode(policy, float(world.max_wheel_speed), float(world.axle), shape.n_inputs)
-            self._early = None
-            self._episode = episode
+            self._wait_for_publishers([topic for topic, _ in scans], "sim")
+            if learning is not None:
+                self._wait_for_publishers([None], "teacher")
+            episode = _Episode(policy, float(world.max_wheel_speed), float(world.axle), scans, learning)
+            with self._cv:
+                self._early = []
+                self._episode = episode
             response = self._call(self._reset, Trigger.Request(), "reset")
             if not response.success:
                 self._episode = None
@@ -276,17 +422,23 @@ class EpisodeClient:
         with self._cv:
             episode.start_ns = start_ns
             episode.last_progress = time.monotonic()
-            early, self._early = self._early, None
-        if early is not None:
-            self._answer(episode, early)
+            for old in [k for k in episode.teaching if k < start_ns]:
+                del episode.teaching[old]
+            early, self._early = self._early, []
+            for topic, msg in early:
+                self._take_scan(episode, topic, msg)
+            self._advance(episode)
 
         def stalled() -> bool:
             return time.monotonic() - episode.last_progress > self.timeout
 
         try:
-            while episode.result is None:
-                self._wait(lambda: episode.result is not None or stalled(), self.timeout)
-                if episode.result is None and stalled():
+            while not episode.done:
+                self._wait(lambda: episode.done or stalled(), self.timeout)
+                if not episode.done and stalled():
+                    if episode.result is not None or (episode.waiting is not None and learning is not None):
+                        raise SimUnavailable(f"no teaching input on {self.teacher_topic} for {self.timeout:g} s "
+                                             f"(step {episode.steps} of trial {trial_index} of set ({trial_seed},))")
                     raise SimUnavailable(
                         f"no observation from the sim for {self.timeout:g} s (step {episode.steps} of "
                         f"{world.trial_steps} of trial {trial_index} of set ({trial_seed},))")
@@ -361,6 +513,37 @@ class GraphEngine:
 
     def evaluate(self, params: np.ndarray, trials: Any) -> np.ndarray:
         return self.evaluate_with_steps(params, trials)[0]
+
+    def train_online(self, params: np.ndarray, trials: Any, lr: float, driver: Driver) -> LearnResult:
+        """The fast engine's ``train_online``, through the graph: per-pattern backprop on the
+        teacher's teaching inputs, trial after trial, the network (``Driver.NETWORK``) or the
+        teacher (``Driver.DEMONSTRATOR``) driving."""
+        learning = Learning(self.shape.checked_params(params, batched=False), self.shape, lr, driver, online=True)
+        fitness, steps = self._learn([learning] * len(trials), trials)
+        return LearnResult(learning.params.copy(), fitness, learning.squared_error / (2 * max(learning.patterns, 1)),
+                           steps)
+
+    def batch_updates(self, params: np.ndarray, trials: Any, lr: float, driver: Driver) -> LearnResult:
+        """The fast engine's ``batch_updates``, through the graph: each trial's summed weight change
+        (T, n) on the teacher's teaching inputs, not applied."""
+        params = self.shape.checked_params(params, batched=False)
+        learnings = [Learning(params, self.shape, lr, driver, online=False) for _ in range(len(trials))]
+        fitness, steps = self._learn(learnings, trials)
+        squared = sum(learning.squared_error for learning in learnings)
+        patterns = sum(learning.patterns for learning in learnings)
+        return LearnResult(np.array([learning.change for learning in learnings]), fitness,
+                           squared / (2 * max(patterns, 1)), steps)
+
+    def _learn(self, learnings: Sequence[Learning], trials: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Run trial t with ``learnings[t]``; (fitness (T,), steps (T,))."""
+        fitness = np.empty(len(trials))
+        steps = np.empty(len(trials), dtype=np.int64)
+        for t, learning in enumerate(learnings):
+            seed, index = sim_trial(trials, t)
+            result = self.client.run(learning.params, self.shape, self.world, seed, index, self.task, learning)
+            fitness[t], steps[t] = result.fitness, result.steps
+            self.episodes += 1
+        return fitness, steps
 
 
 def graph_task(task: Any, client: EpisodeClient,

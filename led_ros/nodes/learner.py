@@ -13,13 +13,21 @@ moment resumes from its checkpoint.  Around the training it keeps the node graph
   least ``STARTUP_WAIT``).
 * **Visible episodes.**  Every ``show_every`` iterations the best network so far (highest training
   fitness, the earliest on ties) runs one lockstep episode on the sim, trial 0 of the set
-  (``seed``,), through the sim's ``reset`` service and its ``ir`` / ``cmd_vel`` topics
+  (``seed``,), through the sim's ``reset`` service and its observation (``ir``; for positioning
+  also ``camera/red`` and ``camera/blue``) and ``cmd_vel`` topics
   (``led_ros.nodes.graph_episodes``); when the training is done, the chosen controller (best.npz)
-  runs one more.  The heavy evaluation stays in the fast engine.
-* **backend:=graph.**  Every fitness evaluation runs through the graph instead, episode by episode
-  (slow: for checking the graph, or for another simulator behind the same interfaces).  The sim
-  names a trial by one set seed and an index, so the training's trial sets become sim sets
+  runs one more.  The heavy evaluation stays in the fast engine.  Both tasks run: exploration and
+  positioning.
+* **backend:=graph.**  Every fitness evaluation and every demonstration-learning episode runs
+  through the graph instead, episode by episode (slow: for checking the graph, for another
+  simulator behind the same interfaces, or for learning from a live teacher).  The sim names a
+  trial by one set seed and an index, so the training's trial sets become sim sets
   (``graph_episodes.graph_trial_seed``); the fitnesses are the pymunk engine's on those trials.
+  D and E&D learn from the teaching inputs on the ``teacher`` topic (default ``teaching_input``,
+  which the built-in demonstrator node publishes), whoever publishes them: each answers one
+  observation, with the same stamp.  When the network drives (online) each pattern is learned
+  before its next action; when the demonstrator drives (offline) the teacher's teaching input is
+  the command.  Learning from a recording (``config: demonstration.recording``) stays offline.
 * **Progress.**  Each iteration is published on ``training/progress`` (std_msgs/String, JSON) and
   logged as the line ``led-ros train`` prints.
 
@@ -28,10 +36,12 @@ learner, sim and demonstrator nodes (a MultiThreadedExecutor makes a lockstep st
 slower), so while an episode runs the whole lockstep loop turns in that one thread and the training
 thread sleeps until the sim's result arrives.
 
-Exit status: 0 when the training is done (with ``exit_when_done``) and after SIGINT or SIGTERM,
-which stop it at once, mid-iteration too: the checkpoint of the last finished iteration stays valid
-and the same command resumes from it.  1 if the sim stops answering (one log line; the checkpoint is
-kept).  2 for bad parameters: one log line, before anything is written.
+Exit status, as ``led-ros train``'s: 0 when the training is done (with ``exit_when_done``; and
+after SIGINT or SIGTERM once it is done and the graph was kept up); 130 after SIGINT or SIGTERM
+during the training, which stop it at once, mid-iteration too: the checkpoint of the last finished
+iteration stays valid and the same command resumes from it.  1 if the sim or the teacher stops
+answering (one log line; the checkpoint is kept).  2 for bad parameters: one log line, before
+anything is written.
 """
 
 from __future__ import annotations
@@ -49,9 +59,10 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, InvalidTopicNameException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.validate_topic_name import validate_topic_name
 from std_msgs.msg import String
 
 from led_ros.config import MAX_SEED
@@ -64,10 +75,10 @@ __all__ = ["LearnerNode", "LearnerSettings", "PROGRESS_FIELDS", "main", "progres
            "train_with_graph"]
 
 BACKENDS = ("fast", "graph")
-LEARNER_TASKS = ("exploration",)
 TOPIC_PROGRESS = "training/progress"
 PROGRESS_FIELDS = ("iteration", "best", "mean", "special", "demo_mse", "eval_steps", "demo_steps")
 GRAPH_MARKER = "backend-graph"  # in the out directory of a backend:=graph run
+INTERRUPTED = 130  # exit status of an interrupted training (128 + SIGINT)
 STARTUP_WAIT = 10.0  # s: the shortest wait for the sim at start-up, whatever sim_timeout is
 
 # name: (default, description).  Every parameter has a typed default, so that `ros2 param dump`
@@ -87,7 +98,10 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "use_external_sim": (False, "bool: use the sim already on the graph instead of starting sim and "
                                 "demonstrator in this process"),
     "show_every": (10, "int >= 0: a visible episode of the best network every N iterations; 0 = none"),
-    "backend": ("fast", "fast (fitness in the fast engine) or graph (every fitness episode through the sim)"),
+    "backend": ("fast", "fast (fitness and demonstration learning in the fast engine) or graph (every fitness "
+                        "and demonstration-learning episode through the sim)"),
+    "teacher": (m.TOPIC_TEACHING, "topic of the teaching inputs (geometry_msgs/TwistStamped) that backend graph "
+                                  "learns from; the built-in demonstrator node publishes teaching_input"),
     "sim_timeout": (10.0, "s > 0 of wall time: the longest wait for the sim (a service answer, the next "
                           "lockstep observation; at start-up, for its reset service, at least 10 s)"),
     "exit_when_done": (False, "bool: exit once the training is done; false keeps the graph up until Ctrl-C"),
@@ -101,6 +115,7 @@ class LearnerSettings:
     config: Any  # RunConfig
     out: Path
     use_external_sim: bool
+    teacher: str
     show_every: int
     backend: str
     sim_timeout: float
@@ -124,10 +139,6 @@ def settings_from_values(values: dict[str, Any]) -> LearnerSettings:
         raise UsageError(f"sim_timeout must be a positive number of seconds, got {values['sim_timeout']}")
     overrides = {k: values[k] for k in ("task", "condition", "seed", "iterations", "threads")}
     config = load_run_config(values["config"] or None, overrides)
-    # Graph episodes feed the network from `ir` alone, which is all an exploration network sees.
-    if config.task not in LEARNER_TASKS:
-        raise UsageError(f"the learner drives {', '.join(LEARNER_TASKS)} episodes only, not {config.task}; "
-                         f"train {config.task} with led-ros train")
     backend = values["backend"]
     if backend == "graph":
         differs = world_differences(config)
@@ -147,7 +158,12 @@ def settings_from_values(values: dict[str, Any]) -> LearnerSettings:
                              "backend:=graph or choose another out")
         if not marked and backend == "graph":
             raise UsageError(f"{out} holds a backend:=fast run; resume it with backend:=fast or choose another out")
-    return LearnerSettings(config, out, bool(values["use_external_sim"]), int(values["show_every"]), backend,
+    teacher = values["teacher"]
+    try:
+        validate_topic_name(teacher)
+    except InvalidTopicNameException:
+        raise UsageError(f"teacher must be a topic name, got {teacher!r}") from None
+    return LearnerSettings(config, out, bool(values["use_external_sim"]), teacher, int(values["show_every"]), backend,
                            float(values["sim_timeout"]), bool(values["exit_when_done"]))
 
 
@@ -219,7 +235,7 @@ class LearnerNode(Node):
         values.update({name: None for name, marker in unset.items() if values[name] == marker})
         self.settings = settings_from_values(values)
         self.progress_pub = self.create_publisher(String, TOPIC_PROGRESS, m.QOS_LATCHED)
-        self.client = EpisodeClient(self, timeout=self.settings.sim_timeout)
+        self.client = EpisodeClient(self, teacher=self.settings.teacher, timeout=self.settings.sim_timeout)
         self.wake = self.create_guard_condition(lambda: None)
 
 
@@ -404,9 +420,13 @@ def main(args: Sequence[str] | None = None) -> int:
         logger.error(str(exc))
         status = 2
     except (KeyboardInterrupt, ExternalShutdownException):
+        # An interrupted training exits 130 as led-ros train does, so a script can tell it from a
+        # finished one; a learner whose training is done ends normally.
+        status = INTERRUPTED
         if training is not None and training.status is None:
             logger.info(f"interrupted while {training.phase}: {training._kept()}")
-        status = 0
+        elif training is not None and training.status == 0:
+            status = 0
     finally:
         for node in nodes:
             node.destroy_node()

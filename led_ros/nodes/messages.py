@@ -41,6 +41,7 @@ __all__ = [
     "BASE_FRAME",
     "ODOM_FRAME",
     "MalformedMessage",
+    "ObservationAssembler",
     "QOS_CLOCK",
     "QOS_LATCHED",
     "QOS_STREAM",
@@ -270,6 +271,46 @@ def ir_from_scan(msg: LaserScan, n: int) -> np.ndarray:
             raise MalformedMessage("scan intensities contain NaN or infinite values")
         raise MalformedMessage("scan intensities must lie in [0, 1]")
     return values
+
+
+class ObservationAssembler:
+    """Joins the scans of one stamp into a network's input vector.
+
+    ``scans``: (topic, size) of each LaserScan the inputs arrive on, in input order (one scan,
+    ``ir``, for exploration; ``ir``, ``camera/red`` and ``camera/blue`` for positioning).  ``add``
+    returns (stamp ns, inputs) once every scan of that stamp has arrived, else None; at most
+    ``max_pending`` incomplete stamps are kept (the oldest go first).
+    """
+
+    def __init__(self, scans: Sequence[tuple[str, int]], max_pending: int = 32) -> None:
+        self.scans = tuple((str(topic), int(size)) for topic, size in scans)
+        self.topics = tuple(topic for topic, _ in self.scans)
+        self._sizes = dict(self.scans)
+        self._max_pending = int(max_pending)
+        self._pending: dict[int, dict[str, np.ndarray]] = {}
+
+    def add(self, topic: str, msg: LaserScan) -> tuple[int, np.ndarray] | None:
+        """The complete observation this scan finishes, if any; MalformedMessage for an unusable scan."""
+        values = ir_from_scan(msg, self._sizes[topic])
+        stamp = ns_from_time(msg.header.stamp)
+        if len(self.scans) == 1:
+            return stamp, values
+        parts = self._pending.setdefault(stamp, {})
+        parts[topic] = values
+        while len(self._pending) > self._max_pending:
+            del self._pending[min(self._pending)]
+        if len(parts) < len(self.scans):
+            return None
+        del self._pending[stamp]
+        return stamp, np.concatenate([parts[t] for t in self.topics])
+
+    def forget_until(self, stamp: int) -> None:
+        """Drop the incomplete observations stamped ``stamp`` ns or earlier (answered or stale)."""
+        for old in [k for k in self._pending if k <= stamp]:
+            del self._pending[old]
+
+    def clear(self) -> None:
+        self._pending.clear()
 
 
 # --- Odometry ---------------------------------------------------------------------------------

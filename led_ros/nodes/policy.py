@@ -16,7 +16,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException
@@ -24,6 +23,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import LaserScan
 
+from led_ros.bags.rollouts import observation_scans
 from led_ros.config import RunConfig, from_dict
 from led_ros.core.controller import load_controller
 from led_ros.engines.pymunk_exploration import NetworkPolicy
@@ -34,9 +34,6 @@ from led_ros.nodes._ros import run
 __all__ = ["LoadedPolicy", "PolicyNode", "load_policy", "main"]
 
 TASKS = ("exploration", "positioning")
-# The scan topics each task's inputs come from, in input order (see msg_docs/topics.md).
-SCAN_TOPICS = {"exploration": (m.TOPIC_IR,), "positioning": (m.TOPIC_IR, m.TOPIC_CAMERA_RED, m.TOPIC_CAMERA_BLUE)}
-_MAX_PENDING = 32  # stamps waiting for their other scans
 
 PARAMETERS: dict[str, tuple[Any, str]] = {
     "controller": ("", "path of a controller .npz written by led-ros train (required)"),
@@ -64,10 +61,7 @@ class LoadedPolicy:
                              f"needs {world.network_inputs}-H-2")
         self.path, self.task, self.world = path, loaded.task, world
         self.n_inputs = world.network_inputs
-        self.topics = SCAN_TOPICS[loaded.task]
-        # The size of each scan, in input order: exploration's n sensors; positioning's groups, sectors.
-        self.sizes = ((world.n_groups, world.camera_sectors, world.camera_sectors) if loaded.task == "positioning"
-                      else (world.network_inputs,))
+        self.scans = observation_scans(loaded.task, world)  # (topic, size), in input order
         self.network = NetworkPolicy(loaded.shape, loaded.params)
 
     def wheel_speeds(self, inputs) -> tuple[float, float]:
@@ -93,16 +87,16 @@ class PolicyNode(Node):
         self.get_logger().info(f"controller {self._policy.path}: {self._policy.network.shape} network, "
                                f"task {self._policy.task}")
         self.add_on_set_parameters_callback(self.parameters_callback)
-        self._commanded: tuple[int, int] | None = None  # stamp of the last command
+        self._commanded = -1  # stamp (ns) of the last command
         self._cmd_pub = self.create_publisher(Twist, m.TOPIC_CMD_VEL, m.QOS_STREAM,
                                              event_callbacks=m.fast_publisher_events())
-        self._pending: dict[tuple[int, int], dict[str, np.ndarray]] = {}
+        self._observations = m.ObservationAssembler(self._policy.scans)
         self._subscribed: set[str] = set()
         self._subscribe()
 
     def _subscribe(self) -> None:
         """A subscription per scan topic the controller's task reads (kept if the task changes)."""
-        for topic in self._policy.topics:
+        for topic in self._observations.topics:
             if topic not in self._subscribed:
                 self._subscribed.add(topic)
                 self.create_subscription(LaserScan, topic, lambda msg, topic=topic: self.scan_callback(topic, msg),
@@ -116,45 +110,30 @@ class PolicyNode(Node):
                     self._policy = load_policy(p.value)
                 except UsageError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
-                self._pending.clear()
+                self._observations = m.ObservationAssembler(self._policy.scans)
                 self._subscribe()
         return SetParametersResult(successful=True)
 
-    def ir_callback(self, msg: LaserScan) -> None:
-        self.scan_callback(m.TOPIC_IR, msg)
-
     def scan_callback(self, topic: str, msg: LaserScan) -> None:
-        policy = self._policy
-        if topic not in policy.topics:
-            return
-        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        if stamp == self._commanded:
-            return  # a republished observation, already answered
+        observations = self._observations
+        if topic not in observations.topics or m.ns_from_time(msg.header.stamp) == self._commanded:
+            return  # another task's scan, or a republished observation already answered
         try:
-            values = m.ir_from_scan(msg, policy.sizes[policy.topics.index(topic)])
+            complete = observations.add(topic, msg)
         except m.MalformedMessage as exc:
             self.get_logger().warn(f"dropped {topic}: {exc}", throttle_duration_sec=2.0)
             return
-        if len(policy.topics) == 1:
-            ir = values
-        else:
-            parts = self._pending.setdefault(stamp, {})
-            parts[topic] = values
-            while len(self._pending) > _MAX_PENDING:
-                del self._pending[min(self._pending)]
-            if len(parts) < len(policy.topics):
-                return  # wait for the other scans of this stamp
-            ir = np.concatenate([parts[t] for t in policy.topics])
+        if complete is None:
+            return  # wait for the other scans of this stamp
+        stamp, inputs = complete
         # Until cmd_vel has a subscriber a command would be lost; the stamp is then not counted as
         # answered, so the lockstep sim's resend of this observation gets an answer.
         if self._cmd_pub.get_subscription_count() == 0:
             return
-        v_left, v_right = self._policy.wheel_speeds(ir)
+        v_left, v_right = self._policy.wheel_speeds(inputs)
         v, w = m.wheels_to_twist(v_left, v_right, self._policy.world.axle)
         self._commanded = stamp
-        self._pending.pop(stamp, None)
-        for old in [k for k in self._pending if k < stamp]:
-            del self._pending[old]
+        observations.forget_until(stamp)
         self._cmd_pub.publish(m.twist_msg(v, w))
 
 

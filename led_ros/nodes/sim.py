@@ -187,7 +187,7 @@ class SimNode(Node):
 
         qos = m.QOS_STREAM
         fast = {"event_callbacks": m.fast_publisher_events()}
-        # One publisher per scan topic; ir at once, the others (camera/*) when a task first needs them.
+        # One publisher per scan topic; ir at once, the others (camera/*) once a task needs them.
         self._scan_pubs: dict[str, Any] = {m.TOPIC_IR: self.create_publisher(LaserScan, m.TOPIC_IR, qos, **fast)}
         self._odom_pub = self.create_publisher(Odometry, m.TOPIC_ODOM, qos, **fast)
         self._clock_pub = self.create_publisher(ClockMsg, m.TOPIC_CLOCK, m.QOS_CLOCK, **fast)
@@ -202,7 +202,7 @@ class SimNode(Node):
         self._realtime_timer = self.create_timer(REALTIME_PERIOD, self.realtime_callback, clock=steady,
                                                  autostart=False)
         self._resend_timer = self.create_timer(0.1, self.resend_callback, clock=steady, autostart=False)
-        self._mode, self._resend_period = "lockstep", 0.0  # set from valid settings by _apply_mode
+        self._mode, self._resend_period = "lockstep", 0.0  # set from valid settings by _apply_settings
 
         # Episode state.
         self._engine: Any = None
@@ -223,7 +223,7 @@ class SimNode(Node):
         self._odom_msg: Odometry | None = None
         self._scan_msgs: dict[str, LaserScan] = {}
 
-        self._apply_mode()
+        self._apply_settings()
         if self._settings is not None and self._settings.autostart:
             ok, text = self.start_episode()
             if not ok:
@@ -260,13 +260,19 @@ class SimNode(Node):
     def parameters_set_callback(self, params: list[Parameter]) -> None:
         if self._pending is not None:
             (self._settings, self._settings_error), self._pending = self._pending, None
-            self._apply_mode()
+            self._apply_settings()
 
-    def _apply_mode(self) -> None:
-        """Switch the timers to the mode and resend period of valid settings (at once, mid-episode too)."""
+    def _apply_settings(self) -> None:
+        """Make valid settings take effect (at once, mid-episode too): the publishers of the task's
+        scans (so a controller can match them before the first reset), and the timers of the mode
+        and resend period."""
         settings = self._settings
         if settings is None:
             return
+        for topic, _, _ in SIM_TASKS[settings.task].scans(settings.world):
+            if topic not in self._scan_pubs:
+                self._scan_pubs[topic] = self.create_publisher(LaserScan, topic, m.QOS_STREAM,
+                                                               event_callbacks=m.fast_publisher_events())
         self._mode, self._resend_period = settings.mode, settings.resend_period
         if self._mode == "realtime":
             self._resend_timer.cancel()
@@ -300,10 +306,6 @@ class SimNode(Node):
             return False, f"cannot start trial {settings.trial_index} of set ({settings.trial_seed},): {exc}"
         if layout != self._layout:
             self._scan_msgs = {}
-            for topic, _, _ in layout:
-                if topic not in self._scan_pubs:
-                    self._scan_pubs[topic] = self.create_publisher(
-                        LaserScan, topic, m.QOS_STREAM, event_callbacks=m.fast_publisher_events())
         self._episode, self._layout = settings, layout
         self._running, self._result = True, None
         self._start_ns = self._stamp_ns = self._next_start_ns
