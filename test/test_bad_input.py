@@ -1,0 +1,499 @@
+"""The bad-input suite: every command of the project refuses bad input the same way.
+
+The promise: exit status 2, exactly one line on stderr naming the problem (no traceback, nothing on
+stdout), and nothing written or overwritten: an --out that did not exist is not created, and the
+working directory with every file the case set up in it is byte-for-byte unchanged.
+
+One table, ``CASES``: each case names its command family, builds its input files and argv in a
+fresh ``tmp_path`` (the working directory of the run), the words its one line must contain, and the
+paths that must not exist afterwards.  Every case runs the real executable in a subprocess:
+``python -m led_ros`` (conftest's ``cli_command``), the installed learner node
+(``<prefix>/lib/led_ros/learner``, what ``ros2 run led_ros learner`` runs) and ``scripts/train.sh``.
+All of them get one ROS domain of their own (test/domains.py) with DDS on loopback.
+
+Inputs that are refused with a good message elsewhere too are in test_cli.py, test_learner.py and
+test_study.py; these are the ones a user meets, one of a kind each, across every command.  A case
+the code does not yet refuse properly stays in the table as a strict xfail that says what happens.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import signal
+import subprocess
+import sys
+from pathlib import Path
+from typing import Callable
+
+import pytest
+import yaml
+
+from conftest import cli_command, snapshot, tiny
+from domains import domain_id
+
+ROOT = Path(__file__).resolve().parents[1]
+LEARNER = Path(sys.prefix) / "lib" / "led_ros" / "learner"  # pip's ros2-run entry point of the venv
+TRAIN_SH = ROOT / "scripts" / "train.sh"
+TIMEOUT = 30.0  # s; a bad input is refused in about one; a missed one would train or benchmark
+
+LED_ROS_ERROR = r"led-ros: error: "
+LEARNER_ERROR = r"\[ERROR\] \[\d+\.\d+\] \[learner\]: "
+SCRIPT_ERROR = r"train\.sh: "
+FAMILIES = ("train", "evaluate", "reproduce", "study", "plot-bag", "bench", "learner", "scripts")
+
+
+# --- building a case's input ------------------------------------------------------------------------
+
+
+class Where:
+    """The case's working directory: files to put in it, and the session's trained run to copy."""
+
+    def __init__(self, root: Path, request: pytest.FixtureRequest) -> None:
+        self.root = root
+        self._request = request
+
+    def file(self, name: str, content: str | bytes) -> str:
+        path = self.root / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if isinstance(content, bytes):
+            path.write_bytes(content)
+        else:
+            path.write_text(content)
+        return name
+
+    def config(self, name: str, **overrides) -> str:
+        """The tiny config (a run of well under a second, should a check be missed) with overrides."""
+        return self.file(name, yaml.safe_dump(tiny(**overrides), sort_keys=False))
+
+    def dir(self, name: str) -> str:
+        (self.root / name).mkdir(parents=True)
+        return name
+
+    def run(self, name: str = "run") -> str:
+        """A copy of conftest's session run (a finished tiny E&D run, its bags/best recording too)."""
+        import shutil
+
+        shutil.copytree(self._request.getfixturevalue("trained_run"), self.root / name)
+        return name
+
+    def cut(self, name: str, source: str, size: int) -> str:
+        """``source``'s first ``size`` bytes as ``name`` (a file cut short)."""
+        return self.file(name, (self.root / source).read_bytes()[:size])
+
+    def abs(self, name: str) -> str:
+        return str(self.root / name)
+
+
+def led(*args: object) -> list[str]:
+    return cli_command(*args)
+
+
+LEARNER_DEFAULTS = {"config": "tiny.yaml", "out": "out", "exit_when_done": "true", "show_every": "0"}
+
+
+def learner(w: Where, *params: str, ros: tuple[str, ...] = ()) -> list[str]:
+    """The learner with ``-p`` ``params``; the tiny config, out:=out, exit_when_done:=true and
+    show_every:=0 for those not named, so a missed check ends in about a second."""
+    named = {p.split(":=", 1)[0] for p in params}
+    defaults = [f"{k}:={v}" for k, v in LEARNER_DEFAULTS.items() if k not in named]
+    if "config" not in named:
+        w.config("tiny.yaml")
+    argv = [str(LEARNER), "--ros-args", *ros]
+    for p in [*params, *defaults]:
+        argv += ["-p", p]
+    return argv
+
+
+def script(*args: str) -> list[str]:
+    return ["bash", str(TRAIN_SH), *args]
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    family: str
+    build: Callable[[Where], list[str]]  # writes the case's input files; returns its argv
+    words: tuple[str, ...]  # in the one line
+    unwritten: tuple[str, ...] = ("out",)  # paths (relative to the working directory) never created
+    prefix: str | None = None  # regex the line starts with (default: the family's)
+
+    def line_prefix(self) -> str:
+        if self.prefix is not None:
+            return self.prefix
+        return {"learner": LEARNER_ERROR, "scripts": SCRIPT_ERROR}.get(self.family, LED_ROS_ERROR)
+
+
+def case(family: str, build: Callable[[Where], list[str]], *words: str, **kwargs) -> Case:
+    return Case(family, build, words, **kwargs)
+
+
+def bug(entry: Case, reason: str):
+    """A case today's code gets wrong: kept in the table, expected to fail until it is fixed."""
+    return pytest.param(entry, marks=pytest.mark.xfail(strict=True, reason=reason))
+
+
+MCAP = "run/bags/best/best_0.mcap"  # the session run's recording of its best controller
+
+CASES = {
+    # --- led-ros train ---------------------------------------------------------------------------
+    "train --seed 99999999999999999999999": case(
+        "train", lambda w: led("train", "--config", w.config("c.yaml"), "--seed", "99999999999999999999999",
+                               "--out", "out"),
+        "argument --seed", "2**63 - 1", "got 99999999999999999999999"),
+    "train --seed 1.5": case(
+        "train", lambda w: led("train", "--config", w.config("c.yaml"), "--seed", "1.5", "--out", "out"),
+        "argument --seed", "expected an integer", "'1.5'"),
+    "train seed 2**63 in the config": case(
+        "train", lambda w: led("train", "--config", w.config("seed63.yaml", seed=2**63), "--out", "out"),
+        "seed must be an integer from 0 to 2**63 - 1", "got 9223372036854775808"),
+    "train seed 1.5 in the config": case(
+        "train", lambda w: led("train", "--config", w.config("seedf.yaml", seed=1.5), "--out", "out"),
+        "seed must be an integer", "got 1.5"),
+    "train world.dt .inf in the config": case(
+        "train", lambda w: led("train", "--config", w.config("dt.yaml", world={"dt": float("inf")}), "--out", "out"),
+        "world.dt must be a finite number", "got inf"),
+    "train xnes.eta_ind .nan in the config": case(
+        "train", lambda w: led("train", "--config", w.config("eta.yaml", xnes={"eta_ind": float("nan")}),
+                               "--out", "out"),
+        "xnes.eta_ind must be a finite number", "got nan"),
+    "train iterations 'three' in the config": case(
+        "train", lambda w: led("train", "--config", w.config("three.yaml", iterations="three"), "--out", "out"),
+        "iterations must be an integer", "'three'"),
+    "train xnes: null in the config": case(
+        "train", lambda w: led("train", "--config", w.config("null.yaml", xnes=None), "--out", "out"),
+        "xnes must be a mapping", "NoneType"),
+    "train unknown key world.nope in the config": case(
+        "train", lambda w: led("train", "--config", w.config("nope.yaml", world={"nope": 1}), "--out", "out"),
+        "unknown config key world.nope", "trial_steps", "dt"),
+    "train config indented with a tab": case(
+        "train", lambda w: led("train", "--config", w.file("tab.yaml", "iterations: 3\nworld:\n\ttrial_steps: 60\n"),
+                               "--out", "out"),
+        "config tab.yaml is not valid YAML"),
+    "train --config a directory": case(
+        "train", lambda w: led("train", "--config", w.dir("configs"), "--out", "out"),
+        "cannot read config configs", "Is a directory"),
+    "train --iterations 0": case(
+        "train", lambda w: led("train", "--config", w.config("c.yaml"), "--iterations", "0", "--out", "out"),
+        "argument --iterations", "positive integer", "got 0"),
+    "train --threads 0": case(
+        "train", lambda w: led("train", "--config", w.config("c.yaml"), "--threads", "0", "--out", "out"),
+        "argument --threads", "positive integer", "got 0"),
+    "train --task swimming": case(
+        "train", lambda w: led("train", "--config", w.config("c.yaml"), "--task", "swimming", "--out", "out"),
+        "argument --task", "'swimming'", "exploration", "positioning"),
+    "train --condition E&D": case(
+        "train", lambda w: led("train", "--config", w.config("c.yaml"), "--condition", "E&D", "--out", "out"),
+        "argument --condition", "'E&D'", "d-then-e"),
+    "train unknown flag --sed": case(
+        "train", lambda w: led("train", "--config", w.config("c.yaml"), "--sed", "3", "--out", "out"),
+        "unrecognized arguments: --sed 3"),
+    "train --out an existing file": case(
+        "train", lambda w: led("train", "--config", w.config("c.yaml"), "--out", w.file("notes", "mine\n")),
+        "--out notes exists and is not a directory"),
+    "train --out a user's directory with a progress.csv": case(
+        "train", lambda w: led("train", "--config", w.config("c.yaml"), "--out",
+                               w.file("mine/progress.csv", "iteration,best\n1,2\n").split("/")[0]),
+        "mine is not empty and is not a led_ros run directory", "--force"),
+    "train empty checkpoint.npz in an unfinished run": case(
+        "train", lambda w: (w.run(), (w.root / "run/summary.json").unlink(), w.file("run/checkpoint.npz", b""),
+                            led("train", "--config", "run/config.yaml", "--out", "run"))[-1],
+        "run/checkpoint.npz is damaged or not a led_ros checkpoint", "EOFError", "move it away"),
+    "train --demonstrations an .mcap cut to 10 bytes": case(
+        "train", lambda w: (w.run(), led("train", "--config", w.config("c.yaml"), "--demonstrations",
+                                         w.cut("cut.mcap", MCAP, 10), "--out", "out"))[-1],
+        "cut.mcap is not a readable MCAP file", "ends inside a record"),
+    # --- led-ros evaluate ------------------------------------------------------------------------
+    "evaluate --controller a text file": case(
+        "evaluate", lambda w: led("evaluate", "--controller", w.file("notes.txt", "hello\n"), "--trials", "2"),
+        "controller file notes.txt is not an .npz file"),
+    "evaluate --controller an empty directory": case(
+        "evaluate", lambda w: led("evaluate", "--controller", w.dir("controllers"), "--trials", "2"),
+        "controller controllers is a directory, not a controller file"),
+    "evaluate --controller a missing file": case(
+        "evaluate", lambda w: led("evaluate", "--controller", "absent.npz", "--trials", "2"),
+        "controller file absent.npz does not exist"),
+    "evaluate --task positioning on an exploration controller": case(
+        "evaluate", lambda w: led("evaluate", "--task", "positioning", "--controller",
+                                  f"{w.run()}/best.npz", "--trials", "2"),
+        "run/best.npz", "trained on task 'exploration', not 'positioning'"),
+    "evaluate --protocol zigzag": case(
+        "evaluate", lambda w: led("evaluate", "--controller", "demonstrator", "--protocol", "zigzag"),
+        "argument --protocol", "'zigzag'", "systematic"),
+    "evaluate --trials 1.5": case(
+        "evaluate", lambda w: led("evaluate", "--controller", "demonstrator", "--trials", "1.5"),
+        "argument --trials", "positive integer", "'1.5'"),
+    "evaluate --record an existing file": case(
+        "evaluate", lambda w: led("evaluate", "--controller", "demonstrator", "--trials", "1",
+                                  "--record", w.file("rec", "mine\n")),
+        "cannot record into rec", "not a directory"),
+    "evaluate --record a user's directory of notes": bug(case(
+        "evaluate", lambda w: led("evaluate", "--controller", "demonstrator", "--trials", "1",
+                                  "--record", w.file("notes/todo.txt", "mine\n").split("/")[0]),
+        "notes", "--force"),
+        "exit 0: records into a non-empty directory that holds no recording (writes notes/metadata.yaml and "
+        "notes/notes_0.mcap beside the user's file) without --force; train refuses such an --out"),
+    # --- led-ros reproduce -----------------------------------------------------------------------
+    "reproduce --out an existing file": case(
+        "reproduce", lambda w: led("reproduce", "--quick", "--out", w.file("report", "mine\n")),
+        "--out report exists and is not a directory"),
+    "reproduce --jobs 0": case(
+        "reproduce", lambda w: led("reproduce", "--quick", "--jobs", "0", "--out", "out"),
+        "argument --jobs", "positive integer", "got 0"),
+    "reproduce --address without --executor ray": case(
+        "reproduce", lambda w: led("reproduce", "--quick", "--address", "127.0.0.1:6379", "--out", "out"),
+        "--address needs --executor ray"),
+    "reproduce --out below a regular file": bug(case(
+        "reproduce", lambda w: led("reproduce", "--quick", "--out", f"{w.file('blocker', 'mine')}/out"),
+        "blocker/out", "Not a directory"),
+        "exit 1 and a Python traceback (NotADirectoryError from claim_campaign_dir's mkdir)"),
+    "reproduce --out a campaign dir holding a user's run directory": bug(case(
+        "reproduce", lambda w: led("reproduce", "--quick", "--jobs", "1", "--out",
+                                   w.file("camp/runs/exploration-ed-seed1/progress.csv", "mine\n").split("/")[0]),
+        "run exploration-ed-seed1", "not a led_ros run directory"),
+        "exit 2 and the one error line, but a plan line on stdout, and camp/led_ros-campaign.json and the "
+        "checkpoint of another run (camp/runs/exploration-ed-seed2/) are written before the refusal"),
+    # --- led-ros study ---------------------------------------------------------------------------
+    "study a spec file that does not exist": case(
+        "study", lambda w: led("study", "absent-spec.yaml", "--quick", "--out", "out"),
+        "cannot read", "absent-spec.yaml", "No such file or directory"),
+    "study a spec with an unknown key": case(
+        "study", lambda w: led("study", w.file("spec.yaml", "readings: [{label: a}]\nreplicas: 3\n"), "--quick",
+                               "--out", "out"),
+        "unknown study key replicas", "replications"),
+    "study a spec that is a list": case(
+        "study", lambda w: led("study", w.file("list.yaml", "- 1\n- 2\n"), "--quick", "--out", "out"),
+        "list.yaml must be a mapping"),
+    "study a reading setting world.dt .inf": case(
+        "study", lambda w: led("study", w.file("inf.yaml", "readings: [{label: a, set: {world.dt: .inf}}]\n"),
+                               "--quick", "--out", "out"),
+        "study reading 'a'", "world.dt must be a finite number", "got inf"),
+    "study replications 2.5": case(
+        "study", lambda w: led("study", w.file("half.yaml", "replications: 2.5\nreadings: [{label: a}]\n"),
+                               "--quick", "--out", "out"),
+        "study replications must be a positive integer", "got 2.5"),
+    "study --out an existing file": case(
+        "study", lambda w: led("study", w.file("ok.yaml", "tasks: [exploration]\nconditions: [e]\n"
+                                                          "readings: [{label: a}]\n"),
+                               "--quick", "--out", w.file("studied", "mine\n")),
+        "--out studied exists and is not a directory"),
+    "study --out below a regular file": bug(case(
+        "study", lambda w: led("study", w.file("ok.yaml", "tasks: [exploration]\nconditions: [e]\n"
+                                                          "readings: [{label: a}]\n"),
+                               "--quick", "--out", f"{w.file('blocker', 'mine')}/out"),
+        "blocker/out", "Not a directory"),
+        "exit 1 and a Python traceback (NotADirectoryError from claim_campaign_dir's mkdir)"),
+    # --- led-ros plot-bag ------------------------------------------------------------------------
+    "plot-bag a bag that does not exist": case(
+        "plot-bag", lambda w: led("plot-bag", "absent-bag"),
+        "absent-bag does not exist", unwritten=("absent-bag", "absent-bag.png")),
+    "plot-bag a text file": case(
+        "plot-bag", lambda w: led("plot-bag", w.file("notes.mcap", "not a recording\n")),
+        "notes.mcap is not an MCAP file", unwritten=("notes.png",)),
+    "plot-bag an .mcap cut to 10 bytes": case(
+        "plot-bag", lambda w: (w.run(), led("plot-bag", w.cut("cut.mcap", MCAP, 10)))[-1],
+        "cut.mcap is not a readable MCAP file", "ends inside a record", unwritten=("cut.png",)),
+    "plot-bag an .mcap cut to 3000 bytes": bug(case(
+        "plot-bag", lambda w: (w.run(), led("plot-bag", w.cut("cut.mcap", MCAP, 3000)))[-1],
+        "cut.mcap lacks the topic odom", unwritten=("cut.png",)),
+        "exit 2 but two lines on stderr: 'led-ros: warning: cut.mcap was cut short ... recovered 0 messages' "
+        "before the error line (train --demonstrations on the same file prints the error alone)"),
+    "plot-bag --out x.txt": case(
+        "plot-bag", lambda w: (w.run(), led("plot-bag", MCAP, "--out", "x.txt"))[-1],
+        "--out x.txt: plot-bag writes PNG files (.png), not .txt", unwritten=("x.txt", "x.png")),
+    "plot-bag --namespace of no robot in it": case(
+        "plot-bag", lambda w: (w.run(), led("plot-bag", MCAP, "--namespace", "/robot9", "--out", "out.png"))[-1],
+        "lacks the topic /robot9/odom", "recorded: ", "/odom", unwritten=("out.png",)),
+    # --- led-ros bench ---------------------------------------------------------------------------
+    "bench --seconds inf": case(
+        "bench", lambda w: led("bench", "--seconds", "inf"), "--seconds", "(0, 3600)", "got inf"),
+    "bench --seconds -1": case(
+        "bench", lambda w: led("bench", "--seconds", "-1"), "--seconds", "(0, 3600)", "got -1.0"),
+    "bench --seconds nan": case(
+        "bench", lambda w: led("bench", "--seconds", "nan"), "--seconds", "(0, 3600)", "got nan"),
+    "bench --seconds 1e400 (overflows to inf)": case(
+        "bench", lambda w: led("bench", "--seconds", "1e400"), "--seconds", "(0, 3600)", "got inf"),
+    # --- the learner node ------------------------------------------------------------------------
+    "learner seed:=-4": case(
+        "learner", lambda w: learner(w, "seed:=-4"), "seed out of range", "value: -4"),
+    "learner seed:=1.5": case(
+        "learner", lambda w: learner(w, "seed:=1.5"), "parameter 'seed'", "'1.5'", "expecting type 'INTEGER'"),
+    "learner seed:=2**63": case(
+        "learner", lambda w: learner(w, f"seed:={2**63}"), "parameter 'seed'", "expecting type 'INTEGER'"),
+    "learner iterations:=-3": case(
+        "learner", lambda w: learner(w, "iterations:=-3"), "iterations out of range", "value: -3"),
+    "learner threads:=5000": case(
+        "learner", lambda w: learner(w, "threads:=5000"), "threads out of range", "Max: 1024", "value: 5000"),
+    "learner backend:=warp": case(
+        "learner", lambda w: learner(w, "backend:=warp"), "unknown backend 'warp'", "fast, graph"),
+    "learner sim_timeout:=.inf": case(
+        "learner", lambda w: learner(w, "sim_timeout:=.inf"), "sim_timeout must be a positive number", "got inf"),
+    "learner sim_timeout:=0.0": case(
+        "learner", lambda w: learner(w, "sim_timeout:=0.0"), "sim_timeout must be a positive number", "got 0.0"),
+    "learner show_every:=-1": case(
+        "learner", lambda w: learner(w, "show_every:=-1"), "show_every out of range", "value: -1"),
+    "learner condition:=sideways": case(
+        "learner", lambda w: learner(w, "condition:=sideways"), "unknown condition 'sideways'", "d-then-e"),
+    "learner config:= a file that does not exist": case(
+        "learner", lambda w: learner(w, "config:=absent.yaml"), "cannot read config absent.yaml",
+        "No such file or directory"),
+    "learner config:= a file with an unknown key": case(
+        "learner", lambda w: learner(w, f"config:={w.file('pretty.yaml', 'pretty: yes')}"),
+        "unknown config key pretty", "iterations"),
+    "learner out:= an existing file": case(
+        "learner", lambda w: learner(w, f"out:={w.file('notes', 'mine')}"), "--out notes exists and is not a directory"),
+    "learner truncated checkpoint.npz in an unfinished run": case(
+        "learner", lambda w: (w.run(), (w.root / "run/summary.json").unlink(),
+                              w.cut("run/checkpoint.npz", "run/checkpoint.npz", 500),
+                              learner(w, "config:=run/config.yaml", "out:=run"))[-1],
+        "run/checkpoint.npz is damaged or not a led_ros checkpoint", "BadZipFile", "move it away"),
+    "learner --params-file that does not exist": bug(case(
+        "learner", lambda w: learner(w, ros=("--params-file", "absent-params.yaml")), "absent-params.yaml"),
+        "exit 1 and a Python traceback (rclpy RCLInvalidROSArgsError from remove_ros_args: "
+        "Couldn't parse params file ... Error opening YAML file)"),
+    "learner --params-file that is not valid YAML": bug(case(
+        "learner", lambda w: learner(w, ros=("--params-file", w.file("params.yaml", "learner: {ros__parameters: [\n"))),
+        "params.yaml"),
+        "exit 1 and a Python traceback (rclpy RCLInvalidROSArgsError from remove_ros_args)"),
+    "learner unknown parameter iteration:=2 (a typo)": bug(case(
+        "learner", lambda w: learner(w, "iteration:=2"), "iteration"),
+        "exit 0: an undeclared -p is ignored (rclpy's default), so the run trains with the config's "
+        "iterations into out/"),
+    # --- scripts/train.sh ------------------------------------------------------------------------
+    "train.sh --unknown-flag": case(
+        "scripts", lambda w: script("--out", w.abs("out"), "--unknown-flag"),
+        "unknown argument --unknown-flag", "--ros-args"),
+    "train.sh --seed with no value": case(
+        "scripts", lambda w: script("--out", w.abs("out"), "--seed"), "--seed needs a value"),
+    "train.sh --iterations 0": case(
+        "scripts", lambda w: script("--config", w.abs(w.config("c.yaml")), "--out", w.abs("out"), "--iterations", "0"),
+        "iterations must be a positive integer, got 0", prefix=LEARNER_ERROR),
+    "train.sh --condition x": case(
+        "scripts", lambda w: script("--config", w.abs(w.config("c.yaml")), "--out", w.abs("out"), "--condition", "x"),
+        "unknown condition 'x'", prefix=LEARNER_ERROR),
+    "train.sh --ros-args --params-file that does not exist": bug(case(
+        "scripts", lambda w: script("--config", w.abs(w.config("c.yaml")), "--out", w.abs("out"),
+                                    "--ros-args", "--params-file", w.abs("absent-params.yaml")),
+        "absent-params.yaml", prefix=LEARNER_ERROR),
+        "exit 1 and a Python traceback from the learner (rclpy RCLInvalidROSArgsError)"),
+}
+
+
+def _entry(name: str) -> Case:
+    entry = CASES[name]
+    return entry.values[0] if hasattr(entry, "values") else entry
+
+
+def _params() -> list:
+    params = []
+    for name, entry in CASES.items():
+        if hasattr(entry, "values"):
+            params.append(pytest.param(*entry.values, marks=entry.marks, id=name))
+        else:
+            params.append(pytest.param(entry, id=name))
+    return params
+
+
+# --- running a case ---------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def shim_venv(tmp_path_factory) -> Path:
+    """A venv for scripts/env.sh that is this interpreter's, but whose pip does nothing.
+
+    env.sh (re)installs led_ros into LED_ROS_VENV when its install stamp is missing or stale; the
+    scripts' cases must never change the shared venv, so they get this one: bin/python runs this
+    interpreter (its sys.prefix, so every package is there) except for ``-m pip``, which is a no-op,
+    and the learner's entry points are the real ones.  It is "installed" once here, so no case sees
+    env.sh's install message.
+    """
+    shim = tmp_path_factory.mktemp("venv")
+    (shim / "bin").mkdir()
+    (shim / "lib" / "led_ros").mkdir(parents=True)
+    python = shim / "bin" / "python"
+    python.write_text(f'#!/bin/sh\nif [ "$1" = "-m" ] && [ "$2" = "pip" ]; then exit 0; fi\n'
+                      f'exec "{sys.executable}" "$@"\n')
+    python.chmod(0o755)
+    for name in ("learner", "sim", "demonstrator"):
+        (shim / "bin" / name).symlink_to(Path(sys.prefix) / "bin" / name)
+        (shim / "lib" / "led_ros" / name).symlink_to(Path(sys.prefix) / "lib" / "led_ros" / name)
+    env = {**base_env(), "LED_ROS_VENV": str(shim)}
+    prepared = subprocess.run(["bash", "-c", f'source "{ROOT / "scripts" / "env.sh"}"'], env=env,
+                              capture_output=True, text=True, timeout=60)
+    assert prepared.returncode == 0, prepared.stderr
+    return shim
+
+
+def base_env() -> dict[str, str]:
+    domain = str(domain_id("bad-input"))
+    env = dict(os.environ)
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    prefixes = [sys.prefix] + [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=domain, LED_ROS_DOMAIN_ID=domain,
+               AMENT_PREFIX_PATH=os.pathsep.join(dict.fromkeys(prefixes)), PYTHONDONTWRITEBYTECODE="1",
+               PYTHONUNBUFFERED="1")
+    return env
+
+
+def run(argv: list[str], cwd: Path, env: dict[str, str]) -> subprocess.CompletedProcess:
+    """Run to completion in its own process group; on a timeout kill the whole group (a campaign's
+    workers too) and fail."""
+    proc = subprocess.Popen(argv, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            stdin=subprocess.DEVNULL, start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=TIMEOUT)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, err = proc.communicate()
+        pytest.fail(f"still running after {TIMEOUT:.0f} s: {argv}\n{err[-2000:]}")
+    return subprocess.CompletedProcess(argv, proc.returncode, out, err)
+
+
+def tree(root: Path) -> tuple[dict[str, tuple[bytes, int]], list[str]]:
+    """Every file's bytes and mtime (conftest.snapshot) and every path, directories included."""
+    return snapshot(root), sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+
+
+@pytest.mark.parametrize("entry", _params())
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(entry: Case, tmp_path, request, shim_venv):
+    w = Where(tmp_path, request)
+    argv = entry.build(w)
+    env = base_env()
+    if entry.family == "scripts":
+        env["LED_ROS_VENV"] = str(shim_venv)
+    before = tree(tmp_path)
+    result = run(argv, tmp_path, env)
+    output = result.stdout + result.stderr
+    assert "Traceback" not in output, output[-3000:]
+    assert result.returncode == 2, (result.returncode, output[-3000:])
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, result.stderr[-3000:]
+    assert result.stdout == "", result.stdout[-3000:]
+    line = lines[0]
+    assert re.match(entry.line_prefix(), line), line
+    for word in entry.words:
+        assert word in line, (word, line)
+    for name in entry.unwritten:
+        assert not (tmp_path / name).exists(), name
+    assert tree(tmp_path) == before
+
+
+def test_the_table_covers_every_command_with_distinct_inputs(tmp_path, request):
+    """At least 25 distinct bad inputs, refused today, across every command family; no two the same
+    (argv and input files)."""
+    refused = [name for name, entry in CASES.items() if not hasattr(entry, "values")]
+    assert len(CASES) >= 25 and len(refused) >= 25, (len(CASES), len(refused))
+    families = {name: _entry(name).family for name in CASES}
+    assert set(families.values()) == set(FAMILIES)
+    for family in FAMILIES:
+        assert sum(f == family for f in families.values()) >= (3 if family in ("train", "learner") else 2), family
+    assert {families[name] for name in refused} == set(FAMILIES)  # each family has a case that passes
+    inputs = {}
+    for k, name in enumerate(CASES):
+        root = tmp_path / str(k)
+        root.mkdir()
+        argv = [a.replace(str(root), "<tmp>") for a in _entry(name).build(Where(root, request))]
+        files = frozenset((path, data) for path, (data, _) in snapshot(root).items())
+        inputs.setdefault((tuple(argv), files), []).append(name)
+    assert [names for names in inputs.values() if len(names) > 1] == []
+    assert all(_entry(name).words for name in CASES)
