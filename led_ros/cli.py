@@ -79,8 +79,10 @@ def _build_parser() -> _Parser:
     train.add_argument("--force", action="store_true",
                        help="train into --out even if it is not this run's directory (its run files are replaced)")
     train.add_argument("--demonstrations", type=Path, metavar="DIR_OR_FILE",
-                       help="a recording (bag directory or .mcap) whose (ir, cmd_vel) pairs d-offline and "
-                            "E&D's special sample learn from, instead of the built-in demonstrator")
+                       help="a recording (bag directory or .mcap) whose (observation, teaching_input) pairs, "
+                            "or (observation, next cmd_vel) pairs if it holds no teaching_input "
+                            "(demonstration.pairing), d-offline and E&D's special sample learn from, instead of "
+                            "the built-in demonstrator")
 
     evaluate = sub.add_parser("evaluate", help="score a controller or the demonstrator")
     evaluate.add_argument("--task", choices=TASKS, default="exploration")

@@ -49,6 +49,8 @@ ETA_COV_VARIANTS = ("paper", "authors-code")
 UTILITIES = ("paper", "baseline")
 # Seeds key numpy SeedSequences and are stored in int64 trial arrays.
 MAX_SEED = 2**63 - 1
+# What a recorded observation is paired with (DemonstrationConfig.pairing).
+PAIRINGS = ("auto", "teaching_input", "cmd_vel")
 ACCUMULATIONS = ("trial-mean", "sum", "mean", "sequential", "sequential-batch")
 
 
@@ -70,10 +72,15 @@ class DemonstrationConfig:
 
     learning_rate: float = 0.2
     # D's budget is iterations x trials_per_evaluation x trial_steps: 500 x 25 x 1500 = 1.875e7 steps.
-    # A recording (bag directory or .mcap file, `led-ros train --demonstrations`) whose (ir, cmd_vel)
-    # pairs d-offline and E&D's special sample learn from instead of the built-in demonstrator: one
-    # pass over all its pairs per iteration (msg_docs/recording.md).  Empty: the built-in demonstrator.
+    # A recording (bag directory or .mcap file, `led-ros train --demonstrations`) whose (sensors,
+    # teacher's action) pairs d-offline and E&D's special sample learn from instead of the built-in
+    # demonstrator: one pass over all its pairs per iteration (msg_docs/recording.md).  Empty: the
+    # built-in demonstrator.
     recording: str = ""
+    # What a recorded observation is paired with: "teaching_input" (of its stamp: a teacher's answer,
+    # whoever drove), "cmd_vel" (the next command: the driver taught), or "auto" (teaching_input if
+    # the recording holds any, else cmd_vel).
+    pairing: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -147,6 +154,7 @@ class RunConfig:
             raise UsageError(f"the world section does not describe the {self.task} task")
         _choice("condition", self.condition, CONDITIONS)
         _choice("ed.demonstration", self.ed.demonstration, ("offline", "online"))
+        _choice("demonstration.pairing", self.demonstration.pairing, PAIRINGS)
         _choice("ed.special", self.ed.special, ("extra", "replace"))
         _choice("ed.special_rank", self.ed.special_rank, ("always-second", "second-unless-first"))
         _choice("ed.accumulation", self.ed.accumulation, ACCUMULATIONS)

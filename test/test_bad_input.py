@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -73,8 +74,6 @@ class Where:
 
     def run(self, name: str = "run") -> str:
         """A copy of conftest's session run (a finished tiny E&D run, its bags/best recording too)."""
-        import shutil
-
         shutil.copytree(self._request.getfixturevalue("trained_run"), self.root / name)
         return name
 
@@ -397,41 +396,16 @@ def _params() -> list:
 # --- running a case ---------------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="session")
-def shim_venv(tmp_path_factory) -> Path:
-    """A venv for scripts/env.sh that is this interpreter's, but whose pip does nothing.
-
-    env.sh (re)installs led_ros into LED_ROS_VENV when its install stamp is missing or stale; the
-    scripts' cases must never change the shared venv, so they get this one: bin/python runs this
-    interpreter (its sys.prefix, so every package is there) except for ``-m pip``, which is a no-op,
-    and the learner's entry points are the real ones.  It is "installed" once here, so no case sees
-    env.sh's install message.
-    """
-    shim = tmp_path_factory.mktemp("venv")
-    (shim / "bin").mkdir()
-    (shim / "lib" / "led_ros").mkdir(parents=True)
-    python = shim / "bin" / "python"
-    python.write_text(f'#!/bin/sh\nif [ "$1" = "-m" ] && [ "$2" = "pip" ]; then exit 0; fi\n'
-                      f'exec "{sys.executable}" "$@"\n')
-    python.chmod(0o755)
-    for name in ("learner", "sim", "demonstrator"):
-        (shim / "bin" / name).symlink_to(Path(sys.prefix) / "bin" / name)
-        (shim / "lib" / "led_ros" / name).symlink_to(Path(sys.prefix) / "lib" / "led_ros" / name)
-    env = {**base_env(), "LED_ROS_VENV": str(shim)}
-    prepared = subprocess.run(["bash", "-c", f'source "{ROOT / "scripts" / "env.sh"}"'], env=env,
-                              capture_output=True, text=True, timeout=60)
-    assert prepared.returncode == 0, prepared.stderr
-    return shim
-
-
 def base_env() -> dict[str, str]:
     domain = str(domain_id("bad-input"))
     env = dict(os.environ)
     env.pop("ROS_LOCALHOST_ONLY", None)
     prefixes = [sys.prefix] + [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=domain, LED_ROS_DOMAIN_ID=domain,
+    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=domain,
                AMENT_PREFIX_PATH=os.pathsep.join(dict.fromkeys(prefixes)), PYTHONDONTWRITEBYTECODE="1",
-               PYTHONUNBUFFERED="1")
+               PYTHONUNBUFFERED="1",
+               # the scripts: this test run's venv (as in test_scripts.py) and the same ROS domain
+               LED_ROS_VENV=sys.prefix, LED_ROS_DOMAIN_ID=domain)
     return env
 
 
@@ -455,14 +429,11 @@ def tree(root: Path) -> tuple[dict[str, tuple[bytes, int]], list[str]]:
 
 
 @pytest.mark.parametrize("entry", _params())
-def test_bad_input_exits_2_with_one_line_and_writes_nothing(entry: Case, tmp_path, request, shim_venv):
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(entry: Case, tmp_path, request):
     w = Where(tmp_path, request)
     argv = entry.build(w)
-    env = base_env()
-    if entry.family == "scripts":
-        env["LED_ROS_VENV"] = str(shim_venv)
     before = tree(tmp_path)
-    result = run(argv, tmp_path, env)
+    result = run(argv, tmp_path, base_env())
     output = result.stdout + result.stderr
     assert "Traceback" not in output, output[-3000:]
     assert result.returncode == 2, (result.returncode, output[-3000:])

@@ -830,6 +830,58 @@ def test_train_with_demonstrations(tmp_path):
         assert not out.exists()
 
 
+def test_a_recording_where_the_learner_drove_teaches_the_teachers_answers(tmp_path):
+    """DAgger's data: a network drove while the demonstrator answered each state on teaching_input.
+    `train --demonstrations` learns the teaching inputs (pairing auto), says so, and learns exactly
+    what the same pairs given directly teach; pairing cmd_vel would learn the driver's commands, and
+    pairing teaching_input on a recording without them is a one-line error."""
+    from led_ros.config import load_run_config
+    from led_ros.core.conditions import TRAIN_STREAM, make_condition
+    from led_ros.engines.fast_exploration import train_patterns
+    from led_ros.tasks import make_task
+
+    config = load_run_config(None, {"condition": "d-offline", "seed": 4})
+    config = dataclasses.replace(config, world=dataclasses.replace(config.world, trial_steps=60,
+                                                                   trials_per_evaluation=2))
+    task = make_task(config)
+    trials = task.trials((4, TRAIN_STREAM, 1), 2)
+    driver = np.random.default_rng(1).normal(0.0, 1.0, SHAPE6.n_params)
+    rollout = task.engine.rollout(driver, trials)
+    episodes = episodes_from_rollout(config.world, trials, rollout, driver, SHAPE6)
+    recording = write_episodes(tmp_path / "dagger", "exploration", config.world, episodes, trial_seed=0)
+    teacher = 0.5 * (rollout.teaching.reshape(-1, 2) / config.world.max_wheel_speed + 1)
+    commands = 0.5 * (np.concatenate([e.commands for e in episodes]) / config.world.max_wheel_speed + 1)
+    assert not np.allclose(teacher, commands)
+    pairs = demonstration_pairs(recording, "exploration", config.world)
+    np.testing.assert_allclose(pairs.all_targets, teacher, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(demonstration_pairs(recording, "exploration", config.world,
+                                                   pairing="cmd_vel").all_targets, commands, rtol=0, atol=1e-12)
+
+    # d-offline from this recording: one pass over the teacher's pairs per iteration.
+    condition = make_condition(dataclasses.replace(
+        config, demonstration=dataclasses.replace(config.demonstration, recording=str(recording))), task)
+    condition.start()
+    before = condition.params.copy()
+    _record, learned = condition.iterate(1)
+    want, _ = train_patterns(before, pairs.all_inputs, teacher, 0.2, SHAPE6)
+    np.testing.assert_allclose(learned, want, rtol=0, atol=1e-12)
+    assert condition.notes[-1].endswith("(each observation paired with the teaching_input of its stamp)")
+    proc = run([sys.executable, "-m", "led_ros", "train", "--condition", "d-offline", "--seed", "4", "--iterations", "1",
+                "--demonstrations", str(recording), "--out", str(tmp_path / "said")])
+    assert proc.returncode == 0, proc.stderr
+    assert "(each observation paired with the teaching_input of its stamp)" in proc.stdout + proc.stderr
+
+    bare = write_episodes(tmp_path / "bare", "exploration", config.world, episodes, trial_seed=0, teaching=False)
+    strict = tmp_path / "strict.yaml"
+    strict.write_text(yaml.safe_dump({"demonstration": {"pairing": "teaching_input"}}))
+    proc = run([sys.executable, "-m", "led_ros", "train", "--condition", "d-offline", "--config", str(strict),
+                "--demonstrations", str(bare), "--out", str(tmp_path / "never")])
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "lacks the topic teaching_input" in proc.stderr and not (tmp_path / "never").exists()
+    # With pairing auto the same bare recording falls back to the driver's commands.
+    assert demonstration_pairs(bare, "exploration", config.world).notes[-1].endswith("paired with the next cmd_vel)")
+
+
 def test_default_runs_do_not_read_recordings(tmp_path, monkeypatch):
     """Without --demonstrations the conditions never touch led_ros.bags (the paper's conditions run
     exactly as before: the existing determinism tests hold them)."""
@@ -883,13 +935,19 @@ def test_pairs_a_rosbag2_lockstep_recording_in_publication_order(tmp_path):
 
 
 def test_positioning_pairs_join_the_three_scans(serialized):
-    """Positioning: ir, camera/red and camera/blue of a stamp make the 32 inputs, per episode."""
+    """Positioning: ir, camera/red and camera/blue of a stamp make the 32 inputs, per episode.  A
+    network drove this recording while the demonstrator answered each state on teaching_input: by
+    default (auto) the pairs are the teacher's (DAgger's data), with pairing cmd_vel the driver's."""
     bag_dir, episodes, _, world, _ = serialized["positioning-network-fast"]
-    pairs = demonstration_pairs(bag_dir, "positioning", world)
-    assert [len(x) for x in pairs.inputs] == [e.steps for e in episodes]
-    for x, y, e in zip(pairs.inputs, pairs.targets, episodes):
-        np.testing.assert_array_equal(x, e.inputs.astype(np.float32).astype(np.float64))
-        np.testing.assert_allclose(y, 0.5 * (e.commands / world.max_wheel_speed + 1), rtol=0, atol=1e-12)
+    for pairing, answer in (("auto", "teaching"), ("teaching_input", "teaching"), ("cmd_vel", "commands")):
+        pairs = demonstration_pairs(bag_dir, "positioning", world, pairing=pairing)
+        assert [len(x) for x in pairs.inputs] == [e.steps for e in episodes]
+        for x, y, e in zip(pairs.inputs, pairs.targets, episodes):
+            np.testing.assert_array_equal(x, e.inputs.astype(np.float32).astype(np.float64))
+            np.testing.assert_allclose(y, 0.5 * (getattr(e, answer) / world.max_wheel_speed + 1), rtol=0, atol=1e-12)
+        paired_with = "the teaching_input of its stamp" if answer == "teaching" else "the next cmd_vel"
+        assert pairs.notes[-1].endswith(f"(each observation paired with {paired_with})"), pairs.notes
+    assert not np.allclose(episodes[0].teaching, episodes[0].commands)  # the two pairings differ here
     with pytest.raises(BagError, match="network reads 6"):
         demonstration_pairs(bag_dir, "exploration", ExplorationConfig())
 

@@ -447,7 +447,7 @@ def test_recording_reaches_the_conditions(monkeypatch, tmp_path):
 
     pairs = rollouts.Demonstrations("rec", (np.zeros((2, 6)),), (np.zeros((2, 2)),), ("2 pairs from rec",))
     calls = []
-    monkeypatch.setattr(rollouts, "demonstration_pairs", lambda *args: calls.append(args) or pairs)
+    monkeypatch.setattr(rollouts, "demonstration_pairs", lambda *args, **_kwargs: calls.append(args) or pairs)
     for condition in ("d-offline", "ed"):
         config = load_run_config(None, tiny(condition=condition, demonstration={"recording": str(tmp_path)}))
         task = make_task(config)

@@ -452,3 +452,18 @@ def test_a_run_written_before_the_marker_is_still_ours(tmp_path, tiny_config):
     with pytest.raises(UsageError, match="different configuration"):
         (out / "led_ros-run.json").unlink()
         train(tiny_run_config(tiny_config, "e"), out, log=lambda _line: None)
+
+
+def test_a_damaged_marker_is_refused_and_force_trains_afresh(tmp_path, tiny_config, snapshot):
+    """A marker cut short is refused with one line that points to --force, and --force does it."""
+    config = tiny_run_config(tiny_config, "e")
+    out = tmp_path / "run"
+    train(config, out, log=lambda _line: None)
+    marker = out / "led_ros-run.json"
+    marker.write_text(marker.read_text()[:7])
+    before = snapshot(out)
+    with pytest.raises(UsageError, match="is damaged; move it away, or pass --force"):
+        train(config, out, log=lambda _line: None)
+    assert snapshot(out) == before
+    summary = train(config, out, log=lambda _line: None, force=True)
+    assert summary["iterations"] == 3 and json.loads(marker.read_text())["format"]

@@ -30,6 +30,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from led_ros.bags.writer import BagWriter, check_target, graph_offered_qos
+from led_ros.config import PAIRINGS
 from led_ros.core.network import NetworkShape, forward
 
 __all__ = ["Demonstrations", "EpisodeRecord", "demonstration_pairs", "episodes_from_pymunk",
@@ -295,22 +296,33 @@ class Demonstrations:
         return np.concatenate(self.targets)
 
 
-def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str | None = None) -> Demonstrations:
-    """The (sensors, command) pairs of a recording, as network inputs and wheel-speed targets.
+def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str | None = None,
+                        pairing: str = "auto") -> Demonstrations:
+    """The (sensors, teacher's action) pairs of a recording, as network inputs and wheel-speed targets.
 
-    Each observation (``ir``; for positioning with ``camera/red`` and ``camera/blue`` of the same
-    stamp) is paired with the next ``cmd_vel`` in publication order (``publish_time``; ties in file
-    order).  In a lockstep recording that is
-    the command answering it; in a human teleop recording (realtime sim) it is the first command
-    given after the robot sensed that state.  A republished observation (same stamp as the previous
-    one) counts once; observations after the last command are left out.  A new episode starts at
-    each ``markers`` array (a reset).  The command's twist becomes wheel speeds with the world's
-    axle, clipped to +-max_wheel_speed as the sim clips them, then teaching targets.
+    An observation is ``ir`` (for positioning with ``camera/red`` and ``camera/blue`` of the same
+    stamp); a republished one (same stamp as the previous one) counts once.  ``pairing`` says what
+    it is paired with:
+
+    * ``teaching_input``: the teaching input with the observation's stamp, the teacher's answer to
+      that state whoever drove (a learner driving while a teacher comments: DAgger's data);
+      observations without one are left out;
+    * ``cmd_vel``: the next command in publication order (``publish_time``; ties in file order),
+      the driver being the teacher.  In a lockstep recording that is the command answering it; in
+      a human teleop recording (realtime sim) the first command given after the robot sensed that
+      state.  Observations after the last command are left out;
+    * ``auto``: ``teaching_input`` if the recording holds any, else ``cmd_vel``.
+
+    A new episode starts at each ``markers`` array (a reset).  A twist becomes wheel speeds with
+    the world's axle, clipped to +-max_wheel_speed as the sim clips them, then teaching targets.
+    The notes say which pairing was used.
 
     Reads no ROS: BagError for anything unusable.
     """
     from led_ros.bags.reader import BagError, open_bag, stamp_ns
 
+    if pairing not in PAIRINGS:
+        raise ValueError(f"unknown pairing {pairing!r}; valid: {', '.join(PAIRINGS)}")
     bag = open_bag(path)
     scans = ["ir", "camera/red", "camera/blue"] if task == "positioning" else ["ir"]
     if task == "positioning":
@@ -319,14 +331,29 @@ def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str 
         widths = {"ir": world.n_sensors}
     needs = {name: ("sensor_msgs/msg/LaserScan",) for name in scans}
     needs["cmd_vel"] = ("geometry_msgs/msg/Twist",)
+    needs["teaching_input"] = ("geometry_msgs/msg/TwistStamped",)
     needs["markers"] = ("visualization_msgs/msg/MarkerArray",)
-    topics = bag.require(needs, namespace, optional=("markers",))
+    optional = {"markers", "cmd_vel", "teaching_input"}
+    optional.discard({"auto": "", "teaching_input": "teaching_input", "cmd_vel": "cmd_vel"}[pairing])
+    topics = bag.require(needs, namespace, optional=optional)
+    if pairing == "auto":
+        taught = "teaching_input" in topics and bag.topics[topics["teaching_input"]].count > 0
+        pairing = "teaching_input" if taught else "cmd_vel"
+        if pairing == "cmd_vel" and "cmd_vel" not in topics:
+            bag.require({"cmd_vel": needs["cmd_vel"]}, namespace)  # the BagError naming what is missing
     kinds = {topic: name for name, topic in topics.items()}
     axle, vmax = float(world.axle), float(world.max_wheel_speed)
-    episodes_in: list[list[np.ndarray]] = [[]]
-    episodes_out: list[list[np.ndarray]] = [[]]
+
+    def target(v: float, w: float) -> np.ndarray | None:
+        if not (math.isfinite(v) and math.isfinite(w)):
+            return None
+        half = w * axle / 2.0
+        return 0.5 * (np.clip([v - half, v + half], -vmax, vmax) / vmax + 1.0)
+
+    episodes: list[list[tuple[np.ndarray, np.ndarray]]] = [[]]
     partial: dict[int, dict[str, np.ndarray]] = {}
-    pending: list[np.ndarray] = []
+    pending: list[tuple[int, np.ndarray]] = []  # observations not yet paired (cmd_vel: with the next command)
+    teaching: dict[int, np.ndarray] = {}  # teaching targets by stamp (the first of each stamp)
     last_stamp: int | None = None
     # Publication order: led_ros files stamp publish_time with sim time (ties in file order, which
     # is the graph's order); rosbag2 stores the DDS source time there, the order of publication
@@ -334,21 +361,20 @@ def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str 
     for message, msg in sorted(bag.decoded(topics.values()), key=lambda pair: pair[0].publish_time):
         kind = kinds[message.topic]
         if kind == "markers":
-            if episodes_in[-1]:
-                episodes_in.append([])
-                episodes_out.append([])
+            if pairing == "teaching_input":
+                episodes[-1] += [(x, teaching[k]) for k, x in pending if k in teaching]
+            if episodes[-1]:
+                episodes.append([])
             pending, partial, last_stamp = [], {}, None
         elif kind == "cmd_vel":
-            v, w = float(msg.linear.x), float(msg.angular.z)
-            if not (math.isfinite(v) and math.isfinite(w)) or not pending:
-                continue
-            half = w * axle / 2.0
-            wheels = np.clip([v - half, v + half], -vmax, vmax)
-            target = 0.5 * (wheels / vmax + 1.0)
-            for observation in pending:
-                episodes_in[-1].append(observation)
-                episodes_out[-1].append(target)
-            pending = []
+            y = target(float(msg.linear.x), float(msg.angular.z)) if pairing == "cmd_vel" else None
+            if y is not None:
+                episodes[-1] += [(x, y) for _, x in pending]
+                pending = []
+        elif kind == "teaching_input":
+            y = target(float(msg.twist.linear.x), float(msg.twist.angular.z))
+            if y is not None:
+                teaching.setdefault(stamp_ns(msg.header.stamp), y)
         else:
             values = np.asarray(msg.intensities, dtype=np.float32).astype(np.float64)
             if values.shape != (widths[kind],):
@@ -364,12 +390,18 @@ def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str 
                 if stamp == last_stamp:
                     continue  # a resend of the observation already taken
                 last_stamp = stamp
-                pending.append(np.concatenate([parts[name] for name in scans]))
-    inputs = tuple(np.array(e) for e in episodes_in if e)
-    targets = tuple(np.array(e) for e in episodes_out if e)
+                pending.append((stamp, np.concatenate([parts[name] for name in scans])))
+    if pairing == "teaching_input":
+        episodes[-1] += [(x, teaching[k]) for k, x in pending if k in teaching]
+    episodes = [e for e in episodes if e]
+    inputs = tuple(np.array([x for x, _ in e]) for e in episodes)
+    targets = tuple(np.array([y for _, y in e]) for e in episodes)
+    answer = "teaching_input" if pairing == "teaching_input" else "cmd_vel"
     if not inputs:
-        raise BagError(f"{bag.path} holds no ({', '.join(scans)}, cmd_vel) pairs to learn from")
+        raise BagError(f"{bag.path} holds no ({', '.join(scans)}, {answer}) pairs to learn from")
+    how = ("each observation paired with the teaching_input of its stamp" if pairing == "teaching_input"
+           else "each observation paired with the next cmd_vel")
     notes = tuple(bag.recovery_lines()) + (
-        f"learning from {sum(len(x) for x in inputs)} recorded (sensors, cmd_vel) pairs in {len(inputs)} "
-        f"episode{'s' if len(inputs) != 1 else ''} of {path}",)
+        f"learning from {sum(len(x) for x in inputs)} recorded (sensors, {answer}) pairs in {len(inputs)} "
+        f"episode{'s' if len(inputs) != 1 else ''} of {path} ({how})",)
     return Demonstrations(str(path), inputs, targets, notes)

@@ -71,7 +71,8 @@ def recorded_demonstrations(config: RunConfig, task: Task):
         return None
     from led_ros.bags.rollouts import demonstration_pairs
 
-    return demonstration_pairs(config.demonstration.recording, config.task, task.world)
+    return demonstration_pairs(config.demonstration.recording, config.task, task.world,
+                               pairing=config.demonstration.pairing)
 
 
 class Condition(abc.ABC):

@@ -120,7 +120,13 @@ def _claim(out: Path, fingerprint: str, force: bool) -> bool:
         return False
     # The run's own config.yaml decides where the marker does not (no marker yet, or one of an
     # earlier fingerprint form, which is then renewed).
-    same = _manifest_says(out, fingerprint) or _legacy_run(out, fingerprint)
+    try:
+        said = _manifest_says(out, fingerprint)
+    except UsageError:  # a damaged marker: --force starts afresh, as its message says
+        if force:
+            return True
+        raise
+    same = said or _legacy_run(out, fingerprint)
     if same:
         return False
     if force:
