@@ -3,6 +3,7 @@ or a run's bad input, ends it within seconds with no worker left, and loses noth
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import signal
 import subprocess
@@ -44,13 +45,46 @@ def group_is_gone(pgid: int) -> bool:
     return False
 
 
+def descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` now (from /proc): Ray's workers, for one, leave its process group."""
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+EXECUTORS = ["local", pytest.param("ray", marks=pytest.mark.skipif(importlib.util.find_spec("ray") is None,
+                                                                   reason="Ray is not installed"))]
+
+
+@pytest.mark.parametrize("executor", EXECUTORS)
 @pytest.mark.parametrize("how", ["sigint-to-group", "sigterm"])
-def test_one_signal_stops_a_full_campaign_within_seconds(tmp_path, how):
+def test_one_signal_stops_a_full_campaign_within_seconds(tmp_path, how, executor):
     out = tmp_path / "campaign"
-    process = start_campaign(out, "--jobs", "2")
+    process = start_campaign(out, "--jobs", "2", "--executor", executor)
     pgid = os.getpgid(process.pid)
     try:
         wait_for_checkpoints(out, 2, process)
+        workers = descendants(process.pid)
+        assert len(workers) >= 2
         sent = time.monotonic()
         if how == "sigint-to-group":
             os.killpg(pgid, signal.SIGINT)
@@ -64,6 +98,8 @@ def test_one_signal_stops_a_full_campaign_within_seconds(tmp_path, how):
         while not group_is_gone(pgid) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert group_is_gone(pgid), "a worker outlived the campaign"
+        assert not [pid for pid in workers if alive(pid)], "a worker outlived the campaign"
+        print(f"\n{executor}: {how} stopped the campaign in {elapsed:.2f} s")
         assert stderr.strip().splitlines()[-1] == "led-ros: interrupted"
         assert "Traceback" not in stderr
         # Queued runs never started: only the two that were running have directories, and both
@@ -75,6 +111,8 @@ def test_one_signal_stops_a_full_campaign_within_seconds(tmp_path, how):
     finally:
         if not group_is_gone(pgid):
             os.killpg(pgid, signal.SIGKILL)
+        for pid in descendants(process.pid) if process.poll() is None else ():
+            os.kill(pid, signal.SIGKILL)
 
 
 def test_a_runs_bad_input_stops_the_campaign_at_once_and_names_the_run(tmp_path):

@@ -244,22 +244,36 @@ def _run_ray(jobs: list[Job], budget: Budget, root: Path, workers: int, address:
         raise UsageError("--executor ray needs Ray: pip install 'led_ros[ray]'") from None
     ray.init(address=address, ignore_reinit_error=True, log_to_driver=False,
              **({} if address else {"num_cpus": workers}))
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _interrupt)  # ray.init installs a SIGTERM handler of its own
     remote = ray.remote(run_job)
     refs = {remote.remote(job, budget, str(root)): job for job in jobs}
     pending = list(refs)
     try:
         while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
+            # A bounded wait: a blocking ray.wait holds the main thread in C++, where Ctrl-C's
+            # KeyboardInterrupt is not raised until a run ends.
+            ready, pending = ray.wait(pending, num_returns=1, timeout=0.1)
+            if not ready:
+                continue
             try:
                 result = ray.get(ready[0])
             except ray.exceptions.RayTaskError as exc:
                 raise _failed(refs[ready[0]], exc.cause if exc.cause is not None else exc) from None
             finished(refs[ready[0]], result)
     finally:
-        for ref in pending:  # a cancelled run is interrupted mid-iteration: its checkpoint is whole
+        # Queued runs are dropped; a running one gets a KeyboardInterrupt mid-iteration, and its
+        # checkpoint is whole.  Then the local Ray instance, workers and all, is shut down.
+        for ref in pending:
             ray.cancel(ref)
+        if pending:
+            ray.wait(pending, num_returns=len(pending), timeout=STOP_GRACE_SECONDS)
         if address is None:
             ray.shutdown()
+
+
+def _interrupt(_signum: int, _frame: Any) -> None:
+    raise KeyboardInterrupt
 
 
 @contextmanager
@@ -269,10 +283,7 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         yield
         return
 
-    def interrupt(_signum: int, _frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         yield
     finally:
