@@ -48,6 +48,7 @@ CONDITIONS = PAPER_CONDITIONS + ("d-then-e",)
 ETA_COV_VARIANTS = ("paper", "authors-code")
 UTILITIES = ("paper", "baseline")
 # Seeds key numpy SeedSequences and are stored in int64 trial arrays.
+MAX_COUNT = 2**31 - 1  # iterations, trials and the like: what a ROS int parameter range and the learner take
 MAX_SEED = 2**63 - 1
 # What a recorded observation is paired with (DemonstrationConfig.pairing).
 PAIRINGS = ("auto", "teaching_input", "cmd_vel")
@@ -178,6 +179,8 @@ class RunConfig:
         for name, value in positive.items():
             if value < 1:
                 raise UsageError(f"{name} must be a positive integer, got {value}")
+            if value > MAX_COUNT:
+                raise UsageError(f"{name} must be a positive integer up to 2**31 - 1, got {value}")
         if self.xnes.popsize < 0 or self.xnes.popsize == 1:
             raise UsageError(f"xnes.popsize must be 0 (automatic) or >= 2, got {self.xnes.popsize}")
         if self.demonstration.recording:
@@ -322,22 +325,23 @@ def resolve_config(value: str | Path) -> Path:
     return path
 
 
-def load_yaml(path: Path) -> dict[str, Any]:
-    """A YAML mapping from ``path`` (safe loader: a config file never runs code)."""
+def load_yaml(path: Path, what: str = "config") -> dict[str, Any]:
+    """A YAML mapping from ``path`` (safe loader: a config file never runs code); ``what`` names the
+    file in the messages."""
     try:
         text = Path(path).read_text(encoding="utf-8")
     except UnicodeDecodeError:
-        raise UsageError(f"config {path} is not UTF-8 text") from None
+        raise UsageError(f"{what} {path} is not UTF-8 text") from None
     except OSError as exc:
-        raise UsageError(f"cannot read config {path}: {exc.strerror}") from None
+        raise UsageError(f"cannot read {what} {path}: {exc.strerror}") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise UsageError(f"config {path} is not valid YAML: {str(exc).splitlines()[0]}") from None
+        raise UsageError(f"{what} {path} is not valid YAML: {str(exc).splitlines()[0]}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
-        raise UsageError(f"config {path} must be a mapping of keys to values")
+        raise UsageError(f"{what} {path} must be a mapping of keys to values")
     return data
 
 

@@ -12,8 +12,7 @@ paths that must not exist afterwards.  Every case runs the real executable in a 
 All of them get one ROS domain of their own (test/domains.py) with DDS on loopback.
 
 Inputs that are refused with a good message elsewhere too are in test_cli.py, test_learner.py and
-test_study.py; these are the ones a user meets, one of a kind each, across every command.  A case
-the code does not yet refuse properly stays in the table as a strict xfail that says what happens.
+test_study.py; these are the ones a user meets, one of a kind each, across every command.
 """
 
 from __future__ import annotations
@@ -42,6 +41,7 @@ TIMEOUT = 30.0  # s; a bad input is refused in about one; a missed one would tra
 LED_ROS_ERROR = r"led-ros: error: "
 LEARNER_ERROR = r"\[ERROR\] \[\d+\.\d+\] \[learner\]: "
 SCRIPT_ERROR = r"train\.sh: "
+NODE_ARGS_ERROR = r"learner: error: "  # bad --ros-args, refused before rclpy starts (and its logging)
 FAMILIES = ("train", "evaluate", "reproduce", "study", "plot-bag", "bench", "learner", "scripts")
 
 
@@ -127,11 +127,6 @@ def case(family: str, build: Callable[[Where], list[str]], *words: str, **kwargs
     return Case(family, build, words, **kwargs)
 
 
-def bug(entry: Case, reason: str):
-    """A case today's code gets wrong: kept in the table, expected to fail until it is fixed."""
-    return pytest.param(entry, marks=pytest.mark.xfail(strict=True, reason=reason))
-
-
 MCAP = "run/bags/best/best_0.mcap"  # the session run's recording of its best controller
 
 CASES = {
@@ -159,6 +154,9 @@ CASES = {
     "train iterations 'three' in the config": case(
         "train", lambda w: led("train", "--config", w.config("three.yaml", iterations="three"), "--out", "out"),
         "iterations must be an integer", "'three'"),
+    "train iterations 2**63 in the config": case(
+        "train", lambda w: led("train", "--config", w.config("huge.yaml", iterations=2**63), "--out", "out"),
+        "iterations must be a positive integer up to 2**31 - 1", "got 9223372036854775808"),
     "train xnes: null in the config": case(
         "train", lambda w: led("train", "--config", w.config("null.yaml", xnes=None), "--out", "out"),
         "xnes must be a mapping", "NoneType"),
@@ -226,12 +224,10 @@ CASES = {
         "evaluate", lambda w: led("evaluate", "--controller", "demonstrator", "--trials", "1",
                                   "--record", w.file("rec", "mine\n")),
         "cannot record into rec", "not a directory"),
-    "evaluate --record a user's directory of notes": bug(case(
+    "evaluate --record a user's directory of notes": case(
         "evaluate", lambda w: led("evaluate", "--controller", "demonstrator", "--trials", "1",
                                   "--record", w.file("notes/todo.txt", "mine\n").split("/")[0]),
-        "notes", "--force"),
-        "exit 0: records into a non-empty directory that holds no recording (writes notes/metadata.yaml and "
-        "notes/notes_0.mcap beside the user's file) without --force; train refuses such an --out"),
+        "notes already exists and is not empty", "--force"),
     # --- led-ros reproduce -----------------------------------------------------------------------
     "reproduce --out an existing file": case(
         "reproduce", lambda w: led("reproduce", "--quick", "--out", w.file("report", "mine\n")),
@@ -242,20 +238,17 @@ CASES = {
     "reproduce --address without --executor ray": case(
         "reproduce", lambda w: led("reproduce", "--quick", "--address", "127.0.0.1:6379", "--out", "out"),
         "--address needs --executor ray"),
-    "reproduce --out below a regular file": bug(case(
+    "reproduce --out below a regular file": case(
         "reproduce", lambda w: led("reproduce", "--quick", "--out", f"{w.file('blocker', 'mine')}/out"),
-        "blocker/out", "Not a directory"),
-        "exit 1 and a Python traceback (NotADirectoryError from claim_campaign_dir's mkdir)"),
-    "reproduce --out a campaign dir holding a user's run directory": bug(case(
+        "cannot create --out blocker/out", "Not a directory"),
+    "reproduce --out a campaign dir holding a user's run directory": case(
         "reproduce", lambda w: led("reproduce", "--quick", "--jobs", "1", "--out",
                                    w.file("camp/runs/exploration-ed-seed1/progress.csv", "mine\n").split("/")[0]),
         "run exploration-ed-seed1", "not a led_ros run directory"),
-        "exit 2 and the one error line, but a plan line on stdout, and camp/led_ros-campaign.json and the "
-        "checkpoint of another run (camp/runs/exploration-ed-seed2/) are written before the refusal"),
     # --- led-ros study ---------------------------------------------------------------------------
     "study a spec file that does not exist": case(
         "study", lambda w: led("study", "absent-spec.yaml", "--quick", "--out", "out"),
-        "cannot read", "absent-spec.yaml", "No such file or directory"),
+        "cannot read study spec absent-spec.yaml", "No such file or directory"),
     "study a spec with an unknown key": case(
         "study", lambda w: led("study", w.file("spec.yaml", "readings: [{label: a}]\nreplicas: 3\n"), "--quick",
                                "--out", "out"),
@@ -276,12 +269,11 @@ CASES = {
                                                           "readings: [{label: a}]\n"),
                                "--quick", "--out", w.file("studied", "mine\n")),
         "--out studied exists and is not a directory"),
-    "study --out below a regular file": bug(case(
+    "study --out below a regular file": case(
         "study", lambda w: led("study", w.file("ok.yaml", "tasks: [exploration]\nconditions: [e]\n"
                                                           "readings: [{label: a}]\n"),
                                "--quick", "--out", f"{w.file('blocker', 'mine')}/out"),
-        "blocker/out", "Not a directory"),
-        "exit 1 and a Python traceback (NotADirectoryError from claim_campaign_dir's mkdir)"),
+        "cannot create --out blocker/out", "Not a directory"),
     # --- led-ros plot-bag ------------------------------------------------------------------------
     "plot-bag a bag that does not exist": case(
         "plot-bag", lambda w: led("plot-bag", "absent-bag"),
@@ -292,11 +284,9 @@ CASES = {
     "plot-bag an .mcap cut to 10 bytes": case(
         "plot-bag", lambda w: (w.run(), led("plot-bag", w.cut("cut.mcap", MCAP, 10)))[-1],
         "cut.mcap is not a readable MCAP file", "ends inside a record", unwritten=("cut.png",)),
-    "plot-bag an .mcap cut to 3000 bytes": bug(case(
+    "plot-bag an .mcap cut to 3000 bytes": case(
         "plot-bag", lambda w: (w.run(), led("plot-bag", w.cut("cut.mcap", MCAP, 3000)))[-1],
-        "cut.mcap lacks the topic odom", unwritten=("cut.png",)),
-        "exit 2 but two lines on stderr: 'led-ros: warning: cut.mcap was cut short ... recovered 0 messages' "
-        "before the error line (train --demonstrations on the same file prints the error alone)"),
+        "cut.mcap lacks the topic odom", "was cut short", "recovered 0 messages", unwritten=("cut.png",)),
     "plot-bag --out x.txt": case(
         "plot-bag", lambda w: (w.run(), led("plot-bag", MCAP, "--out", "x.txt"))[-1],
         "--out x.txt: plot-bag writes PNG files (.png), not .txt", unwritten=("x.txt", "x.png")),
@@ -346,18 +336,14 @@ CASES = {
                               w.cut("run/checkpoint.npz", "run/checkpoint.npz", 500),
                               learner(w, "config:=run/config.yaml", "out:=run"))[-1],
         "run/checkpoint.npz is damaged or not a led_ros checkpoint", "BadZipFile", "move it away"),
-    "learner --params-file that does not exist": bug(case(
-        "learner", lambda w: learner(w, ros=("--params-file", "absent-params.yaml")), "absent-params.yaml"),
-        "exit 1 and a Python traceback (rclpy RCLInvalidROSArgsError from remove_ros_args: "
-        "Couldn't parse params file ... Error opening YAML file)"),
-    "learner --params-file that is not valid YAML": bug(case(
+    "learner --params-file that does not exist": case(
+        "learner", lambda w: learner(w, ros=("--params-file", "absent-params.yaml")),
+        "Couldn't parse params file", "absent-params.yaml", "Error opening YAML file", prefix=NODE_ARGS_ERROR),
+    "learner --params-file that is not valid YAML": case(
         "learner", lambda w: learner(w, ros=("--params-file", w.file("params.yaml", "learner: {ros__parameters: [\n"))),
-        "params.yaml"),
-        "exit 1 and a Python traceback (rclpy RCLInvalidROSArgsError from remove_ros_args)"),
-    "learner unknown parameter iteration:=2 (a typo)": bug(case(
-        "learner", lambda w: learner(w, "iteration:=2"), "iteration"),
-        "exit 0: an undeclared -p is ignored (rclpy's default), so the run trains with the config's "
-        "iterations into out/"),
+        "Couldn't parse params file", "params.yaml", prefix=NODE_ARGS_ERROR),
+    "learner unknown parameter iteration:=2 (a typo)": case(
+        "learner", lambda w: learner(w, "iteration:=2"), "unknown parameter 'iteration'", "iterations"),
     # --- scripts/train.sh ------------------------------------------------------------------------
     "train.sh --unknown-flag": case(
         "scripts", lambda w: script("--out", w.abs("out"), "--unknown-flag"),
@@ -370,27 +356,11 @@ CASES = {
     "train.sh --condition x": case(
         "scripts", lambda w: script("--config", w.abs(w.config("c.yaml")), "--out", w.abs("out"), "--condition", "x"),
         "unknown condition 'x'", prefix=LEARNER_ERROR),
-    "train.sh --ros-args --params-file that does not exist": bug(case(
+    "train.sh --ros-args --params-file that does not exist": case(
         "scripts", lambda w: script("--config", w.abs(w.config("c.yaml")), "--out", w.abs("out"),
                                     "--ros-args", "--params-file", w.abs("absent-params.yaml")),
-        "absent-params.yaml", prefix=LEARNER_ERROR),
-        "exit 1 and a Python traceback from the learner (rclpy RCLInvalidROSArgsError)"),
+        "absent-params.yaml", prefix=NODE_ARGS_ERROR),
 }
-
-
-def _entry(name: str) -> Case:
-    entry = CASES[name]
-    return entry.values[0] if hasattr(entry, "values") else entry
-
-
-def _params() -> list:
-    params = []
-    for name, entry in CASES.items():
-        if hasattr(entry, "values"):
-            params.append(pytest.param(*entry.values, marks=entry.marks, id=name))
-        else:
-            params.append(pytest.param(entry, id=name))
-    return params
 
 
 # --- running a case ---------------------------------------------------------------------------------
@@ -428,7 +398,7 @@ def tree(root: Path) -> tuple[dict[str, tuple[bytes, int]], list[str]]:
     return snapshot(root), sorted(str(p.relative_to(root)) for p in root.rglob("*"))
 
 
-@pytest.mark.parametrize("entry", _params())
+@pytest.mark.parametrize("entry", list(CASES.values()), ids=list(CASES))
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(entry: Case, tmp_path, request):
     w = Where(tmp_path, request)
     argv = entry.build(w)
@@ -450,21 +420,19 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(entry: Case, tmp_pat
 
 
 def test_the_table_covers_every_command_with_distinct_inputs(tmp_path, request):
-    """At least 25 distinct bad inputs, refused today, across every command family; no two the same
-    (argv and input files)."""
-    refused = [name for name, entry in CASES.items() if not hasattr(entry, "values")]
-    assert len(CASES) >= 25 and len(refused) >= 25, (len(CASES), len(refused))
-    families = {name: _entry(name).family for name in CASES}
+    """At least 25 distinct bad inputs across every command family; no two the same (argv and input
+    files)."""
+    assert len(CASES) >= 25, len(CASES)
+    families = {name: entry.family for name, entry in CASES.items()}
     assert set(families.values()) == set(FAMILIES)
     for family in FAMILIES:
         assert sum(f == family for f in families.values()) >= (3 if family in ("train", "learner") else 2), family
-    assert {families[name] for name in refused} == set(FAMILIES)  # each family has a case that passes
     inputs = {}
-    for k, name in enumerate(CASES):
+    for k, (name, entry) in enumerate(CASES.items()):
         root = tmp_path / str(k)
         root.mkdir()
-        argv = [a.replace(str(root), "<tmp>") for a in _entry(name).build(Where(root, request))]
+        argv = [a.replace(str(root), "<tmp>") for a in entry.build(Where(root, request))]
         files = frozenset((path, data) for path, (data, _) in snapshot(root).items())
         inputs.setdefault((tuple(argv), files), []).append(name)
     assert [names for names in inputs.values() if len(names) > 1] == []
-    assert all(_entry(name).words for name in CASES)
+    assert all(entry.words for entry in CASES.values())

@@ -185,10 +185,13 @@ def plot_bag(path: Path | str, out: Path | str | None = None, namespace: str | N
             raise UsageError(f"--out {target}: plot-bag writes PNG files (.png), not {target.suffix}")
         target = target.with_suffix(".png")
     bag = open_bag(path)
+    try:
+        found = episodes(bag, namespace)
+    except BagError as exc:  # one line, saying too what a cut-short file still held
+        raise BagError("; ".join([str(exc), *bag.recovery_lines()])) from None
     for line in bag.recovery_lines():
         if warn is not None:
             warn(line)
-    found = episodes(bag, namespace)
     try:
         import matplotlib
 

@@ -202,14 +202,21 @@ def bag_paths(target: Path | str) -> tuple[Path, Path]:
 def check_target(target: Path | str, force: bool = False) -> tuple[Path, Path]:
     """(bag directory, MCAP file) if a recording may be written there; UsageError otherwise.
 
-    Refused: an existing MCAP file or metadata.yaml at the target (unless ``force``), a bag
-    directory path that is a file, and a directory that cannot be created.
+    Refused unless ``force``: a bag directory that exists and is not empty (as ``ros2 bag record
+    -o`` refuses an existing directory; a user's files are never mixed with a recording), and, for
+    an ``.mcap`` target, an existing file or metadata.yaml beside it.  Always refused: a bag
+    directory path that is a file.
     """
     directory, file = bag_paths(target)
     if directory.exists() and not directory.is_dir():
         raise UsageError(f"cannot record into {directory}: it exists and is not a directory")
+    if force:
+        return directory, file
+    if Path(target).suffix != ".mcap" and directory.is_dir() and any(directory.iterdir()):
+        raise UsageError(f"{directory} already exists and is not empty; choose another output or use --force "
+                         "to record into it")
     existing = [p for p in (file, directory / "metadata.yaml") if p.exists()]
-    if existing and not force:
+    if existing:
         raise UsageError(f"{existing[0]} already exists; choose another output or use --force to overwrite it")
     return directory, file
 

@@ -48,7 +48,7 @@ from led_ros.core.controller import Controller, atomic_savez, save_controller
 from led_ros.errors import UsageError
 from led_ros.tasks import make_task
 
-__all__ = ["train", "RUN_FILES"]
+__all__ = ["RUN_FILES", "check_run_dir", "train"]
 
 MANIFEST = "led_ros-run.json"
 MANIFEST_FORMAT = 1
@@ -136,6 +136,13 @@ def _claim(out: Path, fingerprint: str, force: bool) -> bool:
                          "or pass --force to train into it")
     raise UsageError(f"{out} holds a run with a different configuration; choose another out directory, "
                      "or pass --force to replace it")
+
+
+def check_run_dir(config: RunConfig, out: Path) -> None:
+    """UsageError if ``train(config, out)`` would refuse ``out``; nothing is written (a campaign
+    checks all its run directories before it writes anything)."""
+    config.validate()
+    _claim(Path(out), results_fingerprint(config), force=False)
 
 
 def train(config: RunConfig, out: Path, log: Callable[[str], None] = print,

@@ -27,7 +27,7 @@ import os
 import sys
 from typing import Callable, Sequence
 
-__all__ = ["apply_loopback_default", "run"]
+__all__ = ["apply_loopback_default", "non_ros_args", "run"]
 
 
 def apply_loopback_default(environ: dict | None = None) -> None:
@@ -37,6 +37,21 @@ def apply_loopback_default(environ: dict | None = None) -> None:
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
+def non_ros_args(argv: Sequence[str], prog: str) -> list[str]:
+    """The arguments outside ``--ros-args ... --`` (program name first); bad ROS arguments (a params
+    file that is missing or not valid YAML, a malformed ``-p``) end the program with one line and
+    status 2."""
+    from rclpy.utilities import remove_ros_args
+
+    try:
+        return remove_ros_args(args=list(argv))
+    except RuntimeError as exc:  # rclpy's RCLInvalidROSArgsError
+        # "Failed to parse ROS arguments: ... Error: <reason>, at <C source>, at ...": the reason.
+        text = " ".join(str(exc).split(", at /")[0].split())
+        print(f"{prog}: error: {text}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def run(make_node: Callable[[], object], args: Sequence[str] | None, *, prog: str, description: str,
         parameters: str) -> int:
     """Parse arguments, spin the node ``make_node()`` builds until shutdown; the exit status."""
@@ -44,13 +59,12 @@ def run(make_node: Callable[[], object], args: Sequence[str] | None, *, prog: st
     apply_loopback_default()
     import rclpy
     from rclpy.executors import ExternalShutdownException
-    from rclpy.utilities import remove_ros_args
 
     parser = argparse.ArgumentParser(
         prog=prog, description=description, epilog=parameters,
         formatter_class=argparse.RawDescriptionHelpFormatter,
         usage=f"{prog} [-h] [--ros-args [-p NAME:=VALUE] [-r FROM:=TO] ...]")
-    parser.parse_args(remove_ros_args(args=argv)[1:])
+    parser.parse_args(non_ros_args(argv, prog)[1:])
 
     from led_ros.errors import UsageError
 

@@ -65,10 +65,10 @@ from rclpy.parameter import Parameter
 from rclpy.validate_topic_name import validate_topic_name
 from std_msgs.msg import String
 
-from led_ros.config import MAX_SEED
+from led_ros.config import MAX_COUNT, MAX_SEED
 from led_ros.errors import UsageError
 from led_ros.nodes import messages as m
-from led_ros.nodes._ros import apply_loopback_default, finish
+from led_ros.nodes._ros import apply_loopback_default, finish, non_ros_args
 from led_ros.nodes.graph_episodes import EpisodeClient, SimUnavailable
 
 __all__ = ["LearnerNode", "LearnerSettings", "PROGRESS_FIELDS", "main", "progress_json", "settings_from_values",
@@ -86,6 +86,7 @@ STARTUP_WAIT = 10.0  # s: the shortest wait for the sim at start-up, whatever si
 # ('' or -1) means "the config file's value, or RunConfig's default", as the flags of `led-ros
 # train` do.
 UNSET_STRING, UNSET_NUMBER = "", -1
+ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")  # every rclpy node's own
 PARAMETERS: dict[str, tuple[Any, str]] = {
     "task": (UNSET_STRING, "the task; '' = the config file's, else exploration"),
     "condition": (UNSET_STRING, "e, d-offline, d-online, ed or d-then-e; '' = the config file's, else ed"),
@@ -218,7 +219,7 @@ class LearnerNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("learner", **kwargs)
         ranges = {"seed": IntegerRange(from_value=UNSET_NUMBER, to_value=MAX_SEED, step=1),
-                  "iterations": IntegerRange(from_value=UNSET_NUMBER, to_value=2**31 - 1, step=1),
+                  "iterations": IntegerRange(from_value=UNSET_NUMBER, to_value=MAX_COUNT, step=1),
                   "threads": IntegerRange(from_value=UNSET_NUMBER, to_value=1024, step=1),
                   "show_every": IntegerRange(from_value=0, to_value=2**31 - 1, step=1)}
         try:
@@ -229,6 +230,12 @@ class LearnerNode(Node):
                 self.declare_parameter(name, default, descriptor)
         except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
             raise UsageError(str(exc).splitlines()[0]) from None
+        # rclpy ignores an override of a parameter nobody declares: a misspelt -p iteration:=2
+        # would silently train the config's iterations.
+        unknown = sorted(name for name in self._parameter_overrides
+                         if name not in PARAMETERS and name not in ROS_PARAMETERS and not name.startswith("qos_overrides."))
+        if unknown:
+            raise UsageError(f"unknown parameter {unknown[0]!r}; the learner's parameters: {', '.join(PARAMETERS)}")
         values = {name: self.get_parameter(name).value for name in PARAMETERS}
         unset = {"task": UNSET_STRING, "condition": UNSET_STRING, "seed": UNSET_NUMBER, "iterations": UNSET_NUMBER,
                  "threads": UNSET_NUMBER}
@@ -368,13 +375,12 @@ def main(args: Sequence[str] | None = None) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.logging import LoggingSeverity
     from rclpy.signals import SignalHandlerOptions
-    from rclpy.utilities import remove_ros_args
 
     parser = argparse.ArgumentParser(
         prog="learner", description=__doc__.split("\n\n")[0], epilog=HELP_PARAMETERS,
         formatter_class=argparse.RawDescriptionHelpFormatter,
         usage="learner [-h] [--ros-args [-p NAME:=VALUE] [--params-file FILE] [-r FROM:=TO] ...]")
-    parser.parse_args(remove_ros_args(args=argv)[1:])
+    parser.parse_args(non_ros_args(argv, "learner")[1:])
 
     # rclpy's own SIGINT handler would shut the context down before the interruption is logged (the
     # log line could then not reach /rosout); here SIGINT and SIGTERM interrupt the main loop, which

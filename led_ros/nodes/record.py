@@ -37,7 +37,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from led_ros.nodes._ros import apply_loopback_default, finish
+from led_ros.nodes._ros import apply_loopback_default, finish, non_ros_args
 
 __all__ = ["DEFAULT_TOPICS", "RecorderNode", "main", "stamp_offset"]
 
@@ -272,9 +272,8 @@ def _parser() -> argparse.ArgumentParser:
 def main(args: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if args is None else args)
     apply_loopback_default()
-    from rclpy.utilities import remove_ros_args
 
-    options = _parser().parse_args(remove_ros_args(args=argv)[1:])
+    options = _parser().parse_args(non_ros_args(argv, "record")[1:])
     for name in ("duration", "messages", "episodes"):
         value = getattr(options, name)
         if value is not None and not value > 0:

@@ -33,7 +33,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from led_ros.nodes._ros import apply_loopback_default, finish
+from led_ros.nodes._ros import apply_loopback_default, finish, non_ros_args
 
 __all__ = ["Player", "main"]
 
@@ -193,9 +193,8 @@ class Player:
 def main(args: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if args is None else args)
     apply_loopback_default()
-    from rclpy.utilities import remove_ros_args
 
-    options = _parser().parse_args(remove_ros_args(args=argv)[1:])
+    options = _parser().parse_args(non_ros_args(argv, "replay")[1:])
     if not options.rate > 0 or options.delay < 0 or options.wait_for_all_acked < 0:
         print("replay: error: --rate must be > 0, --delay and --wait-for-all-acked >= 0", file=sys.stderr)
         return finish(2, args)

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 from led_ros.config import PAPER_CONDITIONS, TASKS, RunConfig, load_run_config, resolve_config
-from led_ros.core.training import train
+from led_ros.core.training import check_run_dir, train
 from led_ros.errors import UsageError
 from led_ros.reproduce.postevaluation import post_evaluate
 
@@ -155,8 +155,9 @@ def check_campaign_dir(root: Path) -> None:
         raise UsageError(f"--out {root} exists and is not a directory")
 
 
-def claim_campaign_dir(root: Path, report: str) -> None:
-    """Make ``root`` a campaign directory of ours, refusing one whose ``report`` we did not write.
+def claim_campaign_dir(root: Path, report: str, jobs: list[Job], budget: Budget) -> None:
+    """Make ``root`` a campaign directory of ours, refusing one whose ``report`` we did not write,
+    or whose run directories ``jobs`` could not train in; nothing is written before the checks.
 
     The marker says led_ros writes the reports there; a REPORT.md or STUDY.md without it is a
     user's, and is never overwritten.
@@ -166,7 +167,15 @@ def claim_campaign_dir(root: Path, report: str) -> None:
     if (root / report).exists() and not marker.exists():
         raise UsageError(f"{root / report} was not written by a led_ros campaign in {root}; "
                          "choose another --out, or move it away")
-    root.mkdir(parents=True, exist_ok=True)
+    for job in jobs:
+        try:
+            check_run_dir(job_config(job, budget), root / "runs" / job.name)
+        except UsageError as exc:
+            raise _failed(job, exc) from None
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create --out {root}: {exc.strerror}") from None
     if not marker.exists():
         marker.write_text(json.dumps({"format": 1}) + "\n")
 

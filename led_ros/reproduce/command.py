@@ -20,7 +20,7 @@ def reproduce(out: Path, quick: bool = False, executor: str = "local", workers: 
     """Run (or resume) the whole study into ``out`` and return the path of its REPORT.md."""
     budget = QUICK if quick else FULL
     jobs = plan(budget)
-    claim_campaign_dir(out, "REPORT.md")
+    claim_campaign_dir(out, "REPORT.md", jobs, budget)
     log(f"reproduce: {len(jobs)} runs ({budget.replications} replications of {len(TASKS)} tasks x 4 "
         f"conditions{', quick budget' if quick else ''}) with {workers} {executor} workers into {out}")
     started = time.perf_counter()

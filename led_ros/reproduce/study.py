@@ -97,7 +97,7 @@ def _replications(value: Any, what: str) -> int:
 
 def load_study_spec(path: Path) -> StudySpec:
     """Read and check a study spec (see the module docstring); UsageError names the bad entry."""
-    data = load_yaml(path)
+    data = load_yaml(path, "study spec")
     unknown = [k for k in data if k not in _SPEC_KEYS]
     if unknown:
         raise UsageError(f"unknown study key {unknown[0]!s}; valid keys: {', '.join(_SPEC_KEYS)}")
@@ -213,7 +213,7 @@ def study(spec_path: Path, out: Path, quick: bool = False, executor: str = "loca
     spec = load_study_spec(spec_path)
     budget = QUICK if quick else FULL
     study_plan = plan_study(spec, QUICK if quick else None)
-    claim_campaign_dir(out, "STUDY.md")
+    claim_campaign_dir(out, "STUDY.md", study_plan.jobs, budget)
     log(f"study: {len(spec.readings)} readings, {len(study_plan.jobs)} distinct runs"
         f"{' (quick budget)' if quick else ''} with {workers} {executor} workers into {out}")
     started = time.perf_counter()
