@@ -1,4 +1,4 @@
-"""Package-level behaviour: the numba cache key."""
+"""Package-level behaviour: the numba cache key, and what the scripts install."""
 
 from __future__ import annotations
 
@@ -27,3 +27,21 @@ def test_the_key_covers_every_module_with_compiled_code():
     package = Path(__file__).resolve().parents[1] / "led_ros"
     compiled = {p.relative_to(package).parts[0] for p in package.rglob("*.py") if "numba.njit" in p.read_text()}
     assert compiled <= {"worlds", "engines"}, compiled
+
+
+def test_the_main_job_installs_the_runtime_only():
+    """scripts/train.sh installs led_ros[ros] (no Ray, no test tools: a venv of about half the size),
+    the test command adds [test]; both say so in one line before pip runs."""
+    import importlib.metadata
+    import re
+
+    root = Path(__file__).resolve().parents[1]
+    requirements = importlib.metadata.metadata("led_ros").get_all("Requires-Dist")
+    runtime = [r for r in requirements if "extra ==" not in r or 'extra == "ros"' in r]
+    names = {re.match(r"[A-Za-z0-9_.-]+", r).group(0).lower() for r in runtime}
+    assert not names & {"ray", "pytest", "pytest-timeout", "rosbags", "mutmut"}, names
+    assert {"ros-jazzy-rclpy", "numpy", "pymunk", "mcap"} <= names
+    env_sh = (root / "scripts" / "env.sh").read_text()
+    assert 'EXTRAS="${LED_ROS_EXTRAS:-ros}"' in env_sh and 'echo "led_ros: installing led_ros[$EXTRAS]' in env_sh
+    assert "LED_ROS_EXTRAS" not in (root / "scripts" / "train.sh").read_text()
+    assert 'LED_ROS_EXTRAS="ros,test"' in (root / "scripts" / "test.sh").read_text()

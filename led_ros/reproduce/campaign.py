@@ -47,7 +47,7 @@ class Budget:
 
 
 FULL = Budget(replications=10, iterations=None, exploration_post_trials=500)
-# A first look in a few minutes, with every output of the full campaign.
+# A first look in about a minute, with every output of the full campaign.
 QUICK = Budget(replications=3, iterations=12, exploration_post_trials=100, selection_trials=20,
                initial_candidates=20)
 
