@@ -138,17 +138,32 @@ def run_recorded_episode(probe: Probe, logs: Path, target: Path, extra: list[str
     return recorder
 
 
-def set_parameter(probe: Probe, node: str, name: str, value: int) -> bool:
-    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+def set_parameter(probe: Probe, node: str, name: str, value) -> bool:
+    """Set one parameter through the node's set_parameters service; whether it was accepted."""
+    from rclpy.parameter import Parameter
     from rcl_interfaces.srv import SetParameters
 
     client = probe.node.create_client(SetParameters, f"{node}/set_parameters")
     try:
         assert probe.spin_until(client.service_is_ready, 10)
-        future = client.call_async(SetParameters.Request(parameters=[Parameter(
-            name=name, value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value))]))
+        future = client.call_async(SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()]))
         assert probe.spin_until(future.done, 10)
         return future.result().results[0].successful
+    finally:
+        probe.node.destroy_client(client)
+
+
+def get_parameters(probe: Probe, node: str, names: list[str]) -> dict:
+    """The values of ``names`` through the node's get_parameters service (what ros2 param get asks)."""
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+
+    client = probe.node.create_client(GetParameters, f"{node}/get_parameters")
+    try:
+        assert probe.spin_until(client.service_is_ready, 10)
+        future = client.call_async(GetParameters.Request(names=names))
+        assert probe.spin_until(future.done, 10)
+        return dict(zip(names, (parameter_value_to_python(v) for v in future.result().values)))
     finally:
         probe.node.destroy_client(client)
 
@@ -297,6 +312,48 @@ def test_replay_loops_until_interrupted(tmp_path):
         assert min(stamps) == 0 and stamps.count(0) >= 2
         player.send_signal(signal.SIGINT)
         assert player.wait(timeout=5) == 0
+    finally:
+        stop(player)
+        if probe is not None:
+            probe.close()
+
+
+def test_replay_state_is_parameters(tmp_path):
+    """`ros2 param get/set /replay ...`: rate, loop and paused are the player's state, settable; the
+    pause services keep `paused` in step; bag and topics are read-only."""
+    world = dataclasses.replace(ExplorationConfig(), trial_steps=40)
+    bag_dir = record_controller(tmp_path / "p", "exploration", world, make_trials(world, 1, 1), None,
+                                NetworkShape(6, 6, 2), trial_seed=1)
+    remap = ["--ros-args", "-r", "__node:=param_replay"] + sum(
+        (["-r", f"{t}:=/param_replay{t}"] for t in open_bag(bag_dir).topics), [])
+    player = start("params", ["replay", str(bag_dir), "--start-paused", "--rate", "0.5", *remap], tmp_path)
+    probe = None
+    try:
+        probe = Probe()
+        from sensor_msgs.msg import LaserScan
+
+        got = []
+        probe.node.create_subscription(LaserScan, "/param_replay/ir", got.append, QoSProfile(depth=100))
+        node = "/param_replay"
+        state = get_parameters(probe, node, ["rate", "loop", "paused", "bag", "topics"])
+        assert state == {"rate": 0.5, "loop": False, "paused": True, "bag": str(bag_dir),
+                         "topics": [t for t, info in open_bag(bag_dir).topics.items() if info.count > 0]}
+        assert not set_parameter(probe, node, "rate", 0.0)  # out of range
+        assert not set_parameter(probe, node, "bag", "other")  # read-only
+        assert probe.trigger(f"{node}/resume").message == "playing"
+        assert get_parameters(probe, node, ["paused"]) == {"paused": False}
+        assert set_parameter(probe, node, "paused", True)
+        probe.spin_until(lambda: False, 0.3)
+        held = len(got)
+        probe.spin_until(lambda: False, 0.5)
+        assert len(got) == held  # paused by the parameter
+        assert set_parameter(probe, node, "rate", 50.0) and set_parameter(probe, node, "paused", False)
+        started = time.monotonic()
+        # The rest (40 scans, 2 s at the recorded timing) at 50x: well under the 4 s it takes at 0.5x.
+        assert probe.spin_until(lambda: player.poll() is not None, 30), (tmp_path / "params.err").read_text()[-2000:]
+        assert time.monotonic() - started < 2.0 and player.returncode == 0
+        probe.spin_until(lambda: False, 0.2)
+        assert len(got) == 40
     finally:
         stop(player)
         if probe is not None:

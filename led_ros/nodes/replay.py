@@ -17,6 +17,10 @@ log times are (divided by ``--rate``).
   ``~/resume``, ``~/toggle_paused`` and ``~/play_next`` (one message, while paused) work at any
   time.  ``--loop`` starts again from the first message after the last.  ``--delay S`` waits S
   seconds first (for subscribers to be discovered).
+* **Parameters.**  The node has the standard parameter services: ``rate`` (double > 0), ``loop`` and
+  ``paused`` (bool) are the player's state, and setting them (``ros2 param set /replay rate 2.0``)
+  changes it at once, the timing going on from the current message; the services above keep
+  ``paused`` up to date.  ``bag`` and ``topics`` are read-only: what is replayed.
 * **Exit.**  After the last message (without ``--loop``) the node keeps its publishers for 0.3 s (and
   with ``--wait-for-all-acked S`` until reliable subscribers acknowledged everything, at most S s)
   and exits 0; Ctrl-C exits 0 at once.  A path that is not
@@ -37,6 +41,7 @@ from led_ros.nodes._ros import apply_loopback_default, finish, non_ros_args
 
 __all__ = ["Player", "main"]
 
+MIN_RATE, MAX_RATE = 1e-3, 1e3  # the replay's speed factors
 
 def _parser() -> argparse.ArgumentParser:
     class Parser(argparse.ArgumentParser):
@@ -97,6 +102,7 @@ class Player:
         self._lock = threading.Condition()
         self.paused = paused
         self._step = 0  # messages to publish at once while paused (play_next)
+        self._retime = False  # the rate changed: the timing goes on from the current message
         self.index = 0
         self.finished = threading.Event()
         self.stopping = False
@@ -106,6 +112,43 @@ class Player:
             node.create_service(Trigger, name, handler)
         self.thread = threading.Thread(target=self._run, name="replay", daemon=True)
 
+    # --- parameters -----------------------------------------------------------------------------
+
+    def declare_parameters(self, bag_path: str, topics: list[str]) -> None:
+        """``rate``, ``loop`` and ``paused`` (settable, the player's state), ``bag`` and ``topics``."""
+        from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+
+        node = self.node
+        node.declare_parameter("bag", bag_path, ParameterDescriptor(description="the recording replayed",
+                                                                    read_only=True))
+        node.declare_parameter("topics", topics, ParameterDescriptor(description="the topics replayed",
+                                                                     read_only=True))
+        node.declare_parameter("rate", float(self.rate), ParameterDescriptor(
+            description="speed factor (1: the recorded timing)",
+            floating_point_range=[FloatingPointRange(from_value=MIN_RATE, to_value=MAX_RATE, step=0.0)]))
+        node.declare_parameter("loop", bool(self.loop), ParameterDescriptor(
+            description="start again from the first message after the last"))
+        node.declare_parameter("paused", bool(self.paused), ParameterDescriptor(
+            description="hold the replay (~/play_next publishes one message)"))
+        node.add_post_set_parameters_callback(self._parameters_set)
+
+    def _parameters_set(self, params: list[Any]) -> None:
+        with self._lock:
+            for p in params:
+                if p.name == "rate":
+                    self.rate, self._retime = float(p.value), True
+                elif p.name == "loop":
+                    self.loop = bool(p.value)
+                elif p.name == "paused":
+                    self.paused = bool(p.value)
+            self._lock.notify_all()
+
+    def _set_paused(self, paused: bool) -> None:
+        """Pause or resume from a service, keeping the ``paused`` parameter in step."""
+        from rclpy.parameter import Parameter
+
+        self.node.set_parameters([Parameter("paused", value=paused)])
+
     # --- services -------------------------------------------------------------------------------
 
     def _answer(self, response: Any, ok: bool, text: str) -> Any:
@@ -113,23 +156,18 @@ class Player:
         return response
 
     def _pause(self, request: Any, response: Any) -> Any:
-        with self._lock:
-            self.paused = True
-            self._lock.notify_all()
+        self._set_paused(True)
         return self._answer(response, True, "paused")
 
     def _resume(self, request: Any, response: Any) -> Any:
-        with self._lock:
-            self.paused = False
-            self._lock.notify_all()
+        self._set_paused(False)
         return self._answer(response, True, "playing")
 
     def _toggle(self, request: Any, response: Any) -> Any:
         with self._lock:
-            self.paused = not self.paused
-            self._lock.notify_all()
-            state = "paused" if self.paused else "playing"
-        return self._answer(response, True, state)
+            paused = not self.paused
+        self._set_paused(paused)
+        return self._answer(response, True, "paused" if paused else "playing")
 
     def _play_next(self, request: Any, response: Any) -> Any:
         with self._lock:
@@ -164,6 +202,8 @@ class Player:
                     self._lock.wait(0.1)
                 if self.stopping:
                     break
+                if self._retime:
+                    origin, self._retime = None, False
                 if self.index >= len(self.messages):
                     if not self.loop or not self.messages:
                         break
@@ -195,8 +235,9 @@ def main(args: Sequence[str] | None = None) -> int:
     apply_loopback_default()
 
     options = _parser().parse_args(non_ros_args(argv, "replay")[1:])
-    if not options.rate > 0 or options.delay < 0 or options.wait_for_all_acked < 0:
-        print("replay: error: --rate must be > 0, --delay and --wait-for-all-acked >= 0", file=sys.stderr)
+    if not (MIN_RATE <= options.rate <= MAX_RATE and options.delay >= 0 and options.wait_for_all_acked >= 0):
+        print(f"replay: error: --rate must be in [{MIN_RATE:g}, {MAX_RATE:g}], --delay and --wait-for-all-acked >= 0",
+              file=sys.stderr)
         return finish(2, args)
     from led_ros.bags.reader import message_class, open_bag
     from led_ros.errors import UsageError
@@ -229,11 +270,12 @@ def main(args: Sequence[str] | None = None) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     rclpy.init(args=argv)
-    node = rclpy.create_node("replay", start_parameter_services=False)
+    node = rclpy.create_node("replay")
     player = None
     try:
         player = Player(node, bag, topics, options.rate, options.loop, options.start_paused, own_clock,
                         options.delay)
+        player.declare_parameters(str(bag.path), topics)
         count = len(player.messages)
         node.get_logger().info(f"replaying {count} messages on {len(topics)} topics from {bag.path}"
                                + (" (paused: call ~/resume)" if options.start_paused else ""))
