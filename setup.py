@@ -8,18 +8,20 @@ from setuptools import find_packages, setup
 package_name = "led_ros"
 executables = ["sim", "demonstrator", "policy", "learner", "record", "replay"]
 
-# `ros2 run led_ros <exe>` runs <prefix>/lib/led_ros/<exe>.  colcon puts the real console scripts
-# there (setup.cfg's install_scripts / script_dir); plain pip puts them in <prefix>/bin and ignores
-# setup.cfg's script locations, so for pip, lib_wrappers/<exe> (a two-line sh script that execs
-# <prefix>/bin/<exe>) is installed there as data (pip keeps the run bit).  Under colcon the
-# wrappers would overwrite its real scripts, so they are left out: colcon-core sets COLCON=1 in
-# its environment, which every build subprocess inherits (colcon_core/command.py), and it puts its
-# colcon_distutils_commands directory on PYTHONPATH for `setup.py` (colcon_core/task/python/build.py).
+# `ros2 run led_ros <exe>` runs <prefix>/lib/led_ros/<exe>; only `led-ros` belongs on PATH.  colcon
+# puts the console scripts there (setup.cfg's install_scripts / script_dir), so under colcon every
+# node is a console script.  Plain pip puts console scripts in <prefix>/bin and ignores setup.cfg's
+# script locations, so for pip the one console script is led-ros, and lib_wrappers/<exe> (a
+# two-line sh script that execs `<prefix>/bin/led-ros node <exe>`) is installed in lib/led_ros as
+# data (pip keeps the run bit).  colcon-core sets COLCON=1 in its environment, which every build
+# subprocess inherits (colcon_core/command.py), and it puts its colcon_distutils_commands directory
+# on PYTHONPATH for `setup.py` (colcon_core/task/python/build.py).
 _under_colcon = os.environ.get("COLCON") == "1" or any(
     part.rstrip("/").endswith("colcon_distutils_commands")
     for part in os.environ.get("PYTHONPATH", "").split(os.pathsep))
 _wrappers = [] if _under_colcon else [
     ("lib/" + package_name, ["lib_wrappers/" + exe for exe in ["led-ros"] + executables])]
+_node_scripts = [f"{exe} = led_ros.nodes.{exe}:main" for exe in executables] if _under_colcon else []
 
 # setuptools' editable wheels (pip install -e, which scripts/env.sh uses) skip data_files: its
 # editable_wheel asks the distribution for has_data(), which does not exist (the method is
@@ -80,10 +82,6 @@ setup(
     description="Learning by experience and demonstration (Pagliuca and Nolfi 2015) on ROS 2",
     license="MIT",
     entry_points={
-        "console_scripts": [
-            "led-ros = led_ros.cli:main",
-        ] + [
-            f"{exe} = led_ros.nodes.{exe}:main" for exe in executables
-        ],
+        "console_scripts": ["led-ros = led_ros.cli:main"] + _node_scripts,
     },
 )

@@ -12,7 +12,7 @@ through the ROS graph, driven by ``led_ros.nodes.graph_episodes.EpisodeClient`` 
 
 * one process: a ``SimNode`` and the client node on one ``SingleThreadedExecutor``;
 * across processes: the sim started as a subprocess through its installed entry point
-  (``<sys.prefix>/bin/sim``), the client in this process.
+  (``python -m led_ros.nodes.sim``), the client in this process.
 
 Each runs one warm-up episode (JIT, discovery) and then whole episodes until ``seconds`` have
 passed (at least one).  Discovery is kept on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE``
@@ -32,7 +32,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -136,13 +135,9 @@ def _graph_figures(seconds: float) -> dict:
             sim.destroy_node()
             node.destroy_node()
 
-        # (b) the sim in a subprocess, through its installed entry point; the client here.
-        executable = Path(sys.prefix) / "bin" / "sim"
-        if not executable.is_file():
-            figures["across_processes_error"] = f"{executable} not found"
-            return figures
+        # (b) the sim in a subprocess (the node as `led-ros node sim` runs it); the client here.
         log = tempfile.TemporaryFile()
-        proc = subprocess.Popen([str(executable), "--ros-args", "-r", f"__ns:={namespace}/across",
+        proc = subprocess.Popen([sys.executable, "-m", "led_ros.nodes.sim", "--ros-args", "-r", f"__ns:={namespace}/across",
                                  "-p", "autostart:=false", "--log-level", "warn"], env=dict(os.environ),
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=log)
         executor = SingleThreadedExecutor(context=context)

@@ -1,4 +1,4 @@
-"""The ``led-ros`` command line: train, evaluate, reproduce, study, bench and plot-bag.
+"""The ``led-ros`` command line: train, evaluate, reproduce, study, bench, plot-bag and node.
 
 Bad input (an unknown choice, a non-positive count, a missing or corrupt file, an unknown config
 key) is reported as one line on stderr with exit status 2, before anything is written.
@@ -18,6 +18,8 @@ from led_ros.evaluation import PROTOCOLS
 from led_ros.errors import UsageError
 
 __all__ = ["main"]
+
+NODES = ("sim", "demonstrator", "policy", "learner", "record", "replay")  # led_ros.nodes.<name>
 
 
 class _Parser(argparse.ArgumentParser):
@@ -112,6 +114,12 @@ def _build_parser() -> _Parser:
     plot.add_argument("file", type=Path, metavar="FILE", help="a bag directory or .mcap file")
     plot.add_argument("--out", type=Path, metavar="PNG", help="output (default <bag>.png beside the bag)")
     plot.add_argument("--namespace", help="the robot's namespace, if the recording holds several robots")
+
+    node = sub.add_parser("node", help="run one of the ROS 2 nodes (as `ros2 run led_ros NAME` does)",
+                          description="Run a node of the graph; its own --help lists its parameters.")
+    node.add_argument("name", choices=NODES)
+    node.add_argument("node_args", nargs=argparse.REMAINDER, metavar="...",
+                      help="the node's arguments, e.g. --ros-args -p task:=positioning")
     return parser
 
 
@@ -201,9 +209,18 @@ def _plot_bag(args: argparse.Namespace) -> int:
     return 0
 
 
+def _node(args: argparse.Namespace) -> int:
+    """The node as its own program: its name as argv[0], its exit status (it never returns here)."""
+    import importlib
+
+    module = importlib.import_module(f"led_ros.nodes.{args.name}")
+    sys.argv = [args.name, *args.node_args]
+    return module.main()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     commands = {"train": _train, "evaluate": _evaluate, "reproduce": _reproduce, "study": _study, "bench": _bench,
-                "plot-bag": _plot_bag}
+                "plot-bag": _plot_bag, "node": _node}
     try:
         args = _build_parser().parse_args(argv)
         return commands[args.command](args)

@@ -693,7 +693,7 @@ def run(args: list[str]) -> subprocess.CompletedProcess:
 
 def test_plot_bag_and_replay_reject_bad_recordings_with_one_line(tmp_path):
     cases = bad_recordings(tmp_path)
-    replay = Path(sys.prefix) / "bin" / "replay"
+    replay = Path(sys.prefix) / "lib" / "led_ros" / "replay"
     procs = {}
     for case, (path, _) in cases.items():
         procs[("plot-bag", case)] = subprocess.Popen(
@@ -736,7 +736,7 @@ def test_a_recording_is_never_overwritten_without_force(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "already exists" in err and "--force" in err and len(err.strip().splitlines()) == 1
     assert {p.name: p.read_bytes() for p in target.iterdir()} == before
-    recorder = run([str(Path(sys.prefix) / "bin" / "record"), str(target)])
+    recorder = run([str(Path(sys.prefix) / "lib" / "led_ros" / "record"), str(target)])
     assert recorder.returncode == 2 and "already exists" in recorder.stderr
     assert len(recorder.stderr.strip().splitlines()) == 1
     assert {p.name: p.read_bytes() for p in target.iterdir()} == before

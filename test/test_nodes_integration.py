@@ -227,6 +227,27 @@ def test_executables_resolve_under_the_prefix(monkeypatch):
             assert "parameters:" in out and "--ros-args" in out, (exe, out)
 
 
+def test_only_led_ros_is_on_path_and_led_ros_node_runs_every_node():
+    """A pip install puts one command on PATH, led-ros; `led-ros node NAME` is each node (what the
+    lib/led_ros wrappers run), with the node's own name and help."""
+    from led_ros.cli import NODES
+
+    bin_dir = Path(sys.prefix) / "bin"
+    if sys.prefix != sys.base_prefix:  # a venv: its bin holds only what this package installed there
+        assert not [exe for exe in NODES if (bin_dir / exe).exists()]
+    assert (bin_dir / "led-ros").is_file()
+    wrappers = Path(__file__).resolve().parents[1] / "lib_wrappers"
+    assert sorted(p.name for p in wrappers.iterdir()) == sorted([*NODES, "led-ros"])
+    helps = {exe: subprocess.Popen([str(bin_dir / "led-ros"), "node", exe, "--help"], env=node_env(),
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for exe in NODES}
+    for exe, proc in helps.items():
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 0 and out.startswith(f"usage: {exe} "), (exe, out, err)
+    bad = subprocess.run([str(bin_dir / "led-ros"), "node", "simulator"], env=node_env(), capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode == 2 and "invalid choice: 'simulator'" in bad.stderr and bad.stderr.count("\n") == 1
+
+
 def test_graph_names_and_types(graph):
     procs, probe, _ = graph
     assert probe.spin_until(lambda: GRAPH_NODES <= expected_nodes(probe), 60), \
