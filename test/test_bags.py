@@ -25,6 +25,7 @@ import yaml
 from led_ros.bags import reader as bag_reader
 from led_ros.bags.reader import BagError, open_bag
 from led_ros.bags.rollouts import (
+    ObservationLayout,
     demonstration_pairs,
     episodes_from_pymunk,
     episodes_from_rollout,
@@ -119,6 +120,8 @@ def check_episodes(decoded: dict[str, list], episodes, task: str, world, by: str
                       "/odom": n + len(episodes), "/cmd_vel": n, "/teaching_input": n,
                       "/episode/result": len(episodes)}, by
     axle = world.axle
+    layout = ObservationLayout(task, world)  # the beams' true ranges (test_rays.py holds its geometry)
+    names = list(scans)
     cursor = {t: 0 for t in decoded}
     start = 0
     for e in episodes:
@@ -151,7 +154,8 @@ def check_episodes(decoded: dict[str, list], episodes, task: str, world, by: str
                 assert scan[0] == t and ns(scan[-1].header.stamp) == t and scan[-1].header.frame_id == "base_link"
                 np.testing.assert_array_equal(np.asarray(scan[-1].intensities, dtype=np.float32),
                                               e.inputs[k, columns].astype(np.float32))
-                assert np.all(np.isnan(np.asarray(scan[-1].ranges, dtype=float)))
+                want = layout.ranges(e.inputs[k], e.poses[k], e.cylinders)[names.index(topic)]
+                np.testing.assert_array_equal(np.asarray(scan[-1].ranges, dtype=np.float32), want.astype(np.float32))
             cmd = decoded["/cmd_vel"][cursor["/cmd_vel"]]
             teach = decoded["/teaching_input"][cursor["/teaching_input"]]
             cursor["/cmd_vel"] += 1

@@ -83,7 +83,12 @@ def test_laserscan_layout():
     # Beam i is at angle_min + i * angle_increment: sensor i of the world.
     for i, angle in enumerate(WORLD.ir_angles_deg):
         assert msg.angle_min + i * msg.angle_increment == pytest.approx(math.radians(angle), abs=1e-6)
-    assert len(msg.ranges) == 6 and all(math.isnan(r) for r in msg.ranges)
+    assert len(msg.ranges) == 6 and all(math.isnan(r) for r in msg.ranges)  # no ranges given: not measured
+    beams = np.array([0.03, np.inf, 0.05, 0.0275, np.inf, 0.0601])
+    ranged = m.ir_scan(ir, layout, m.time_from_ns(0), ranges=beams)
+    np.testing.assert_array_equal(np.asarray(ranged.ranges), beams.astype(np.float32))
+    again = m.ir_scan(ir, layout, m.time_from_ns(5), out=msg, ranges=beams)  # the sim's reused message
+    assert again is msg and np.array_equal(np.asarray(msg.ranges), beams.astype(np.float32))
     assert msg.range_min == 0.0
     assert msg.range_max == pytest.approx(WORLD.robot_radius + 0.040, abs=1e-7)
     assert msg.scan_time == pytest.approx(0.05) and msg.time_increment == 0.0

@@ -24,6 +24,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import LaserScan  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
+from led_ros.bags.rollouts import ObservationLayout  # noqa: E402
 from led_ros.config import RunConfig  # noqa: E402
 from led_ros.core.controller import Controller, save_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
@@ -123,7 +124,13 @@ def test_positioning_demonstration_matches_the_engine(graph):
 
     # The layout of msg_docs/recording.md: 8 IR groups at g x 45 deg, 12 sectors at j x 30 deg.
     ir, red, blue = (scans[t][0] for t in (m.TOPIC_IR, m.TOPIC_CAMERA_RED, m.TOPIC_CAMERA_BLUE))
-    assert len(ir.intensities) == 8 and len(ir.ranges) == 8 and all(math.isnan(r) for r in ir.ranges)
+    assert len(ir.intensities) == 8 and len(ir.ranges) == 8
+    # Ranges: the true distances of the recordings' layout at the start pose (test_rays.py: geometry).
+    want = ObservationLayout("positioning", WORLD).ranges(np.array(state["observation"]), np.array(state["pose"]),
+                                                           np.array(state["cylinders"]))
+    for scan, beams in zip((ir, red, blue), want):
+        np.testing.assert_array_equal(np.asarray(scan.ranges), beams.astype(np.float32))
+    assert np.isfinite(np.asarray(red.ranges)).any() or np.isfinite(np.asarray(blue.ranges)).any()
     assert ir.angle_min == pytest.approx(0.0) and ir.angle_increment == pytest.approx(math.radians(45), abs=1e-6)
     assert ir.range_max == pytest.approx(WORLD.robot_radius + 0.10, abs=1e-6)
     for cam in (red, blue):

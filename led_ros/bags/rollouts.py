@@ -34,7 +34,7 @@ from led_ros.config import PAIRINGS
 from led_ros.core.network import NetworkShape, forward
 
 __all__ = ["Demonstrations", "EpisodeRecord", "demonstration_pairs", "episodes_from_pymunk",
-           "episodes_from_rollout", "observation_scans", "record_controller", "topic_names", "write_episodes"]
+           "episodes_from_rollout", "observation_scans", "ObservationLayout", "record_controller", "topic_names", "write_episodes"]
 
 @dataclass(frozen=True)
 class EpisodeRecord:
@@ -143,8 +143,8 @@ def _topic_types() -> dict[str, tuple[str, Any]]:
 
 # --- Task layouts ---------------------------------------------------------------------------
 
-class _Layout:
-    """How a task's observations and arena become messages."""
+class ObservationLayout:
+    """How a task's observations and arena become messages (the recordings' and the sim node's)."""
 
     def __init__(self, task: str, world: Any) -> None:
         from led_ros.nodes import messages as m
@@ -171,6 +171,31 @@ class _Layout:
         else:
             raise ValueError(f"no recording layout for task {task!r}")
 
+    def ranges(self, observation: np.ndarray, pose: np.ndarray, cylinders: np.ndarray) -> list[np.ndarray]:
+        """Each scan's ``ranges`` (in ``scans`` order) for the robot at ``pose`` among ``cylinders``.
+
+        IR beams: the distance along the beam to the first wall or cylinder, +Inf beyond the
+        scan's ``range_max``.  Camera sectors (positioning): the distance to the surface of the
+        sector's colour where the sector sees it (its input > 0), else +Inf.
+        """
+        from led_ros.worlds.rays import ray_distances
+
+        w = self.world
+        x, y, heading = (float(v) for v in pose)
+        radii = ([w.red_radius, w.blue_radius] if self.task == "positioning"
+                 else [w.cylinder_radius] * len(cylinders))
+        out = []
+        for topic, layout, columns in self.scans:
+            if topic == "ir":
+                angles = heading + layout.angle_min + layout.angle_increment * np.arange(layout.n)
+                d = ray_distances(x, y, angles, w.arena_size, cylinders, radii)
+                out.append(np.where(d <= layout.range_max, d, np.inf))
+            else:  # camera/red (cylinder 0) or camera/blue (cylinder 1)
+                k = 0 if topic == "camera/red" else 1
+                gap = float(np.hypot(*(np.asarray(cylinders[k], dtype=float) - (x, y)))) - radii[k]
+                out.append(np.where(np.asarray(observation[columns]) > 0, gap, np.inf))
+        return out
+
     def markers(self, cylinders: np.ndarray, stamp: Any) -> Any:
         from std_msgs.msg import ColorRGBA
 
@@ -189,7 +214,7 @@ class _Layout:
 
 def observation_scans(task: str, world: Any) -> list[tuple[str, int]]:
     """(topic, size) of each LaserScan a ``task`` observation is published as, in input order."""
-    return [(topic, columns.stop - columns.start) for topic, _layout, columns in _Layout(task, world).scans]
+    return [(topic, columns.stop - columns.start) for topic, _layout, columns in ObservationLayout(task, world).scans]
 
 
 # --- Writing --------------------------------------------------------------------------------
@@ -204,7 +229,7 @@ def write_episodes(target: Path | str, task: str, world: Any, episodes: Sequence
     from led_ros.nodes import messages as m
 
     check_target(target, force)
-    layout = _Layout(task, world)
+    layout = ObservationLayout(task, world)
     names = topic_names(task, namespace, teaching)
     types = _topic_types()
     dt = m.dt_ns(world.dt)
@@ -223,8 +248,10 @@ def write_episodes(target: Path | str, task: str, world: Any, episodes: Sequence
                 t = start + k * dt
                 stamp = m.time_from_ns(t)
                 if k < n:
-                    for name, scan_layout, columns in layout.scans:
-                        scans[name] = m.ir_scan(episode.inputs[k, columns], scan_layout, stamp, out=scans.get(name))
+                    ranges = layout.ranges(episode.inputs[k], episode.poses[k], episode.cylinders)
+                    for (name, scan_layout, columns), beams in zip(layout.scans, ranges):
+                        scans[name] = m.ir_scan(episode.inputs[k, columns], scan_layout, stamp, out=scans.get(name),
+                                                ranges=beams)
                         bag.write(names[name], scans[name], t)
                 bag.write(names[m.TOPIC_CLOCK], m.clock_msg(t), t)
                 twist = (0.0, 0.0) if k == 0 else m.wheels_to_twist(*episode.speeds[k - 1], axle)

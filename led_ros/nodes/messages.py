@@ -13,7 +13,8 @@ Conventions (REP-103): metres, radians, seconds; heading counter-clockwise from 
 * Wheels and twists.  ``v = (v_l + v_r) / 2``, ``w = (v_r - v_l) / axle``; the inverse is
   ``v_l = v - w * axle / 2``, ``v_r = v + w * axle / 2``, each clipped to +-max_wheel_speed.
 * IR as ``sensor_msgs/LaserScan``.  The network's IR inputs in [0, 1] are the ``intensities``,
-  beam i = sensor i of the world; ``ranges`` are NaN (not measured: REP-117's "invalid").
+  beam i = sensor i of the world; ``ranges`` are the true distance from the robot's centre along
+  each beam to the first surface, +Inf where that is beyond ``range_max`` (REP-117's "no return").
   ``intensities`` is float32 on the wire, so a reading crosses the graph rounded to float32
   (relative error <= 6e-8).
 """
@@ -230,15 +231,20 @@ def exploration_scan_layout(config: Any) -> ScanLayout:
 
 
 def ir_scan(ir: np.ndarray, layout: ScanLayout, stamp: Time, frame_id: str = BASE_FRAME,
-            out: LaserScan | None = None) -> LaserScan:
+            out: LaserScan | None = None, ranges: np.ndarray | None = None) -> LaserScan:
     """A LaserScan carrying the readings ``ir`` (n,) in [0, 1] as intensities.
 
-    With ``out``, a scan this function made earlier for the same layout and frame, only its stamp
-    and intensities are rewritten and ``out`` is returned (the sim reuses one message per topic:
-    building a message field by field costs more than publishing it).
+    ``ranges`` (n,): the true distance (m) from the frame's origin along each beam, +Inf for no
+    return within ``range_max`` (REP-117); None: NaN, not measured.  With ``out``, a scan this
+    function made earlier for the same layout and frame, only its stamp, ranges and intensities are
+    rewritten and ``out`` is returned (the sim reuses one message per topic: building a message
+    field by field costs more than publishing it).
     """
+    beams = array.array("f", [math.nan] * layout.n) if ranges is None else array.array(
+        "f", np.asarray(ranges, dtype=np.float64).tolist())
     if out is not None:
         out.header.stamp = stamp
+        out.ranges = beams
         out.intensities = array.array("f", np.asarray(ir, dtype=np.float64).tolist())
         return out
     msg = LaserScan()
@@ -251,7 +257,7 @@ def ir_scan(ir: np.ndarray, layout: ScanLayout, stamp: Time, frame_id: str = BAS
     msg.scan_time = layout.scan_time
     msg.range_min = 0.0
     msg.range_max = layout.range_max
-    msg.ranges = array.array("f", [math.nan] * layout.n)
+    msg.ranges = beams
     msg.intensities = array.array("f", np.asarray(ir, dtype=np.float64).tolist())
     return msg
 

@@ -26,8 +26,8 @@ At the end of an episode (truncated or terminated) the sim publishes the result 
 until the next ``reset``; commands that arrive meanwhile are ignored.  It never resets by itself,
 except once at start-up when ``autostart`` is true.
 
-Tasks plug in through ``SIM_TASKS``: a task name mapped to its pymunk engine class, world config,
-trial generator, IR scan layout and markers.
+Tasks plug in through ``SIM_TASKS``: a task name mapped to its pymunk engine class, world config and
+trial generator; its messages are the recordings' (``led_ros.bags.rollouts.ObservationLayout``).
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from led_ros.bags.rollouts import _Layout
+from led_ros.bags.rollouts import ObservationLayout
 from led_ros.engines.pymunk_exploration import PymunkExplorationEngine
 from led_ros.engines.pymunk_positioning import PymunkPositioningEngine
 from led_ros.errors import UsageError
@@ -70,37 +70,20 @@ class SimTask:
     engine: the pymunk engine class, ``engine(world)`` with ``reset(trials, index) -> observation``,
     ``step(wheel_speeds) -> StepResult``, ``pose``, ``observation``, ``fitness``, ``cylinders``;
     world: the world config class (its defaults are the task's world; it has ``trial_steps``,
-    ``dt``, ``axle``, ``max_wheel_speed``); make_trials: ``(world, seed, n, first) -> Trials``;
-    scans: ``world -> [(topic, ScanLayout, columns)]``, the LaserScans an observation is published
-    as, in publishing order (``columns``: the slice of the observation each one carries); markers:
-    ``(world, engine, stamp) -> MarkerArray``.
+    ``dt``, ``axle``, ``max_wheel_speed``); make_trials: ``(world, seed, n, first) -> Trials``.
+    The messages an observation and the arena become are the recordings' layout
+    (``led_ros.bags.rollouts.ObservationLayout``): its ``scans`` [(topic, ScanLayout, columns)],
+    in publishing order, their ``ranges`` and the ``markers``.
     """
 
     engine: type
     world: Callable[[], Any]
     make_trials: Callable[..., Any]
-    scans: Callable[[Any], list[tuple[str, m.ScanLayout, slice]]]
-    markers: Callable[[Any, Any, Any], MarkerArray]
-
-
-def _recording_scans(task: str) -> Callable[[Any], list[tuple[str, m.ScanLayout, slice]]]:
-    """The scans of a task as its recordings lay them out (one implementation: led_ros.bags.rollouts)."""
-    def scans(world: Any) -> list[tuple[str, m.ScanLayout, slice]]:
-        return list(_Layout(task, world).scans)
-    return scans
-
-
-def _recording_markers(task: str) -> Callable[[Any, Any, Any], MarkerArray]:
-    def markers(world: Any, engine: Any, stamp) -> MarkerArray:
-        return _Layout(task, world).markers(engine.cylinders, stamp)
-    return markers
 
 
 SIM_TASKS: dict[str, SimTask] = {
-    "exploration": SimTask(PymunkExplorationEngine, exploration.ExplorationConfig, exploration.make_trials,
-                           _recording_scans("exploration"), _recording_markers("exploration")),
-    "positioning": SimTask(PymunkPositioningEngine, positioning.PositioningConfig, positioning.make_trials,
-                           _recording_scans("positioning"), _recording_markers("positioning")),
+    "exploration": SimTask(PymunkExplorationEngine, exploration.ExplorationConfig, exploration.make_trials),
+    "positioning": SimTask(PymunkPositioningEngine, positioning.PositioningConfig, positioning.make_trials),
 }
 
 MODES = ("lockstep", "realtime")
@@ -208,7 +191,7 @@ class SimNode(Node):
         self._engine: Any = None
         self._engine_world: Any = None
         self._episode: SimSettings | None = None  # the settings the current episode started with
-        self._layout: list[tuple[str, m.ScanLayout, slice]] | None = None
+        self._layout: ObservationLayout | None = None  # the running episode's messages
         self._running = False
         self._result: str | None = None
         self._start_ns = 0
@@ -269,7 +252,7 @@ class SimNode(Node):
         settings = self._settings
         if settings is None:
             return
-        for topic, _, _ in SIM_TASKS[settings.task].scans(settings.world):
+        for topic, _, _ in ObservationLayout(settings.task, settings.world).scans:
             if topic not in self._scan_pubs:
                 self._scan_pubs[topic] = self.create_publisher(LaserScan, topic, m.QOS_STREAM,
                                                                event_callbacks=m.fast_publisher_events())
@@ -301,10 +284,10 @@ class SimNode(Node):
             if self._engine is None or self._engine_world != settings.world:
                 self._engine, self._engine_world = task.engine(settings.world), settings.world
             observation = self._engine.reset(trials, 0)
-            layout = task.scans(settings.world)
+            layout = ObservationLayout(settings.task, settings.world)
         except (ValueError, IndexError, OverflowError) as exc:
             return False, f"cannot start trial {settings.trial_index} of set ({settings.trial_seed},): {exc}"
-        if layout != self._layout:
+        if self._layout is None or layout.scans != self._layout.scans:
             self._scan_msgs = {}
         self._episode, self._layout = settings, layout
         self._running, self._result = True, None
@@ -312,7 +295,7 @@ class SimNode(Node):
         self._twist = (0.0, 0.0)
         self._command = (0.0, 0.0)
         stamp = m.time_from_ns(self._start_ns)
-        self._markers_pub.publish(task.markers(settings.world, self._engine, stamp))
+        self._markers_pub.publish(layout.markers(self._engine.cylinders, stamp))
         self.publish_observation()
         state = {
             "task": settings.task, "trial_seed": settings.trial_seed, "trial": settings.trial_index,
@@ -363,8 +346,9 @@ class SimNode(Node):
         stamp = m.time_from_ns(self._stamp_ns)
         if sensors:
             observation = self._engine.observation
-            for topic, layout, columns in self._layout:
-                msg = m.ir_scan(observation[columns], layout, stamp, out=self._scan_msgs.get(topic))
+            ranges = self._layout.ranges(observation, self._engine.pose, self._engine.cylinders)
+            for (topic, layout, columns), beams in zip(self._layout.scans, ranges):
+                msg = m.ir_scan(observation[columns], layout, stamp, out=self._scan_msgs.get(topic), ranges=beams)
                 self._scan_msgs[topic] = msg
                 self._scan_pubs[topic].publish(msg)
         self._clock_msg.clock = stamp
