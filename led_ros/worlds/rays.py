@@ -23,14 +23,14 @@ def ray_distances(x: float, y: float, directions: np.ndarray, arena_size: float,
         to_x = np.where(dx > 0, (arena_size - x) / dx, np.where(dx < 0, -x / dx, np.inf))
         to_y = np.where(dy > 0, (arena_size - y) / dy, np.where(dy < 0, -y / dy, np.inf))
     best = np.minimum(to_x, to_y)
-    for (cx, cy), r in zip(np.asarray(centres, dtype=float).reshape(-1, 2), np.asarray(radii, dtype=float)):
-        ox, oy = cx - x, cy - y
-        outside = ox * ox + oy * oy - r * r
-        if outside <= 0:
-            continue
-        along = dx * ox + dy * oy  # distance to the point of the ray nearest the centre
-        disc = along * along - outside
-        hit = (disc >= 0) & (along > 0)
-        t = along - np.sqrt(np.where(hit, disc, 0.0))
-        best = np.where(hit & (t < best), t, best)
-    return best
+    centres = np.asarray(centres, dtype=float).reshape(-1, 2)
+    if len(centres) == 0:
+        return best
+    # All beams against all cylinders at once, (D, C): the ray meets a circle at t = b - sqrt(b^2 - q).
+    ox, oy = centres[:, 0] - x, centres[:, 1] - y
+    outside = ox * ox + oy * oy - np.asarray(radii, dtype=float) ** 2  # > 0: the point is outside
+    along = dx[:, None] * ox + dy[:, None] * oy  # distance to the point of the ray nearest the centre
+    disc = along * along - outside
+    hit = (disc >= 0) & (along > 0) & (outside > 0)
+    t = np.where(hit, along - np.sqrt(np.where(hit, disc, 0.0)), np.inf)
+    return np.minimum(best, t.min(axis=1))
