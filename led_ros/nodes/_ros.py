@@ -8,10 +8,18 @@ Every executable's ``main(args=None)`` calls ``run``:
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` to reach other hosts.
 * **Arguments.**  ``--ros-args ...`` goes to rclpy; anything else is parsed by argparse, so
   ``--help`` prints the node's parameters and exits 0 and an unknown argument exits 2.
-* **Spin.**  ``rclpy.init``; build the node; ``rclpy.spin``; Ctrl-C (SIGINT) or an external
-  shutdown ends the spin; the node is destroyed and rclpy shut down.  A ``UsageError`` raised
-  while the node is built (a bad controller file, say) is logged as one line, and the process
-  exits 2.
+* **Spin and stop.**  ``rclpy.init`` without rclpy's own signal handlers: SIGINT (Ctrl-C) and
+  SIGTERM only set a flag (``StopRequest``), which the main loop checks between callbacks
+  (``spin_until``), so no exception lands inside a callback and the context stays valid until the
+  process tears it down itself.  (rclpy's handler shuts the context down at once, and a callback
+  or the executor's next wait set then fails with ``RCLError: ... context is invalid``.)  A
+  ``UsageError`` raised while the node is built (a bad controller file, say) is logged as one
+  line, and the process exits 2.
+* **Teardown with a watchdog** (``tear_down``).  rclpy is shut down, then the nodes destroyed.  If
+  DDS teardown stalls (Fast DDS has been seen busy-waiting in ``destroy_participant``) for
+  ``TEARDOWN_SECONDS``, the process exits 0 anyway: everything of ours is done by then.  Should
+  the stall hold the GIL, a C-level watchdog (``faulthandler``) ends the process a second later,
+  with status 1.
 * **Exit.**  Run as a program (``main()`` with ``args`` None, as the console scripts call it), the
   process then ends with ``os._exit`` once stdout and stderr are flushed.  Everything that matters
   is done by then (node destroyed, rclpy and its logging shut down, DDS context released); what is
@@ -23,11 +31,15 @@ Every executable's ``main(args=None)`` calls ``run``:
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import os
+import signal
 import sys
-from typing import Callable, Sequence
+import threading
+from typing import Any, Callable, Sequence
 
-__all__ = ["apply_loopback_default", "non_ros_args", "run"]
+__all__ = ["TEARDOWN_SECONDS", "StopRequest", "apply_loopback_default", "finish", "init", "non_ros_args", "run",
+           "spin_until", "tear_down"]
 
 
 def apply_loopback_default(environ: dict | None = None) -> None:
@@ -52,13 +64,78 @@ def non_ros_args(argv: Sequence[str], prog: str) -> list[str]:
         raise SystemExit(2) from None
 
 
+TEARDOWN_SECONDS = 2.0  # the longest wait for DDS teardown once a node is done
+
+
+class StopRequest:
+    """SIGINT and SIGTERM ask the main loop to stop (install in the main thread)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.signal: int | None = None
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._handle)
+
+    def _handle(self, signum: int, _frame: Any) -> None:
+        self.requested, self.signal = True, signum
+
+
+def init(argv: Sequence[str]) -> StopRequest:
+    """``rclpy.init`` with the stop flag in place of rclpy's signal handlers."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=list(argv), signal_handler_options=SignalHandlerOptions.NO)
+    return StopRequest()
+
+
+def spin_until(executor: Any, stop: StopRequest, done: Callable[[], bool] = lambda: False,
+               period: float = 0.1) -> None:
+    """Spin ``executor`` until a stop is requested, ``done()``, or its context is shut down."""
+    while not stop.requested and not done() and executor.context.ok():
+        try:
+            executor.spin_once(timeout_sec=period)
+        except Exception:
+            # The context shut down under the executor (rclpy.shutdown from elsewhere): a normal end.
+            if executor.context.ok():
+                raise
+            return
+
+
+def tear_down(nodes: Sequence[Any]) -> bool:
+    """Shut rclpy down and destroy ``nodes``, at most ``TEARDOWN_SECONDS``; whether it finished.
+
+    The work runs in a thread, so a stall in DDS cannot hold the process; ``faulthandler``'s C
+    watchdog covers a stall that holds the GIL too.
+    """
+    import rclpy
+
+    def work() -> None:
+        try:
+            rclpy.try_shutdown()
+            for node in nodes:
+                node.destroy_node()
+        except Exception:  # noqa: BLE001 (an error in teardown is a teardown that is over)
+            pass
+        finally:
+            finished.set()
+
+    finished = threading.Event()
+    faulthandler.dump_traceback_later(TEARDOWN_SECONDS + 1.0, exit=True, file=sys.stderr)
+    try:
+        threading.Thread(target=work, name="teardown", daemon=True).start()
+        return finished.wait(TEARDOWN_SECONDS)
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+
+
 def run(make_node: Callable[[], object], args: Sequence[str] | None, *, prog: str, description: str,
         parameters: str) -> int:
     """Parse arguments, spin the node ``make_node()`` builds until shutdown; the exit status."""
     argv = list(sys.argv if args is None else args)
     apply_loopback_default()
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import SingleThreadedExecutor
 
     parser = argparse.ArgumentParser(
         prog=prog, description=description, epilog=parameters,
@@ -68,30 +145,31 @@ def run(make_node: Callable[[], object], args: Sequence[str] | None, *, prog: st
 
     from led_ros.errors import UsageError
 
-    rclpy.init(args=argv)
+    stop = init(argv)
     node = None
     status = 0
     try:
         node = make_node()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spin_until(executor, stop)
     except UsageError as exc:
         rclpy.logging.get_logger(prog).error(str(exc))
         status = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return finish(status, args)
+    torn_down = tear_down([node] if node is not None else [])
+    return finish(status, args, torn_down)
 
 
-def finish(status: int, args: Sequence[str] | None) -> int:
-    """End a node's ``main``: as a program (``args`` None), exit now (see Exit above); else return."""
+def finish(status: int, args: Sequence[str] | None, torn_down: bool = True) -> int:
+    """End a node's ``main``: as a program (``args`` None), exit now (see Exit above); else return.
+
+    ``torn_down`` False (a stalled teardown): exit without touching rclpy again.
+    """
     if args is None:
-        import rclpy
+        if torn_down:
+            import rclpy
 
-        rclpy.get_default_context().destroy()
+            rclpy.get_default_context().destroy()
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(status)

@@ -49,7 +49,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import signal
 import sys
 import threading
 import traceback
@@ -68,7 +67,7 @@ from std_msgs.msg import String
 from led_ros.config import MAX_COUNT, MAX_SEED
 from led_ros.errors import UsageError
 from led_ros.nodes import messages as m
-from led_ros.nodes._ros import apply_loopback_default, finish, non_ros_args
+from led_ros.nodes._ros import apply_loopback_default, finish, init, non_ros_args, spin_until, tear_down
 from led_ros.nodes.graph_episodes import EpisodeClient, SimUnavailable
 
 __all__ = ["LearnerNode", "LearnerSettings", "PROGRESS_FIELDS", "main", "progress_json", "settings_from_values",
@@ -356,10 +355,6 @@ class _Training:
         self.phase = "training"
 
 
-def _terminate(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt  # SIGTERM stops the learner as SIGINT does
-
-
 HELP_PARAMETERS = "parameters:\n" + "\n".join(
     f"  {name} (default {default!r}): {text}"
     for name, (default, text) in PARAMETERS.items())
@@ -372,9 +367,8 @@ def main(args: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if args is None else args)
     apply_loopback_default()
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.logging import LoggingSeverity
-    from rclpy.signals import SignalHandlerOptions
 
     parser = argparse.ArgumentParser(
         prog="learner", description=__doc__.split("\n\n")[0], epilog=HELP_PARAMETERS,
@@ -382,12 +376,9 @@ def main(args: Sequence[str] | None = None) -> int:
         usage="learner [-h] [--ros-args [-p NAME:=VALUE] [--params-file FILE] [-r FROM:=TO] ...]")
     parser.parse_args(non_ros_args(argv, "learner")[1:])
 
-    # rclpy's own SIGINT handler would shut the context down before the interruption is logged (the
-    # log line could then not reach /rosout); here SIGINT and SIGTERM interrupt the main loop, which
-    # logs, then destroys the nodes and shuts down.  spin_once returns at least every 0.1 s for it.
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, _terminate)
+    # SIGINT and SIGTERM set a flag that the main loop checks (led_ros.nodes._ros): the context
+    # stays valid, so the interruption is logged (to /rosout too) before the teardown.
+    stop = init(argv)
     logger = rclpy.logging.get_logger("learner")
     nodes: list = []
     status = 0
@@ -419,25 +410,23 @@ def main(args: Sequence[str] | None = None) -> int:
             executor.add_node(node)
         training = _Training(learner)
         training.thread.start()
-        while training.status is None or (training.status == 0 and not settings.exit_when_done):
-            executor.spin_once(timeout_sec=0.1)
-        status = training.status
+        spin_until(executor, stop, lambda: training.status is not None
+                   and (training.status != 0 or settings.exit_when_done))
+        status = training.status if training.status is not None else INTERRUPTED
     except UsageError as exc:
         logger.error(str(exc))
         status = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
+    if stop.requested and status not in (1, 2):
         # An interrupted training exits 130 as led-ros train does, so a script can tell it from a
         # finished one; a learner whose training is done ends normally.
-        status = INTERRUPTED
-        if training is not None and training.status is None:
-            logger.info(f"interrupted while {training.phase}: {training._kept()}")
-        elif training is not None and training.status == 0:
+        if training is None or training.status is None:
+            status = INTERRUPTED
+            if training is not None:
+                logger.info(f"interrupted while {training.phase}: {training._kept()}")
+        else:
             status = 0
-    finally:
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return finish(status, args)
+    torn_down = tear_down(nodes)
+    return finish(status, args, torn_down)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from led_ros.nodes._ros import apply_loopback_default, finish, non_ros_args
+from led_ros.nodes._ros import apply_loopback_default, finish, init, non_ros_args, spin_until, tear_down
 
 __all__ = ["DEFAULT_TOPICS", "RecorderNode", "main", "stamp_offset"]
 
@@ -293,12 +293,11 @@ def main(args: Sequence[str] | None = None) -> int:
         return finish(2, args)
 
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
 
-    rclpy.init(args=argv)
+    stop = init(argv)
     node = rclpy.create_node("record", start_parameter_services=False)
     log = node.get_logger().info
-    status = 0
     recorder = None
     try:
         recorder = RecorderNode(node, writer, options.topics, options.all, options.time,
@@ -306,19 +305,14 @@ def main(args: Sequence[str] | None = None) -> int:
                                  "episodes": options.episodes}, options.flush_period, log)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok() and not recorder.done:
-            executor.spin_once(timeout_sec=0.05)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        spin_until(executor, stop, lambda: recorder.done, period=0.05)
     finally:
         if recorder is not None:
             recorder.finish()
         writer.close()
         node.get_logger().info(f"recorded {writer.message_count} messages on {len(writer.topics)} topics "
                                f"into {writer.directory}")
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return finish(status, args)
+    return finish(0, args, tear_down([node]))
 
 
 

@@ -37,7 +37,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from led_ros.nodes._ros import apply_loopback_default, finish, non_ros_args
+from led_ros.nodes._ros import apply_loopback_default, finish, init, non_ros_args, spin_until, tear_down
 
 __all__ = ["Player", "main"]
 
@@ -267,9 +267,9 @@ def main(args: Sequence[str] | None = None) -> int:
     own_clock = not options.no_clock and not any(t == "/clock" or t.endswith("/clock") for t in topics)
 
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
 
-    rclpy.init(args=argv)
+    stop = init(argv)
     node = rclpy.create_node("replay")
     player = None
     try:
@@ -282,27 +282,21 @@ def main(args: Sequence[str] | None = None) -> int:
         player.thread.start()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok() and not player.finished.is_set():
-            executor.spin_once(timeout_sec=0.05)
-        if player.finished.is_set():
+        spin_until(executor, stop, player.finished.is_set, period=0.05)
+        if player.finished.is_set() and not stop.requested:
             # Let the last messages reach their subscribers before the publishers go away.
             linger = time.monotonic() + 0.3
-            while rclpy.ok() and time.monotonic() < linger:
-                executor.spin_once(timeout_sec=0.05)
+            spin_until(executor, stop, lambda: time.monotonic() >= linger, period=0.05)
             if options.wait_for_all_acked > 0:
                 deadline = time.monotonic() + options.wait_for_all_acked
                 for publisher in player.reliable:
                     publisher.wait_for_all_acked(
                         rclpy.duration.Duration(seconds=max(0.0, deadline - time.monotonic())))
             node.get_logger().info(f"replayed {player.index} messages")
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
     finally:
         if player is not None:
             player.stop()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return finish(0, args)
+    return finish(0, args, tear_down([node]))
 
 
 
