@@ -230,6 +230,49 @@ def test_record_node_writes_what_the_serializer_writes(graph, tmp_path):
         [k * 50_000_000 for k in range(TRIAL["steps"])]
 
 
+def run_unrecorded_episode(probe: Probe) -> dict:
+    """One whole episode of the graph's sim with nobody recording; its reset state."""
+    state = json.loads(probe.trigger("/reset").message)
+    assert probe.spin_until(lambda: json.loads(probe.trigger("/episode_status").message)["reason"] != "running", 60)
+    return state
+
+
+@pytest.mark.parametrize("time_source", ["sim", "wall"])
+def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(graph, tmp_path, time_source):
+    """`record --episodes 2` in either time mode: both episodes whole (every step's ir, cmd_vel and
+    teaching_input, up to its result).  The latched arena of a reset before the recording began
+    arrives first; it is logged when received (sim time: the recording's first step), so the bag
+    lasts as long as its two episodes, not from that old reset."""
+    procs, probe, logs = graph
+    steps = 1500  # full-length episodes: the recorder falls behind the lockstep loop, as in use
+    assert set_parameter(probe, "/sim", "trial_steps", steps)
+    try:
+        run_unrecorded_episode(probe)  # its arena stays latched
+        recorder = start("record", ["record", str(tmp_path / "two"), "--episodes", "2", "--time", time_source],
+                         logs)
+        assert probe.spin_until(lambda: all(probe.subscribers_by(t, "record") == 1 for t in TOPICS), 60), \
+            (logs / "record.err").read_text()[-2000:]
+        first = run_unrecorded_episode(probe)
+        run_unrecorded_episode(probe)
+        assert recorder.wait(timeout=30) == 0, (logs / "record.err").read_text()[-3000:]
+    finally:
+        assert set_parameter(probe, "/sim", "trial_steps", TRIAL["steps"])
+    bag = open_bag(tmp_path / "two")
+    counts = {t: bag.topics[t].count for t in TOPICS}
+    ns = lambda t: t.sec * 10**9 + t.nanosec  # noqa: E731
+    observed = [ns(d.header.stamp) for _, d in decoded(bag, "/ir")]
+    taught = {ns(d.header.stamp) for _, d in decoded(bag, "/teaching_input")}
+    untaught = [k for k, stamp in enumerate(observed) if stamp not in taught]  # which step lost its pair
+    assert counts == {"/markers": 3, "/ir": 2 * steps, "/cmd_vel": 2 * steps, "/teaching_input": 2 * steps,
+                      "/clock": 2 * (steps + 1), "/odom": 2 * (steps + 1), "/episode/result": 2}, (counts, untaught)
+    assert bag.messages()[-1].topic == "/episode/result"  # nothing after the last result
+    if time_source == "sim":
+        start_ns = int(first["start_stamp"]["sec"]) * 10**9 + int(first["start_stamp"]["nanosec"])
+        times = [m.log_time for m in bag.messages()]
+        assert min(times) == start_ns, (min(times), start_ns)
+        assert max(times) - min(times) == (2 * steps + 1) * 50_000_000  # two episodes and nothing more
+
+
 def test_replay_into_a_live_subscriber(graph, tmp_path):
     """Paused start, ~/play_next, ~/resume; every message arrives in order, equal to the recorded
     one, with the recorded timing scaled by --rate; /clock is the bag's."""

@@ -19,10 +19,15 @@ say).
 * **Time.**  ``--time sim`` (default): a message's log time is its sim time, the stamp it carries
   (the header stamp, the ``/clock`` value, the first marker's stamp) or, for a message without one
   (``cmd_vel``, ``episode/result``), the latest sim time seen; so a lockstep command gets the stamp
-  of the observation it answers.  ``--time wall``: the wall-clock time of arrival, as plain
+  of the observation it answers.  A latched message (``markers``) is logged when it is received,
+  as rosbag2 logs it: at the later of its stamp and the sim time then (an arena published before
+  the recording started gets the time of the recording's first step, not its old reset's).  ``--time wall``: the wall-clock time of arrival, as plain
   ``ros2 bag record``.  The publish time is the log time.
 * **Ending.**  Ctrl-C (SIGINT), ``--duration`` seconds, ``--messages`` messages or ``--episodes``
-  episode results, whichever comes first; the file is then finished (summary, metadata.yaml).  A
+  episode results, whichever comes first; the file is then finished (summary, metadata.yaml).  With
+  ``--episodes`` every episode is whole, in either time mode: the recording ends once every topic
+  has delivered what was published up to the last result (at most 0.5 s later), and nothing
+  published after it is kept.  A
   killed recorder leaves every completed chunk readable; ``--flush-period`` bounds what a kill loses.
 * **Safety.**  An existing recording is never overwritten without ``--force``.  Bad arguments and
   an existing output are one line on stderr and exit status 2.
@@ -44,6 +49,7 @@ __all__ = ["DEFAULT_TOPICS", "RecorderNode", "main", "stamp_offset"]
 DEFAULT_TOPICS = ("ir", "camera/red", "camera/blue", "odom", "cmd_vel", "teaching_input", "markers", "/clock",
                   "episode/result")
 HIDDEN = ("/rosout", "/parameter_events")
+CLOSING_SECONDS = 0.5  # wall time: the longest wait for the rest of the last episode after its result
 
 
 def stamp_offset(msg_class: type) -> tuple[int, bool] | None:
@@ -91,9 +97,12 @@ class RecorderNode:
         self.subscriptions: dict[str, Any] = {}
         self.sim_ns = 0
         self.pending: list[tuple[int, str, bytes, bool]] = []  # unstamped messages awaiting their sim time
+        self.latched_waiting: list[tuple[str, bytes, int, bool]] = []  # latched ones awaiting the first sim time
         self.published: list[tuple[int, int]] = []  # (source time, sim stamp) of recent stamped messages
         self.last_source: dict[str, int] = {}  # stamped topic -> source time of its newest message
         self.results = 0
+        self.closing: int | None = None  # wall time: source time of the last episode's result
+        self._closing_deadline = 0.0
         self.started = time.monotonic()
         self.done = False
         self._qos_class = QoSProfile
@@ -155,7 +164,11 @@ class RecorderNode:
                 return
             source = int(info.get("source_timestamp") or time.time_ns())
             if self.time_source == "wall":
-                self._write(topic, data, time.time_ns(), source, is_result)
+                if self.closing is not None and source > self.closing:
+                    return  # published after the last episode's result: not part of the recording
+                if not latched:
+                    self.last_source[topic] = max(self.last_source.get(topic, 0), source)
+                self._write(topic, data, time.time_ns(), source, is_result, source)
                 return
             stamp = None
             if offset is not None and len(data) >= offset[0] + 8:
@@ -170,15 +183,32 @@ class RecorderNode:
                 self.pending.append((source, topic, data, is_result))
                 self._resolve_ready()
                 return
-            self.published.append((source, stamp))
-            if not latched:  # the per-step streams gate the unstamped messages (not the arena)
+            if latched:
+                # A latched message (the arena) may be an old one, re-sent to the late subscriber:
+                # as rosbag2 does, it is logged when it is received, here in sim time.  Before any
+                # per-step message that time is not known yet: it waits for the first one.
+                if not self.last_source:
+                    self.latched_waiting.append((topic, data, stamp, is_result))
+                    return
+                stamp = max(stamp, self.sim_ns)
+            else:  # the per-step streams gate the unstamped messages (not the arena)
                 self.last_source[topic] = max(self.last_source.get(topic, 0), source)
+                self._write_latched(stamp)
+            self.published.append((source, stamp))
             self.sim_ns = max(self.sim_ns, stamp)
             self._write(topic, data, stamp, stamp, is_result)
             if self.pending:
                 self._resolve_ready()
 
         return callback
+
+    def _write_latched(self, now: int | None) -> None:
+        """The latched messages that waited for the recording's first sim time ``now`` (None: their own)."""
+        for topic, data, stamp, is_result in self.latched_waiting:
+            t = stamp if now is None else max(stamp, now)
+            self.sim_ns = max(self.sim_ns, t)
+            self._write(topic, data, t, t, is_result)
+        self.latched_waiting = []
 
     def _sim_time_at(self, source: int) -> int:
         """The latest sim stamp among stamped messages published at or before ``source``.
@@ -210,20 +240,33 @@ class RecorderNode:
         if len(self.published) > 20000:
             del self.published[:-10000]
 
-    def _write(self, topic: str, data: bytes, log_time: int, publish_time: int, is_result: bool) -> None:
+    def _write(self, topic: str, data: bytes, log_time: int, publish_time: int, is_result: bool,
+               source: int | None = None) -> None:
         self.writer.write(topic, data, log_time, publish_time)
         if is_result:
             self.results += 1
+            if source is not None and self.limits.get("episodes") and self.results >= self.limits["episodes"]:
+                # Wall time: the result can arrive before the last messages of its episode (each topic
+                # is its own queue).  The recording ends once every stream has delivered what was
+                # published up to the result, or after CLOSING_SECONDS.
+                self.closing, self._closing_deadline = source, time.monotonic() + CLOSING_SECONDS
         self._check_done()
 
     def finish(self) -> None:
         """Write what is still pending (at the end of the recording)."""
+        self._write_latched(None)
         self._resolve_ready(everything=True)
 
     def _check_done(self) -> None:
         limits = self.limits
-        if ((limits.get("messages") and self.writer.message_count >= limits["messages"])
-                or (limits.get("episodes") and self.results >= limits["episodes"])
+        if self.closing is not None:
+            now = time.time_ns()
+            active = [t for t in self.last_source.values() if now - t < 1_000_000_000]
+            episodes_done = all(t > self.closing for t in active) or time.monotonic() > self._closing_deadline
+        else:
+            episodes_done = self.time_source == "sim" and bool(limits.get("episodes")) and \
+                self.results >= limits["episodes"]
+        if ((limits.get("messages") and self.writer.message_count >= limits["messages"]) or episodes_done
                 or (limits.get("duration") and time.monotonic() - self.started >= limits["duration"])):
             self.done = True
 
