@@ -433,6 +433,22 @@ def test_lockstep_resends_the_waiting_observation_to_a_late_controller(graph):
     assert (graph.results[0]["steps"], graph.results[0]["reason"]) == (20, "truncated")
 
 
+def test_lockstep_resends_at_its_period(graph):
+    """A waiting observation is republished every resend_period s of wall time, not a check period
+    later (the check runs every RESEND_CHECK s)."""
+    import time
+
+    from led_ros.nodes.sim import RESEND_CHECK
+
+    arrivals: list[float] = []
+    graph.probe.create_subscription(LaserScan, m.TOPIC_IR, lambda _msg: arrivals.append(time.monotonic()),
+                                    m.QOS_STREAM)
+    graph.add(SimNode, trial_steps=20, resend_period=0.25)  # autostart; nobody answers: step 0 waits
+    assert graph.spin_until(lambda: len(arrivals) >= 8, timeout=10.0)
+    intervals = np.diff(arrivals[1:])  # the first may come before the probe matched
+    assert np.median(intervals) == pytest.approx(0.25 + RESEND_CHECK / 2, abs=RESEND_CHECK), intervals
+
+
 def test_policy_refuses_a_bad_controller(context, tmp_path):
     from led_ros.errors import UsageError
 

@@ -42,6 +42,13 @@ from led_ros.nodes._ros import apply_loopback_default, finish, init, non_ros_arg
 __all__ = ["Player", "main"]
 
 MIN_RATE, MAX_RATE = 1e-3, 1e3  # the replay's speed factors
+PARAMETERS = {  # name: description; the defaults are the flags' (see Player.declare_parameters)
+    "bag": "the recording replayed (read-only)",
+    "topics": "the topics replayed (read-only)",
+    "rate": "speed factor (1: the recorded timing)",
+    "loop": "start again from the first message after the last",
+    "paused": "hold the replay (~/play_next publishes one message)",
+}
 
 def _parser() -> argparse.ArgumentParser:
     class Parser(argparse.ArgumentParser):
@@ -115,21 +122,31 @@ class Player:
     # --- parameters -----------------------------------------------------------------------------
 
     def declare_parameters(self, bag_path: str, topics: list[str]) -> None:
-        """``rate``, ``loop`` and ``paused`` (settable, the player's state), ``bag`` and ``topics``."""
+        """``rate``, ``loop`` and ``paused`` (settable, the player's state), ``bag`` and ``topics``.
+
+        The defaults are the flags; ``-p rate:=2.0`` (a params file, a launch file) overrides them,
+        and the player takes the values.  UsageError for an override out of range or of a wrong type.
+        """
         from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+        from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+        from led_ros.errors import UsageError
 
         node = self.node
-        node.declare_parameter("bag", bag_path, ParameterDescriptor(description="the recording replayed",
-                                                                    read_only=True))
-        node.declare_parameter("topics", topics, ParameterDescriptor(description="the topics replayed",
-                                                                     read_only=True))
-        node.declare_parameter("rate", float(self.rate), ParameterDescriptor(
-            description="speed factor (1: the recorded timing)",
-            floating_point_range=[FloatingPointRange(from_value=MIN_RATE, to_value=MAX_RATE, step=0.0)]))
-        node.declare_parameter("loop", bool(self.loop), ParameterDescriptor(
-            description="start again from the first message after the last"))
-        node.declare_parameter("paused", bool(self.paused), ParameterDescriptor(
-            description="hold the replay (~/play_next publishes one message)"))
+        values = {"bag": bag_path, "topics": topics, "rate": float(self.rate), "loop": bool(self.loop),
+                  "paused": bool(self.paused)}
+        try:
+            for name, text in PARAMETERS.items():
+                descriptor = ParameterDescriptor(description=text, read_only=name in ("bag", "topics"))
+                if name == "rate":
+                    descriptor.floating_point_range = [FloatingPointRange(from_value=MIN_RATE, to_value=MAX_RATE,
+                                                                          step=0.0)]
+                node.declare_parameter(name, values[name], descriptor)
+        except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+            raise UsageError(" ".join(str(exc).split())) from None
+        self.rate = float(node.get_parameter("rate").value)
+        self.loop = bool(node.get_parameter("loop").value)
+        self.paused = bool(node.get_parameter("paused").value)
         node.add_post_set_parameters_callback(self._parameters_set)
 
     def _parameters_set(self, params: list[Any]) -> None:
@@ -272,6 +289,7 @@ def main(args: Sequence[str] | None = None) -> int:
     stop = init(argv)
     node = rclpy.create_node("replay")
     player = None
+    status = 0
     try:
         player = Player(node, bag, topics, options.rate, options.loop, options.start_paused, own_clock,
                         options.delay)
@@ -293,10 +311,13 @@ def main(args: Sequence[str] | None = None) -> int:
                     publisher.wait_for_all_acked(
                         rclpy.duration.Duration(seconds=max(0.0, deadline - time.monotonic())))
             node.get_logger().info(f"replayed {player.index} messages")
+    except UsageError as exc:  # a -p override out of range or of the wrong type
+        print(f"replay: error: {exc}", file=sys.stderr)
+        status = 2
     finally:
         if player is not None:
             player.stop()
-    return finish(0, args, tear_down([node]))
+    return finish(status, args, tear_down([node]))
 
 
 

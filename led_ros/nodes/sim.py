@@ -88,6 +88,7 @@ SIM_TASKS: dict[str, SimTask] = {
 
 MODES = ("lockstep", "realtime")
 REALTIME_PERIOD = 0.05  # s of wall time per step in realtime mode (20 Hz)
+RESEND_CHECK = 0.01  # s: how often lockstep looks whether the waiting observation is due again
 
 # name: (default, description).  Types follow the defaults.
 PARAMETERS: dict[str, tuple[Any, str]] = {
@@ -184,7 +185,7 @@ class SimNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._realtime_timer = self.create_timer(REALTIME_PERIOD, self.realtime_callback, clock=steady,
                                                  autostart=False)
-        self._resend_timer = self.create_timer(0.1, self.resend_callback, clock=steady, autostart=False)
+        self._resend_timer = self.create_timer(RESEND_CHECK, self.resend_callback, clock=steady, autostart=False)
         self._mode, self._resend_period = "lockstep", 0.0  # set from valid settings by _apply_settings
 
         # Episode state.
