@@ -22,12 +22,14 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-threadpoolctl</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- numba, pymunk, mcap and mcap-ros2-support have no rosdep keys: install them with pip
-       (see README). -->
+  <!-- rosdep's key for it installs with pip, and brings mcap along. -->
+  <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- pymunk and threadpoolctl have no rosdep keys (rosdistro rosdep/python.yaml): pip install
+       them (see README). -->
 
   <test_depend>ament_index_python</test_depend>
   <test_depend>python3-pytest</test_depend>

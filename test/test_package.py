@@ -45,3 +45,24 @@ def test_the_main_job_installs_the_runtime_only():
     assert 'EXTRAS="${LED_ROS_EXTRAS:-ros}"' in env_sh and 'echo "led_ros: installing led_ros[$EXTRAS]' in env_sh
     assert "LED_ROS_EXTRAS" not in (root / "scripts" / "train.sh").read_text()
     assert 'LED_ROS_EXTRAS="ros,test"' in (root / "scripts" / "test.sh").read_text()
+
+
+def test_every_runtime_dependency_has_a_rosdep_key_or_a_pip_line():
+    """The ROS-native path installs every install_requires: by its rosdep key in package.xml, or by
+    the README's pip line (pymunk and threadpoolctl have no key in rosdistro's rosdep/python.yaml)."""
+    import importlib.metadata
+    import re
+    import xml.etree.ElementTree as ET
+
+    root = Path(__file__).resolve().parents[1]
+    keys = {e.text for e in ET.parse(root / "package.xml").getroot().iter("exec_depend")}
+    rosdep = {"numpy": "python3-numpy", "numba": "python3-numba", "pyyaml": "python3-yaml", "scipy": "python3-scipy",
+              "matplotlib": "python3-matplotlib", "mcap-ros2-support": "mcap-ros2-support",
+              "mcap": "mcap-ros2-support"}  # mcap comes with mcap-ros2-support
+    readme = (root / "README.md").read_text()
+    pip_line = {name for line in re.findall(r"^pip install (.+)$", readme, re.M) for name in line.split()}
+    required = [r for r in importlib.metadata.metadata("led_ros").get_all("Requires-Dist") if "extra ==" not in r]
+    for requirement in required:
+        name = re.match(r"[A-Za-z0-9_.-]+", requirement).group(0).lower()
+        assert rosdep.get(name) in keys or name in pip_line, name
+    assert "rosdep install --from-paths src --ignore-src -y" in readme
