@@ -30,7 +30,7 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from led_ros.cli import main as cli_main  # noqa: E402
@@ -231,8 +231,12 @@ def test_learner_process_graph_progress_and_bit_identical_results(tmp_path, prob
     probe = probe_factory(domain)
     progress: list[dict] = []
     latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    probe.node.create_subscription(String, "/training/progress", lambda msg: progress.append(json.loads(msg.data)),
-                                   latched)
+
+    def on_progress(msg: Float64MultiArray) -> None:
+        assert [(d.label, d.size) for d in msg.layout.dim] == [(" ".join(PROGRESS_FIELDS), len(PROGRESS_FIELDS))]
+        progress.append(dict(zip(PROGRESS_FIELDS, msg.data)))
+
+    probe.node.create_subscription(Float64MultiArray, "/training/progress", on_progress, latched)
     proc = learner("seed:=2", domain=domain, logs=tmp_path, params_file=params)
     processes.append(proc)
     lines = reference_run(config, tmp_path / "reference", seed=2)  # meanwhile, in this process
@@ -242,7 +246,7 @@ def test_learner_process_graph_progress_and_bit_identical_results(tmp_path, prob
     topics = {"/ir": "sensor_msgs/msg/LaserScan", "/odom": "nav_msgs/msg/Odometry",
               "/cmd_vel": "geometry_msgs/msg/Twist", "/teaching_input": "geometry_msgs/msg/TwistStamped",
               "/episode/result": "std_msgs/msg/String", "/markers": "visualization_msgs/msg/MarkerArray",
-              "/clock": "rosgraph_msgs/msg/Clock", "/training/progress": "std_msgs/msg/String"}
+              "/clock": "rosgraph_msgs/msg/Clock", "/training/progress": "std_msgs/msg/Float64MultiArray"}
     assert probe.until(lambda: topics.keys() <= dict(probe.node.get_topic_names_and_types()).keys(), 20)
     seen = dict(probe.node.get_topic_names_and_types())
     assert {t: seen[t] for t in topics} == {t: [type_name] for t, type_name in topics.items()}
@@ -266,13 +270,12 @@ def test_learner_process_graph_progress_and_bit_identical_results(tmp_path, prob
     assert probe.until(lambda: "training done" in proc.stderr(), 30), proc.stderr()[-2000:]
     assert (out / "summary.json").exists()
     assert probe.until(lambda: progress and progress[-1]["iteration"] == 30, 10), progress
-    # The messages are the rows of progress.csv (JSON floats round-trip exactly; NaN is null).
+    # The messages are the rows of progress.csv, float64 for float64 (NaN where a value is absent).
     rows = (out / "progress.csv").read_text().splitlines()
     assert rows[0].split(",") == list(PROGRESS_FIELDS)
     for message in progress:
-        assert list(message) == list(PROGRESS_FIELDS)
-        row = rows[message["iteration"]].split(",")
-        assert [None if v == "nan" else float(v) for v in row] == list(message.values())
+        row = [float(v) for v in rows[int(message["iteration"])].split(",")]
+        np.testing.assert_array_equal(row, list(message.values()))
     # The run's sim is still up (exit_when_done false): its last episode is the chosen controller's.
     status = probe.trigger("/episode_status")
     assert status.success and json.loads(status.message)["reason"] == "truncated"

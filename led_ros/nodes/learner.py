@@ -28,8 +28,9 @@ moment resumes from its checkpoint.  Around the training it keeps the node graph
   observation, with the same stamp.  When the network drives (online) each pattern is learned
   before its next action; when the demonstrator drives (offline) the teacher's teaching input is
   the command.  Learning from a recording (``config: demonstration.recording``) stays offline.
-* **Progress.**  Each iteration is published on ``training/progress`` (std_msgs/String, JSON) and
-  logged as the line ``led-ros train`` prints.
+* **Progress.**  Each iteration is published on ``training/progress`` (std_msgs/Float64MultiArray:
+  the PROGRESS_FIELDS, the row progress.csv gets, in that order; ``progress_msg``) and logged as the
+  line ``led-ros train`` prints.
 
 The training runs in a thread of its own; the main thread spins one SingleThreadedExecutor with the
 learner, sim and demonstrator nodes (a MultiThreadedExecutor makes a lockstep step 2.7 times
@@ -47,7 +48,6 @@ anything is written.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import sys
 import threading
@@ -62,7 +62,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.validate_topic_name import validate_topic_name
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from led_ros.config import MAX_COUNT, MAX_SEED
 from led_ros.errors import UsageError
@@ -70,12 +70,13 @@ from led_ros.nodes import messages as m
 from led_ros.nodes._ros import apply_loopback_default, finish, init, non_ros_args, spin_until, tear_down
 from led_ros.nodes.graph_episodes import EpisodeClient, SimUnavailable
 
-__all__ = ["LearnerNode", "LearnerSettings", "PROGRESS_FIELDS", "main", "progress_json", "settings_from_values",
+__all__ = ["LearnerNode", "LearnerSettings", "PROGRESS_FIELDS", "main", "progress_msg", "settings_from_values",
            "train_with_graph"]
 
 BACKENDS = ("fast", "graph")
 TOPIC_PROGRESS = "training/progress"
 PROGRESS_FIELDS = ("iteration", "best", "mean", "special", "demo_mse", "eval_steps", "demo_steps")
+PROGRESS_LABEL = " ".join(PROGRESS_FIELDS)  # the layout's one dimension names its elements
 GRAPH_MARKER = "backend-graph"  # in the out directory of a backend:=graph run
 INTERRUPTED = 130  # exit status of an interrupted training (128 + SIGINT)
 STARTUP_WAIT = 10.0  # s: the shortest wait for the sim at start-up, whatever sim_timeout is
@@ -177,16 +178,14 @@ def world_differences(config: Any) -> list[str]:
     return [f.name for f in dataclasses.fields(world) if getattr(world, f.name) != getattr(default, f.name)]
 
 
-def progress_json(record: Any) -> str:
-    """The ``training/progress`` JSON of an IterationRecord (NaN, as for E's S_d, becomes null)."""
-    data = {}
-    for name in PROGRESS_FIELDS:
-        value = getattr(record, name)
-        if isinstance(value, float):
-            data[name] = None if math.isnan(value) else value
-        else:
-            data[name] = int(value)
-    return json.dumps(data)
+def progress_msg(record: Any) -> Float64MultiArray:
+    """The ``training/progress`` message of an IterationRecord: its PROGRESS_FIELDS, in that order,
+    as one float64 array (NaN where a condition has no value, as E's S_d), which rqt_plot,
+    PlotJuggler and Foxglove plot element by element and ``ros2 topic echo`` prints in full."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=PROGRESS_LABEL, size=len(PROGRESS_FIELDS), stride=len(PROGRESS_FIELDS))]
+    msg.data = [float(getattr(record, name)) for name in PROGRESS_FIELDS]
+    return msg
 
 
 def train_with_graph(config: Any, out: Path, *, backend: str, client: Any, log: Callable[[str], None],
@@ -240,7 +239,7 @@ class LearnerNode(Node):
                  "threads": UNSET_NUMBER}
         values.update({name: None for name, marker in unset.items() if values[name] == marker})
         self.settings = settings_from_values(values)
-        self.progress_pub = self.create_publisher(String, TOPIC_PROGRESS, m.QOS_LATCHED)
+        self.progress_pub = self.create_publisher(Float64MultiArray, TOPIC_PROGRESS, m.QOS_LATCHED)
         self.client = EpisodeClient(self, teacher=self.settings.teacher, timeout=self.settings.sim_timeout)
         self.wake = self.create_guard_condition(lambda: None)
 
@@ -325,7 +324,7 @@ class _Training:
 
     def _on_iteration(self, record: Any, best_params: np.ndarray) -> None:
         self.finished = record.iteration
-        self.node.progress_pub.publish(String(data=progress_json(record)))
+        self.node.progress_pub.publish(progress_msg(record))
         if self.best is None or record.best > self.best[1]:
             self.best = (record.iteration, float(record.best), np.array(best_params, dtype=np.float64))
         every = self.settings.show_every
