@@ -12,7 +12,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import os
-import re
 import sys
 import time
 from pathlib import Path
@@ -38,7 +37,7 @@ from led_ros.nodes.graph_episodes import EpisodeClient, GraphEngine, SimUnavaila
 from led_ros.nodes.sim import SIM_TASKS, SimNode  # noqa: E402
 from led_ros.tasks import TASK_SPECS  # noqa: E402
 from led_ros.worlds.exploration import demonstrator_speeds  # noqa: E402
-from test_learner import Process, final_visible_fitness, learner  # noqa: E402
+from test_learner import Process, final_visible_fitness, learner, processes  # noqa: E402,F401 (a fixture)
 
 STEPS = 60  # per trial: short episodes keep the graph tests fast
 
@@ -225,12 +224,4 @@ def test_backend_graph_learns_from_a_scripted_teacher(tmp_path, processes):
         (error_to_scripted, error_to_demonstrator)
     print(f"\nteaching error {mse[0]:.4f} -> {mse[-1]:.4f}; squared error of the trained network to the scripted "
           f"teacher {error_to_scripted:.4f}, to the demonstrator {error_to_demonstrator:.4f}")
-    assert re.search(r"training done", proc.stderr())
-
-
-@pytest.fixture
-def processes():
-    started: list[Process] = []
-    yield started
-    for proc in started:
-        proc.stop()
+    assert "training done" in proc.stderr()
