@@ -26,8 +26,9 @@ say).
 * **Ending.**  Ctrl-C (SIGINT), ``--duration`` seconds, ``--messages`` messages or ``--episodes``
   episode results, whichever comes first; the file is then finished (summary, metadata.yaml).  With
   ``--episodes`` every episode is whole, in either time mode: the recording ends once every topic
-  has delivered what was published up to the last result (at most 0.5 s later), and nothing
-  published after it is kept.  A
+  has delivered what was published up to the last result (at most 1 s later); after it only the
+  answers to that episode's steps are kept (the demonstrator's last teaching input, sent just
+  after the command that ended the episode), nothing of the next.  A
   killed recorder leaves every completed chunk readable; ``--flush-period`` bounds what a kill loses.
 * **Safety.**  An existing recording is never overwritten without ``--force``.  Bad arguments and
   an existing output are one line on stderr and exit status 2.
@@ -49,7 +50,7 @@ __all__ = ["DEFAULT_TOPICS", "RecorderNode", "main", "stamp_offset"]
 DEFAULT_TOPICS = ("ir", "camera/red", "camera/blue", "odom", "cmd_vel", "teaching_input", "markers", "/clock",
                   "episode/result")
 HIDDEN = ("/rosout", "/parameter_events")
-CLOSING_SECONDS = 0.5  # wall time: the longest wait for the rest of the last episode after its result
+CLOSING_SECONDS = 1.0  # wall time: the longest wait for the rest of the last episode after its result
 
 
 def stamp_offset(msg_class: type) -> tuple[int, bool] | None:
@@ -80,6 +81,17 @@ def stamp_offset(msg_class: type) -> tuple[int, bool] | None:
     return None
 
 
+def _stamp_of(data: bytes, offset: tuple[int, bool] | None) -> int | None:
+    """The sim time (ns) in a message's CDR bytes at ``offset`` (``stamp_offset``), or None."""
+    if offset is None or len(data) < offset[0] + 8:
+        return None
+    little = data[1] == 1
+    if offset[1] and struct.unpack_from("<I" if little else ">I", data, 4)[0] == 0:
+        return None  # an empty sequence (a MarkerArray without markers)
+    sec, nanosec = struct.unpack_from("<iI" if little else ">iI", data, offset[0])
+    return max(sec, 0) * 1_000_000_000 + nanosec
+
+
 class RecorderNode:
     """The recording logic around an rclpy node: discovery, subscriptions, sim time, limits."""
 
@@ -102,6 +114,7 @@ class RecorderNode:
         self.last_source: dict[str, int] = {}  # stamped topic -> source time of its newest message
         self.results = 0
         self.closing: int | None = None  # wall time: source time of the last episode's result
+        self.closing_stamp = 0  # wall time: the latest step of the last episode (its stamp)
         self._closing_deadline = 0.0
         self.started = time.monotonic()
         self.done = False
@@ -163,18 +176,20 @@ class RecorderNode:
             if self.done:
                 return
             source = int(info.get("source_timestamp") or time.time_ns())
+            stamp = _stamp_of(data, offset)
             if self.time_source == "wall":
-                if self.closing is not None and source > self.closing:
-                    return  # published after the last episode's result: not part of the recording
+                if self.closing is not None:
+                    if source <= self.closing:  # published before the last result: its episode's
+                        if stamp is not None:
+                            self.closing_stamp = max(self.closing_stamp, stamp)
+                    elif stamp is None or stamp > self.closing_stamp:
+                        return  # published after it, and not an answer to one of its steps
+                elif stamp is not None and not latched:
+                    self.sim_ns = max(self.sim_ns, stamp)
                 if not latched:
                     self.last_source[topic] = max(self.last_source.get(topic, 0), source)
                 self._write(topic, data, time.time_ns(), source, is_result, source)
                 return
-            stamp = None
-            if offset is not None and len(data) >= offset[0] + 8:
-                if not offset[1] or struct.unpack_from("<I" if data[1] == 1 else ">I", data, 4)[0] > 0:
-                    sec, nanosec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, offset[0])
-                    stamp = max(sec, 0) * 1_000_000_000 + nanosec
             if stamp is None:
                 # No stamp: its sim time is that of the latest stamped message published before it,
                 # known once every active stamped topic has delivered a message published after it
@@ -250,6 +265,7 @@ class RecorderNode:
                 # is its own queue).  The recording ends once every stream has delivered what was
                 # published up to the result, or after CLOSING_SECONDS.
                 self.closing, self._closing_deadline = source, time.monotonic() + CLOSING_SECONDS
+                self.closing_stamp = self.sim_ns
         self._check_done()
 
     def finish(self) -> None:
