@@ -33,8 +33,8 @@ from led_ros.bags.writer import BagWriter, check_target, graph_offered_qos
 from led_ros.config import PAIRINGS
 from led_ros.core.network import NetworkShape, forward
 
-__all__ = ["Demonstrations", "EpisodeRecord", "demonstration_pairs", "episodes_from_pymunk",
-           "episodes_from_rollout", "observation_scans", "ObservationLayout", "record_controller", "topic_names", "write_episodes"]
+__all__ = ["Demonstrations", "EpisodeRecord", "ObservationLayout", "demonstration_pairs", "episodes_from_pymunk",
+           "episodes_from_rollout", "observation_scans", "record_controller", "topic_names", "write_episodes"]
 
 @dataclass(frozen=True)
 class EpisodeRecord:
@@ -360,9 +360,7 @@ def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str 
     needs["cmd_vel"] = ("geometry_msgs/msg/Twist",)
     needs["teaching_input"] = ("geometry_msgs/msg/TwistStamped",)
     needs["markers"] = ("visualization_msgs/msg/MarkerArray",)
-    optional = {"markers", "cmd_vel", "teaching_input"}
-    optional.discard({"auto": "", "teaching_input": "teaching_input", "cmd_vel": "cmd_vel"}[pairing])
-    topics = bag.require(needs, namespace, optional=optional)
+    topics = bag.require(needs, namespace, optional={"markers", "cmd_vel", "teaching_input"} - {pairing})
     if pairing == "auto":
         taught = "teaching_input" in topics and bag.topics[topics["teaching_input"]].count > 0
         pairing = "teaching_input" if taught else "cmd_vel"
@@ -423,12 +421,11 @@ def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str 
     episodes = [e for e in episodes if e]
     inputs = tuple(np.array([x for x, _ in e]) for e in episodes)
     targets = tuple(np.array([y for _, y in e]) for e in episodes)
-    answer = "teaching_input" if pairing == "teaching_input" else "cmd_vel"
     if not inputs:
-        raise BagError(f"{bag.path} holds no ({', '.join(scans)}, {answer}) pairs to learn from")
+        raise BagError(f"{bag.path} holds no ({', '.join(scans)}, {pairing}) pairs to learn from")
     how = ("each observation paired with the teaching_input of its stamp" if pairing == "teaching_input"
            else "each observation paired with the next cmd_vel")
     notes = tuple(bag.recovery_lines()) + (
-        f"learning from {sum(len(x) for x in inputs)} recorded (sensors, {answer}) pairs in {len(inputs)} "
+        f"learning from {sum(len(x) for x in inputs)} recorded (sensors, {pairing}) pairs in {len(inputs)} "
         f"episode{'s' if len(inputs) != 1 else ''} of {path} ({how})",)
     return Demonstrations(str(path), inputs, targets, notes)

@@ -72,12 +72,11 @@ class StopRequest:
 
     def __init__(self) -> None:
         self.requested = False
-        self.signal: int | None = None
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, self._handle)
 
-    def _handle(self, signum: int, _frame: Any) -> None:
-        self.requested, self.signal = True, signum
+    def _handle(self, _signum: int, _frame: Any) -> None:
+        self.requested = True
 
 
 def init(argv: Sequence[str]) -> StopRequest:

@@ -369,8 +369,8 @@ class EpisodeClient:
             raise SimUnavailable(f"the sim refused the episode's parameters {wanted}: {response.result.reason}")
         self._sim_parameters = dict(wanted)
 
-    def _wait_for_publishers(self, topics: Sequence[str], what: str) -> None:
-        subs = [self._teacher_sub if topic is None else self._scan_subs[topic] for topic in topics]
+    def _wait_for_publishers(self, subs: Sequence[Any], what: str) -> None:
+        """Wait until each of the subscriptions ``subs`` has a publisher; SimUnavailable naming ``what``."""
         if not self._wait(lambda: all(sub.get_publisher_count() >= 1 for sub in subs), self.timeout):
             missing = [sub.topic_name for sub in subs if sub.get_publisher_count() < 1]
             raise SimUnavailable(f"no {what} publishes on {', '.join(missing)} ({self.timeout:g} s)")
@@ -382,8 +382,8 @@ class EpisodeClient:
 
         ``world`` gives the episode's length, the wheel rule (``max_wheel_speed``, ``axle``) and the
         observation's scans: it must be the world the sim runs.  With ``learning`` the network
-        learns from the teacher during the episode (then ``params`` is ignored: the episode runs
-        ``learning.params``, which it updates).  Raises SimUnavailable if the sim or the teacher
+        learns from the teacher during the episode: it runs ``learning.params`` (pass them as
+        ``params``), which it updates.  Raises SimUnavailable if the sim or the teacher
         stops answering for ``timeout`` s, RuntimeError if the episode is ended by someone else.
         """
         from led_ros.bags.rollouts import observation_scans
@@ -392,15 +392,15 @@ class EpisodeClient:
                   "trial_steps": int(world.trial_steps)}
         scans = observation_scans(task, world)
         self._subscribe_scans([topic for topic, _ in scans])
-        policy = NetworkPolicy(shape, params if learning is None else learning.params)
+        policy = NetworkPolicy(shape, params)
         if learning is not None:
             policy.params = learning.params  # the same array: each update reaches the next action
         started = time.perf_counter()
         for _attempt in range(2):
             self._ensure_parameters(wanted)
-            self._wait_for_publishers([topic for topic, _ in scans], "sim")
+            self._wait_for_publishers([self._scan_subs[topic] for topic, _ in scans], "sim")
             if learning is not None:
-                self._wait_for_publishers([None], "teacher")
+                self._wait_for_publishers([self._teacher_sub], "teacher")
             episode = _Episode(policy, float(world.max_wheel_speed), float(world.axle), scans, learning)
             with self._cv:
                 self._early = []

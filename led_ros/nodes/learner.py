@@ -82,9 +82,8 @@ INTERRUPTED = 130  # exit status of an interrupted training (128 + SIGINT)
 STARTUP_WAIT = 10.0  # s: the shortest wait for the sim at start-up, whatever sim_timeout is
 
 # name: (default, description).  Every parameter has a typed default, so that `ros2 param dump`
-# shows them all; for task, condition, seed, iterations and threads the default ("" or -1 / 0)
-# ('' or -1) means "the config file's value, or RunConfig's default", as the flags of `led-ros
-# train` do.
+# shows them all; for task, condition, seed, iterations and threads the default ('' or -1) means
+# "the config file's value, or RunConfig's default", as the flags of `led-ros train` do.
 UNSET_STRING, UNSET_NUMBER = "", -1
 ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")  # every rclpy node's own
 PARAMETERS: dict[str, tuple[Any, str]] = {
@@ -219,7 +218,7 @@ class LearnerNode(Node):
         ranges = {"seed": IntegerRange(from_value=UNSET_NUMBER, to_value=MAX_SEED, step=1),
                   "iterations": IntegerRange(from_value=UNSET_NUMBER, to_value=MAX_COUNT, step=1),
                   "threads": IntegerRange(from_value=UNSET_NUMBER, to_value=1024, step=1),
-                  "show_every": IntegerRange(from_value=0, to_value=2**31 - 1, step=1)}
+                  "show_every": IntegerRange(from_value=0, to_value=MAX_COUNT, step=1)}
         try:
             for name, (default, text) in PARAMETERS.items():
                 descriptor = ParameterDescriptor(description=text, read_only=True)

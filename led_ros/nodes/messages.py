@@ -315,9 +315,6 @@ class ObservationAssembler:
         for old in [k for k in self._pending if k <= stamp]:
             del self._pending[old]
 
-    def clear(self) -> None:
-        self._pending.clear()
-
 
 # --- Odometry ---------------------------------------------------------------------------------
 

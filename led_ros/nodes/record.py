@@ -21,7 +21,8 @@ say).
   (``cmd_vel``, ``episode/result``), the latest sim time seen; so a lockstep command gets the stamp
   of the observation it answers.  A latched message (``markers``) is logged when it is received,
   as rosbag2 logs it: at the later of its stamp and the sim time then (an arena published before
-  the recording started gets the time of the recording's first step, not its old reset's).  ``--time wall``: the wall-clock time of arrival, as plain
+  the recording started gets the time of the recording's first step, not its old reset's).
+  ``--time wall``: the wall-clock time of arrival, as plain
   ``ros2 bag record``.  The publish time is the log time.
 * **Ending.**  Ctrl-C (SIGINT), ``--duration`` seconds, ``--messages`` messages or ``--episodes``
   episode results, whichever comes first; the file is then finished (summary, metadata.yaml).  With
