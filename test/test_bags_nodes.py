@@ -265,7 +265,14 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
     untaught = [k for k, stamp in enumerate(observed) if stamp not in taught]  # which step lost its pair
     assert counts == {"/markers": 3, "/ir": 2 * steps, "/cmd_vel": 2 * steps, "/teaching_input": 2 * steps,
                       "/clock": 2 * (steps + 1), "/odom": 2 * (steps + 1), "/episode/result": 2}, (counts, untaught)
-    assert bag.messages()[-1].topic == "/episode/result"  # nothing after the last result
+    if time_source == "wall":
+        # The log is in arrival order (each topic its own queue), so publication is compared: nothing
+        # was published after the last result but the answer to its last step (the demonstrator
+        # sends its teaching input just after the command that ended the episode).
+        ended = [m.publish_time for m in bag.messages() if m.topic == "/episode/result"][-1]
+        assert {m.topic for m in bag.messages() if m.publish_time > ended} <= {"/teaching_input"}
+    else:
+        assert bag.messages()[-1].topic == "/episode/result"  # nothing after the last result
     if time_source == "sim":
         start_ns = int(first["start_stamp"]["sec"]) * 10**9 + int(first["start_stamp"]["nanosec"])
         times = [m.log_time for m in bag.messages()]
