@@ -23,6 +23,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -75,6 +76,7 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.subscriptions = []
+        self.clients: dict[str, Any] = {}
 
     def spin_until(self, done, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
@@ -85,14 +87,15 @@ class Probe:
         return True
 
     def trigger(self, name: str, timeout: float = 10.0) -> Trigger.Response:
-        client = self.node.create_client(Trigger, name)
-        try:
-            assert self.spin_until(client.service_is_ready, timeout), f"no service {name}"
-            future = client.call_async(Trigger.Request())
-            assert self.spin_until(future.done, timeout), f"{name} did not answer"
-            return future.result()
-        finally:
-            self.node.destroy_client(client)
+        # One client per service, kept: a new client per call (a test polling /episode_status) is a
+        # DDS endpoint made, discovered and removed each time, churn that later graphs then wait on.
+        client = self.clients.get(name)
+        if client is None:
+            client = self.clients[name] = self.node.create_client(Trigger, name)
+        assert self.spin_until(client.service_is_ready, timeout), f"no service {name}"
+        future = client.call_async(Trigger.Request())
+        assert self.spin_until(future.done, timeout), f"{name} did not answer"
+        return future.result()
 
     def subscribers_by(self, topic: str, node_name: str) -> int:
         return sum(1 for i in self.node.get_subscriptions_info_by_topic(topic) if i.node_name == node_name)
