@@ -16,7 +16,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from std_msgs.msg import String
+from diagnostic_msgs.msg import DiagnosticArray
 from std_srvs.srv import Trigger
 
 from led_ros.nodes import messages as m
@@ -37,7 +37,7 @@ class Graph:
                                        start_parameter_services=False)
         self.executor.add_node(self.probe)
         self.results: list[dict] = []
-        self.probe.create_subscription(String, m.TOPIC_RESULT, lambda msg: self.results.append(json.loads(msg.data)),
+        self.probe.create_subscription(DiagnosticArray, m.TOPIC_RESULT, lambda msg: self.results.append(m.result_from_msg(msg)),
                                        m.QOS_STREAM)
         self.clients = {name: self.probe.create_client(Trigger, name)
                         for name in (m.SERVICE_RESET, m.SERVICE_END, m.SERVICE_STATUS)}

@@ -9,7 +9,6 @@ live-graph files (the ``record`` node) and replay are in test_bags_nodes.py.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import signal
@@ -17,6 +16,7 @@ import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -50,11 +50,17 @@ SHAPE6 = NetworkShape(6, 6, 2)
 SHAPE32 = NetworkShape(32, 6, 2)
 TYPES = ("sensor_msgs/msg/LaserScan", "nav_msgs/msg/Odometry", "rosgraph_msgs/msg/Clock",
          "geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped", "visualization_msgs/msg/MarkerArray",
-         "std_msgs/msg/String")
+         "diagnostic_msgs/msg/DiagnosticArray")
 GRAPH_TOPICS = {"/markers": "visualization_msgs/msg/MarkerArray", "/ir": "sensor_msgs/msg/LaserScan",
                 "/clock": "rosgraph_msgs/msg/Clock", "/odom": "nav_msgs/msg/Odometry",
                 "/cmd_vel": "geometry_msgs/msg/Twist", "/teaching_input": "geometry_msgs/msg/TwistStamped",
-                "/episode/result": "std_msgs/msg/String"}
+                "/episode/result": "diagnostic_msgs/msg/DiagnosticArray"}
+
+
+def result_values(msg: Any) -> dict[str, str]:
+    """The key-values of a decoded episode/result, read by hand (any reader's message object)."""
+    (status,) = msg.status
+    return {kv.key: kv.value for kv in status.values}
 
 
 def env() -> dict[str, str]:
@@ -170,12 +176,16 @@ def check_episodes(decoded: dict[str, list], episodes, task: str, world, by: str
         end = start + e.steps * DT
         result = decoded["/episode/result"][cursor["/episode/result"]]
         cursor["/episode/result"] += 1
-        data = json.loads(result[-1].data)
-        assert result[0] == end
-        assert (data["task"], data["trial_seed"], data["trial"], data["steps"]) == (task, trial_seed, e.trial, e.steps)
-        assert data["fitness"] == e.fitness
+        data = result_values(result[-1])
+        assert result[0] == end and ns(result[-1].header.stamp) == end
+        (status,) = result[-1].status
+        assert (status.level, status.name, status.message, status.hardware_id) == \
+            (0, "episode result", data["reason"], task)
+        assert (data["task"], int(data["trial_seed"]), int(data["trial"]), int(data["steps"])) == \
+            (task, trial_seed, e.trial, e.steps)
+        assert float(data["fitness"]) == e.fitness
         assert data["reason"] == ("terminated" if e.terminated else "truncated")
-        assert data["start_stamp"] == {"sec": start // 10**9, "nanosec": start % 10**9}
+        assert (int(data["start_sec"]), int(data["start_nanosec"])) == (start // 10**9, start % 10**9)
         start = end + DT
 
 
@@ -397,7 +407,7 @@ def test_evaluate_record_pymunk_and_positioning(tmp_path):
     post = make_post_trials(pworld, 4, 2)
     rollout = TASK_SPECS["positioning"].fast_engine(pworld, SHAPE32).rollout(None, post)
     check_both_readers(tmp_path / "pos", episodes_from_rollout(pworld, post, rollout), "positioning", pworld, 4)
-    results = [json.loads(e[-1].data) for e in read_mcap_ros2(tmp_path / "pos")["/episode/result"]]
+    results = [result_values(e[-1]) for e in read_mcap_ros2(tmp_path / "pos")["/episode/result"]]
     assert [r["protocol"] for r in results] == ["systematic", "systematic"]
 
 
@@ -746,8 +756,8 @@ def test_a_recording_is_never_overwritten_without_force(tmp_path, capsys):
     assert {p.name: p.read_bytes() for p in target.iterdir()} == before
     assert main(["evaluate", "--controller", "demonstrator", "--seed", "7", "--trials", "1", "--record",
                  str(target), "--force"]) == 0
-    assert json.loads(open_bag(target).decoder("/episode/result")(
-        open_bag(target).messages(["/episode/result"])[0].data).data)["trial_seed"] == 7
+    assert result_values(open_bag(target).decoder("/episode/result")(
+        open_bag(target).messages(["/episode/result"])[0].data))["trial_seed"] == "7"
     assert main(["evaluate", "--controller", "demonstrator", "--trials", "1", "--force"]) == 2  # --force alone
 
 

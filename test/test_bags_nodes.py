@@ -40,6 +40,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 from led_ros.bags.reader import message_class, open_bag  # noqa: E402
 from led_ros.bags.rollouts import record_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
+from led_ros.nodes import messages as m  # noqa: E402
 from led_ros.worlds.exploration import ExplorationConfig, make_trials  # noqa: E402
 from domains import domain_id
 
@@ -222,7 +223,7 @@ def test_record_node_writes_what_the_serializer_writes(graph, tmp_path):
         assert [t for t, _ in ours] == [t for t, _ in theirs], topic  # every log time, cmd_vel's too
         for (_, x), (_, y) in zip(ours, theirs):
             if topic == "/episode/result":
-                assert json.loads(x.data) == json.loads(y.data)
+                assert m.result_from_msg(x) == m.result_from_msg(y)
             else:
                 close_values(x, y, topic)
     # The two independent readers decode the record node's file too.
@@ -274,8 +275,9 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
         # sends its teaching input just after the command that ended the episode).
         ended = [m.publish_time for m in bag.messages() if m.topic == "/episode/result"][-1]
         assert {m.topic for m in bag.messages() if m.publish_time > ended} <= {"/teaching_input"}
-    else:
-        assert bag.messages()[-1].topic == "/episode/result"  # nothing after the last result
+    else:  # nothing after the last result: its stamp (the final state's, as odom's and /clock's) is the last
+        ended = [m.log_time for m in bag.messages() if m.topic == "/episode/result"][-1]
+        assert bag.messages()[-1].log_time == ended
     if time_source == "sim":
         start_ns = int(first["start_stamp"]["sec"]) * 10**9 + int(first["start_stamp"]["nanosec"])
         times = [m.log_time for m in bag.messages()]

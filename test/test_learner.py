@@ -245,7 +245,7 @@ def test_learner_process_graph_progress_and_bit_identical_results(tmp_path, prob
     assert probe.until(lambda: nodes <= set(probe.node.get_node_names_and_namespaces()), 30), proc.stderr()[-2000:]
     topics = {"/ir": "sensor_msgs/msg/LaserScan", "/odom": "nav_msgs/msg/Odometry",
               "/cmd_vel": "geometry_msgs/msg/Twist", "/teaching_input": "geometry_msgs/msg/TwistStamped",
-              "/episode/result": "std_msgs/msg/String", "/markers": "visualization_msgs/msg/MarkerArray",
+              "/episode/result": "diagnostic_msgs/msg/DiagnosticArray", "/markers": "visualization_msgs/msg/MarkerArray",
               "/clock": "rosgraph_msgs/msg/Clock", "/training/progress": "std_msgs/msg/Float64MultiArray"}
     assert probe.until(lambda: topics.keys() <= dict(probe.node.get_topic_names_and_types()).keys(), 20)
     seen = dict(probe.node.get_topic_names_and_types())

@@ -108,6 +108,43 @@ def test_malformed_scans_are_rejected(intensities, why):
         m.ir_from_scan(msg, 6)
 
 
+def test_episode_result_message_round_trips_and_rejects_others():
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    fields = m.result_fields(task="positioning", trial_seed=2**63 - 1, trial=3, fitness=0.1 + 0.2, steps=17,
+                             reason="terminated", start_ns=12_050_000_000)
+    fields["protocol"] = "systematic"
+    sent = m.result_msg(fields, 12_900_000_000)
+    msg = deserialize_message(serialize_message(sent), DiagnosticArray)
+    assert m.ns_from_time(msg.header.stamp) == 12_900_000_000
+    (status,) = msg.status
+    assert (status.level, status.name, status.message, status.hardware_id) == \
+        (DiagnosticStatus.OK, "episode result", "terminated", "positioning")
+    assert {kv.key: kv.value for kv in status.values} == {
+        "task": "positioning", "trial_seed": str(2**63 - 1), "trial": "3", "fitness": "0.30000000000000004",
+        "steps": "17", "reason": "terminated", "protocol": "systematic", "start_sec": "12",
+        "start_nanosec": "50000000"}
+    assert m.result_from_msg(msg) == fields  # exactly: the float64 fitness and the 64-bit seed
+    assert m.result_start_ns(fields) == 12_050_000_000
+
+    def without(key: str) -> DiagnosticArray:
+        broken = deserialize_message(serialize_message(sent), DiagnosticArray)
+        broken.status[0].values = [kv for kv in broken.status[0].values if kv.key != key]
+        return broken
+
+    with pytest.raises(m.MalformedMessage, match="start_nanosec"):
+        m.result_from_msg(without("start_nanosec"))
+    bad = without("steps")
+    bad.status[0].values.append(KeyValue(key="steps", value="many"))
+    with pytest.raises(m.MalformedMessage, match="bad value"):
+        m.result_from_msg(bad)
+    with pytest.raises(m.MalformedMessage, match="one status"):
+        m.result_from_msg(DiagnosticArray(status=[status, status]))
+    with pytest.raises(m.MalformedMessage, match="one status"):
+        m.result_from_msg(DiagnosticArray())
+
+
 def test_odometry_quaternion_and_frames():
     for yaw in [0.0, 0.3, -1.2, math.pi / 2, 3.0, -3.0, 7.0, -20.0]:
         msg = m.odometry((0.25, 0.75, yaw), 0.05, -0.4, m.time_from_ns(50_000_000))

@@ -40,7 +40,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import LaserScan  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from led_ros.config import RunConfig  # noqa: E402
@@ -255,7 +255,7 @@ def test_graph_names_and_types(graph):
     topics = {
         "/robot1/ir": "sensor_msgs/msg/LaserScan", "/robot1/odom": "nav_msgs/msg/Odometry",
         "/robot1/cmd_vel": "geometry_msgs/msg/Twist", "/robot1/markers": "visualization_msgs/msg/MarkerArray",
-        "/robot1/teaching_input": "geometry_msgs/msg/TwistStamped", "/robot1/episode/result": "std_msgs/msg/String",
+        "/robot1/teaching_input": "geometry_msgs/msg/TwistStamped", "/robot1/episode/result": "diagnostic_msgs/msg/DiagnosticArray",
         "/robot2/ir": "sensor_msgs/msg/LaserScan", "/robot2/cmd_vel": "geometry_msgs/msg/Twist",
         "/robot2/teaching_input": "geometry_msgs/msg/TwistStamped",
         "/clock": "rosgraph_msgs/msg/Clock", "/robot2/clock": "rosgraph_msgs/msg/Clock",
@@ -318,7 +318,7 @@ def test_data_flows_in_both_graphs_without_cross_talk(graph):
         return response.success and json.loads(response.message)["reason"] != "running"
 
     assert probe.spin_until(autostarted_episode_over, 60), procs["sim2"].stderr()[-2000:]
-    results = {r: probe.record(String, f"/robot{r}/episode/result") for r in (1, 2)}
+    results = {r: probe.record(DiagnosticArray, f"/robot{r}/episode/result") for r in (1, 2)}
     deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
     scans = {r: probe.record(LaserScan, f"/robot{r}/ir", deep) for r in (1, 2)}
     clocks = {"/clock": probe.record(Clock, "/clock", m.QOS_CLOCK),
@@ -327,7 +327,7 @@ def test_data_flows_in_both_graphs_without_cross_talk(graph):
                                         and probe.node.count_publishers(f"/robot{r}/ir") == 1 for r in (1, 2)), 20)
     states = {r: json.loads(probe.trigger(f"/robot{r}/reset").message) for r in (1, 2)}
     assert probe.spin_until(lambda: results[1] and results[2], 60), {n: p.stderr()[-1500:] for n, p in procs.items()}
-    r1, r2 = (json.loads(results[r][-1].data) for r in (1, 2))
+    r1, r2 = (m.result_from_msg(results[r][-1]) for r in (1, 2))
     demo_fitness = PymunkExplorationEngine(WORLD).run_episode(
         None, make_trials(WORLD, ROBOT1["seed"], 1, ROBOT1["index"]), 0).fitness
     policy_fitness = PymunkExplorationEngine(dataclasses.replace(WORLD, trial_steps=ROBOT2["steps"])).evaluate(
@@ -361,7 +361,7 @@ def test_lockstep_speed_across_processes(graph):
     Reported, not asserted."""
     procs, probe, _ = graph
     probe.forget()
-    results = probe.record(String, "/robot1/episode/result")
+    results = probe.record(DiagnosticArray, "/robot1/episode/result")
     assert probe.spin_until(lambda: probe.node.count_publishers("/robot1/episode/result") == 1, 10)
     rates = []
     for _ in range(3):
@@ -369,7 +369,7 @@ def test_lockstep_speed_across_processes(graph):
         start = time.perf_counter()
         assert probe.trigger("/robot1/reset").success
         assert probe.spin_until(lambda: len(results) > before, 60)
-        rates.append(json.loads(results[-1].data)["steps"] / (time.perf_counter() - start))
+        rates.append(m.result_from_msg(results[-1])["steps"] / (time.perf_counter() - start))
     probe.forget()
     print(f"\nlockstep across processes: {', '.join(f'{r:.0f}' for r in rates)} steps/s")
 

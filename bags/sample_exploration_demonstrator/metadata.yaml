@@ -141,7 +141,7 @@ rosbag2_bagfile_information:
       message_count: 1500
     - topic_metadata:
         name: /episode/result
-        type: std_msgs/msg/String
+        type: diagnostic_msgs/msg/DiagnosticArray
         serialization_format: cdr
         offered_qos_profiles:
           - history: unknown
@@ -159,7 +159,7 @@ rosbag2_bagfile_information:
               sec: 9223372036
               nsec: 854775807
             avoid_ros_namespace_conventions: false
-        type_description_hash: RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
+        type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
       message_count: 1
   compression_format: ""
   compression_mode: ""

@@ -16,7 +16,6 @@ number is the exploration fitness.  One panel per episode, at most ``max_panels`
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +31,7 @@ __all__ = ["PlotEpisode", "default_output", "episodes", "plot_bag"]
 NEEDS = {
     "odom": ("nav_msgs/msg/Odometry",),
     "markers": ("visualization_msgs/msg/MarkerArray",),
-    "episode/result": ("std_msgs/msg/String",),
+    "episode/result": ("diagnostic_msgs/msg/DiagnosticArray",),
 }
 OPTIONAL = ("markers", "episode/result")
 _DELETEALL, _LINE_STRIP, _CYLINDER = 3, 4, 3  # visualization_msgs/Marker constants (action, type, type)
@@ -68,6 +67,8 @@ def _arena(markers: Any) -> tuple[list[np.ndarray], list]:
 
 def episodes(bag: Bag, namespace: str | None = None) -> list[PlotEpisode]:
     """The recording cut into episodes: a new one at each marker array (a reset), results attached."""
+    from led_ros.nodes.messages import result_from_msg
+
     topics = bag.require(NEEDS, namespace, optional=OPTIONAL)
     names = {topic: name for name, topic in topics.items()}
     out: list[PlotEpisode] = []
@@ -89,9 +90,9 @@ def episodes(bag: Bag, namespace: str | None = None) -> list[PlotEpisode]:
                 current.start_ns = stamp_ns(msg.header.stamp)
         else:
             try:
-                current.result = json.loads(msg.data)
-            except (TypeError, ValueError):
-                current.result = {"text": str(msg.data)}
+                current.result = result_from_msg(msg)
+            except ValueError:  # not a result of ours: plotted without its numbers
+                current.result = {}
     if current.poses or current.result is not None:
         out.append(current)
     out = [e for e in out if e.poses]

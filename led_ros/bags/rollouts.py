@@ -137,7 +137,7 @@ def _topic_types() -> dict[str, tuple[str, Any]]:
         m.TOPIC_ODOM: ("nav_msgs/msg/Odometry", stream),
         m.TOPIC_CMD_VEL: ("geometry_msgs/msg/Twist", stream),
         m.TOPIC_TEACHING: ("geometry_msgs/msg/TwistStamped", stream),
-        m.TOPIC_RESULT: ("std_msgs/msg/String", stream),
+        m.TOPIC_RESULT: ("diagnostic_msgs/msg/DiagnosticArray", stream),
     }
 
 
@@ -263,12 +263,12 @@ def write_episodes(target: Path | str, task: str, world: Any, episodes: Sequence
                         v, w = m.wheels_to_twist(*episode.teaching[k], axle)
                         bag.write(names[m.TOPIC_TEACHING], m.twist_stamped(v, w, stamp), t)
             end = start + n * dt
-            result = m.result_json(task=task, trial_seed=trial_seed, trial=episode.trial, fitness=episode.fitness,
-                                   steps=n, reason="terminated" if episode.terminated else "truncated",
-                                   start_ns=start)
+            result = m.result_fields(task=task, trial_seed=trial_seed, trial=episode.trial, fitness=episode.fitness,
+                                     steps=n, reason="terminated" if episode.terminated else "truncated",
+                                     start_ns=start)
             if protocol != "random":
-                result = result[:-1] + f', "protocol": "{protocol}"}}'
-            bag.write(names[m.TOPIC_RESULT], m.result_msg(result), end)
+                result["protocol"] = protocol
+            bag.write(names[m.TOPIC_RESULT], m.result_msg(result, end), end)
             start = end + dt
     return bag.directory
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-import json
 
 import numpy as np
 from geometry_msgs.msg import Twist, TwistStamped
@@ -38,7 +37,7 @@ from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import LaserScan
-from std_msgs.msg import String
+from diagnostic_msgs.msg import DiagnosticArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from led_ros.errors import UsageError
@@ -164,7 +163,7 @@ class DemonstratorNode(Node):
         self.create_subscription(Odometry, m.TOPIC_ODOM, self.odom_callback, m.QOS_STREAM,
                                  event_callbacks=m.fast_subscription_events())
         self.create_subscription(MarkerArray, m.TOPIC_MARKERS, self.markers_callback, m.QOS_LATCHED)
-        self.create_subscription(String, m.TOPIC_RESULT, self.result_callback, m.QOS_STREAM)
+        self.create_subscription(DiagnosticArray, m.TOPIC_RESULT, self.result_callback, m.QOS_STREAM)
 
     def parameters_callback(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:
@@ -234,17 +233,15 @@ class DemonstratorNode(Node):
         for t in sorted(self._pending):
             self._try_answer(t)
 
-    def result_callback(self, msg: String) -> None:
+    def result_callback(self, msg: DiagnosticArray) -> None:
         if not self._state:
             return
         try:
-            result = json.loads(msg.data)
-            start = int(result["start_stamp"]["sec"]) * 1_000_000_000 + int(result["start_stamp"]["nanosec"])
-            if result.get("reason") == "running":
-                return
-            self._ended[start] = start + int(result["steps"]) * self._dt_ns
-        except (ValueError, KeyError, TypeError):
+            result = m.result_from_msg(msg)
+        except m.MalformedMessage:
             return
+        start = m.result_start_ns(result)
+        self._ended[start] = start + result["steps"] * self._dt_ns
         for old in sorted(self._ended)[:-4]:
             del self._ended[old]
 

@@ -61,7 +61,7 @@ from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import LaserScan
-from std_msgs.msg import String
+from diagnostic_msgs.msg import DiagnosticArray
 from std_srvs.srv import Trigger
 
 from led_ros.core.network import NetworkShape, forward, gradient
@@ -185,7 +185,7 @@ class EpisodeClient:
                                               event_callbacks=m.fast_publisher_events(), **self._group)
         self._scan_subs: dict[str, Any] = {}
         self._subscribe_scans([m.TOPIC_IR])
-        self._result_sub = node.create_subscription(String, m.TOPIC_RESULT, self._result_callback, m.QOS_STREAM,
+        self._result_sub = node.create_subscription(DiagnosticArray, m.TOPIC_RESULT, self._result_callback, m.QOS_STREAM,
                                                     **self._group)
         self._teacher_sub = node.create_subscription(TwistStamped, teacher, self._teaching_callback, m.QOS_STREAM,
                                                      event_callbacks=m.fast_subscription_events(), **self._group)
@@ -343,16 +343,15 @@ class EpisodeClient:
         if episode.untaught is not None and stamp in episode.teaching:
             self._advance(episode)  # the teaching input came first
 
-    def _result_callback(self, msg: String) -> None:
+    def _result_callback(self, msg: DiagnosticArray) -> None:
         episode = self._episode
         if episode is None or episode.start_ns is None:
             return
         try:
-            result = json.loads(msg.data)
-            start = int(result["start_stamp"]["sec"]) * 1_000_000_000 + int(result["start_stamp"]["nanosec"])
-        except (ValueError, KeyError, TypeError):
+            result = m.result_from_msg(msg)
+        except m.MalformedMessage:
             return
-        if start == episode.start_ns:
+        if m.result_start_ns(result) == episode.start_ns:
             with self._cv:
                 episode.result = result
                 self._cv.notify_all()

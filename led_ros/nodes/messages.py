@@ -29,13 +29,14 @@ from typing import Any, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Quaternion, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
-from std_msgs.msg import ColorRGBA, String
+from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 __all__ = [
@@ -46,6 +47,7 @@ __all__ = [
     "QOS_CLOCK",
     "QOS_LATCHED",
     "QOS_STREAM",
+    "RESULT_STATUS_NAME",
     "SERVICE_END",
     "SERVICE_RESET",
     "SERVICE_STATUS",
@@ -71,8 +73,11 @@ __all__ = [
     "odometry",
     "pose_from_odometry",
     "quaternion_from_yaw",
+    "result_fields",
+    "result_from_msg",
     "result_json",
     "result_msg",
+    "result_start_ns",
     "scan_layout",
     "step_from_stamp",
     "stamp_for_step",
@@ -422,18 +427,63 @@ def arena_markers(arena_size: float, cylinders: np.ndarray, cylinder_radius: flo
 # --- Episode results --------------------------------------------------------------------------
 
 
-def result_json(*, task: str, trial_seed: int, trial: int, fitness: float, steps: int, reason: str,
-                start_ns: int) -> str:
-    """The JSON of an episode's result (see msg_docs/topics.md, ``episode/result``)."""
-    return json.dumps({
-        "task": task, "trial_seed": int(trial_seed), "trial": int(trial),
-        "fitness": float(fitness), "steps": int(steps), "reason": reason,
-        "start_stamp": {"sec": int(start_ns // _NS), "nanosec": int(start_ns % _NS)},
-    })
+def result_fields(*, task: str, trial_seed: int, trial: int, fitness: float, steps: int, reason: str,
+                  start_ns: int) -> dict[str, Any]:
+    """An episode's result as a dict (see msg_docs/topics.md, ``episode/result``): what the result
+    message carries, and the JSON of the sim's Trigger responses."""
+    return {"task": task, "trial_seed": int(trial_seed), "trial": int(trial), "fitness": float(fitness),
+            "steps": int(steps), "reason": reason,
+            "start_stamp": {"sec": int(start_ns // _NS), "nanosec": int(start_ns % _NS)}}
 
 
-def result_msg(text: str) -> String:
-    return String(data=text)
+def result_json(result: dict[str, Any]) -> str:
+    return json.dumps(result)
+
+
+# The typed keys of a result; any other key (a recording's ``protocol``) is carried as a string.
+_RESULT_KEYS: dict[str, type] = {"task": str, "trial_seed": int, "trial": int, "fitness": float, "steps": int,
+                                 "reason": str}
+RESULT_STATUS_NAME = "episode result"
+
+
+def result_msg(result: dict[str, Any], end_ns: int) -> DiagnosticArray:
+    """``episode/result``: a DiagnosticArray stamped ``end_ns`` (the episode's last state) with one
+    status whose key-values are the result's fields, ``start_stamp`` as ``start_sec`` and
+    ``start_nanosec``.  Numbers are written so they read back exactly (``repr`` of a float)."""
+    values = [KeyValue(key=key, value=repr(value) if isinstance(value, float) else str(value))
+              for key, value in result.items() if key != "start_stamp"]
+    start = result["start_stamp"]
+    values += [KeyValue(key="start_sec", value=str(start["sec"])),
+               KeyValue(key="start_nanosec", value=str(start["nanosec"]))]
+    status = DiagnosticStatus(level=DiagnosticStatus.OK, name=RESULT_STATUS_NAME, message=str(result["reason"]),
+                              hardware_id=str(result["task"]), values=values)
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = time_from_ns(end_ns)
+    return msg
+
+
+def result_from_msg(msg: DiagnosticArray) -> dict[str, Any]:
+    """The result dict of an ``episode/result`` message (as ``result_fields`` makes it, plus any other
+    key as a string); MalformedMessage if it is not one."""
+    statuses = [s for s in msg.status if s.name == RESULT_STATUS_NAME]
+    if len(statuses) != 1:
+        raise MalformedMessage(f"an episode result has one status named {RESULT_STATUS_NAME!r}, "
+                               f"got {[s.name for s in msg.status]}")
+    raw = {kv.key: kv.value for kv in statuses[0].values}
+    try:
+        result: dict[str, Any] = {key: kind(raw[key]) for key, kind in _RESULT_KEYS.items()}
+        result["start_stamp"] = {"sec": int(raw["start_sec"]), "nanosec": int(raw["start_nanosec"])}
+    except KeyError as missing:
+        raise MalformedMessage(f"an episode result without its {missing} value") from None
+    except ValueError as error:
+        raise MalformedMessage(f"an episode result with a bad value: {error}") from None
+    result.update({k: v for k, v in raw.items() if k not in result and k not in ("start_sec", "start_nanosec")})
+    return result
+
+
+def result_start_ns(result: dict[str, Any]) -> int:
+    """The stamp (ns) of the episode's step 0, by which a result is matched to its episode."""
+    return result["start_stamp"]["sec"] * _NS + result["start_stamp"]["nanosec"]
 
 
 # --- Topic names and QoS ------------------------------------------------------------------------

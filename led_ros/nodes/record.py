@@ -18,7 +18,7 @@ say).
   a deep queue so a burst of lockstep steps is not lost.
 * **Time.**  ``--time sim`` (default): a message's log time is its sim time, the stamp it carries
   (the header stamp, the ``/clock`` value, the first marker's stamp) or, for a message without one
-  (``cmd_vel``, ``episode/result``), the latest sim time seen; so a lockstep command gets the stamp
+  (``cmd_vel``), the latest sim time seen; so a lockstep command gets the stamp
   of the observation it answers.  A latched message (``markers``) is logged when it is received,
   as rosbag2 logs it: at the later of its stamp and the sim time then (an arena published before
   the recording started gets the time of the recording's first step, not its old reset's).
@@ -114,8 +114,8 @@ class RecorderNode:
         self.published: list[tuple[int, int]] = []  # (source time, sim stamp) of recent stamped messages
         self.last_source: dict[str, int] = {}  # stamped topic -> source time of its newest message
         self.results = 0
-        self.closing: int | None = None  # wall time: source time of the last episode's result
-        self.closing_stamp = 0  # wall time: the latest step of the last episode (its stamp)
+        self.closing: int | None = None  # source time of the last episode's result
+        self.closing_stamp = 0  # the latest step of the last episode (its stamp)
         self._closing_deadline = 0.0
         self.started = time.monotonic()
         self.done = False
@@ -178,14 +178,14 @@ class RecorderNode:
                 return
             source = int(info.get("source_timestamp") or time.time_ns())
             stamp = _stamp_of(data, offset)
+            if self.closing is not None:
+                if source <= self.closing:  # published before the last result: its episode's
+                    if stamp is not None:
+                        self.closing_stamp = max(self.closing_stamp, stamp)
+                elif stamp is None or stamp > self.closing_stamp:
+                    return  # published after it, and not an answer to one of its steps
             if self.time_source == "wall":
-                if self.closing is not None:
-                    if source <= self.closing:  # published before the last result: its episode's
-                        if stamp is not None:
-                            self.closing_stamp = max(self.closing_stamp, stamp)
-                    elif stamp is None or stamp > self.closing_stamp:
-                        return  # published after it, and not an answer to one of its steps
-                elif stamp is not None and not latched:
+                if stamp is not None and not latched:
                     self.sim_ns = max(self.sim_ns, stamp)
                 if not latched:
                     self.last_source[topic] = max(self.last_source.get(topic, 0), source)
@@ -212,7 +212,7 @@ class RecorderNode:
                 self._write_latched(stamp)
             self.published.append((source, stamp))
             self.sim_ns = max(self.sim_ns, stamp)
-            self._write(topic, data, stamp, stamp, is_result)
+            self._write(topic, data, stamp, stamp, is_result, source)
             if self.pending:
                 self._resolve_ready()
 
@@ -252,18 +252,19 @@ class RecorderNode:
                 break
             self.pending.pop(0)
             t = self._sim_time_at(source)
-            self._write(topic, data, t, t, is_result)
+            self._write(topic, data, t, t, is_result, source)
         if len(self.published) > 20000:
             del self.published[:-10000]
 
     def _write(self, topic: str, data: bytes, log_time: int, publish_time: int, is_result: bool,
-               source: int | None = None) -> None:
+               source: int = 0) -> None:
+        """Write one message; ``source``: its publication (source) time, for a result."""
         self.writer.write(topic, data, log_time, publish_time)
         if is_result:
             self.results += 1
-            if source is not None and self.limits.get("episodes") and self.results >= self.limits["episodes"]:
-                # Wall time: the result can arrive before the last messages of its episode (each topic
-                # is its own queue).  The recording ends once every stream has delivered what was
+            if self.limits.get("episodes") and self.results >= self.limits["episodes"]:
+                # The result can arrive before the last messages of its episode (each topic is its
+                # own queue).  The recording ends once every stream has delivered what was
                 # published up to the result, or after CLOSING_SECONDS.
                 self.closing, self._closing_deadline = source, time.monotonic() + CLOSING_SECONDS
                 self.closing_stamp = self.sim_ns
@@ -281,8 +282,7 @@ class RecorderNode:
             active = [t for t in self.last_source.values() if now - t < 1_000_000_000]
             episodes_done = all(t > self.closing for t in active) or time.monotonic() > self._closing_deadline
         else:
-            episodes_done = self.time_source == "sim" and bool(limits.get("episodes")) and \
-                self.results >= limits["episodes"]
+            episodes_done = False
         if ((limits.get("messages") and self.writer.message_count >= limits["messages"]) or episodes_done
                 or (limits.get("duration") and time.monotonic() - self.started >= limits["duration"])):
             self.done = True

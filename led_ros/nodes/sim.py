@@ -48,7 +48,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import LaserScan
-from std_msgs.msg import String
+from diagnostic_msgs.msg import DiagnosticArray
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
@@ -176,7 +176,7 @@ class SimNode(Node):
         self._odom_pub = self.create_publisher(Odometry, m.TOPIC_ODOM, qos, **fast)
         self._clock_pub = self.create_publisher(ClockMsg, m.TOPIC_CLOCK, m.QOS_CLOCK, **fast)
         self._markers_pub = self.create_publisher(MarkerArray, m.TOPIC_MARKERS, m.QOS_LATCHED)
-        self._result_pub = self.create_publisher(String, m.TOPIC_RESULT, qos)
+        self._result_pub = self.create_publisher(DiagnosticArray, m.TOPIC_RESULT, qos)
         self.create_subscription(Twist, m.TOPIC_CMD_VEL, self.cmd_vel_callback, qos,
                                  event_callbacks=m.fast_subscription_events())
         self.create_service(Trigger, m.SERVICE_RESET, self.reset_callback)
@@ -313,16 +313,17 @@ class SimNode(Node):
     def finish_episode(self, reason: str) -> None:
         """End the running episode with ``reason`` and publish its result."""
         self._running = False
-        self._result = self.result(reason)
+        result = self.result(reason)
+        self._result = m.result_json(result)
         self._next_start_ns = self._stamp_ns + m.dt_ns(self._episode.world.dt)
-        self._result_pub.publish(m.result_msg(self._result))
+        self._result_pub.publish(m.result_msg(result, self._stamp_ns))
         self.get_logger().info(f"episode {reason}: {self._result}")
 
-    def result(self, reason: str) -> str:
+    def result(self, reason: str) -> dict:
         ep = self._episode
-        return m.result_json(task=ep.task, trial_seed=ep.trial_seed, trial=ep.trial_index,
-                             fitness=self._engine.fitness, steps=self._engine.steps, reason=reason,
-                             start_ns=self._start_ns)
+        return m.result_fields(task=ep.task, trial_seed=ep.trial_seed, trial=ep.trial_index,
+                               fitness=self._engine.fitness, steps=self._engine.steps, reason=reason,
+                               start_ns=self._start_ns)
 
     def advance(self, wheels: tuple[float, float]) -> None:
         """One step of the running episode with wheel speeds (m/s), then the new observations."""
@@ -403,7 +404,7 @@ class SimNode(Node):
 
     def episode_status_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self._running:
-            response.success, response.message = True, self.result("running")
+            response.success, response.message = True, m.result_json(self.result("running"))
         elif self._result is not None:
             response.success, response.message = True, self._result
         else:
