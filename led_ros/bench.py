@@ -2,9 +2,22 @@
 
 For each task the fast engine runs one xNES generation's worth of work on one core (exploration:
 16 networks of 6-6-2 on 25 trials of 1500 steps; positioning: 20 networks of 32-6-2 on 9 trials of
-up to 1000 steps, counting the steps actually run), repeated until ``seconds`` have passed, after
-a warm-up call that compiles or loads the cached kernels.  The pymunk engine runs the same networks
-episode by episode.  Networks are drawn from N(0, 1), as at the start of training, from a fixed seed.
+up to 1000 steps, counting the steps actually run), after a warm-up call that compiles or loads the
+cached kernels.  A figure is the median of ``REPEATS`` timings of ``seconds / REPEATS`` each (whole
+generations, at least one), printed with the smallest and largest, on two populations:
+
+* N(0, 1): networks drawn from a fixed seed, as at the start of training;
+* trained: the population that generation ``TRAINED_GENERATIONS`` of a seeded xNES run on the fast
+  engine asks for (``trained_population``).  Trained robots drive with purpose and spend more time
+  near walls and objects, where the engines do the most work; in positioning they also end
+  episodes by touching red.  The run is deterministic on a machine (the linear algebra of xNES may
+  differ in the last bits between BLAS builds).
+
+The pymunk engine runs the first N(0, 1) network episode by episode.  The CPU model is recorded.
+A speed claim between two versions is a ratio measured side by side: ``python -m led_ros.bench
+--compare REV`` (``scripts/bench_compare.sh``) checks REV out in a temporary git worktree, runs
+the fast-engine figures of both trees in two worker processes on the same populations, repeat by
+repeat in alternating order, and prints each ratio with its spread.
 
 The graph figures are lockstep exploration episodes (1500 steps) of the first of those networks
 through the ROS graph, driven by ``led_ros.nodes.graph_episodes.EpisodeClient`` (each episode: a
@@ -25,23 +38,32 @@ reason).
 
 from __future__ import annotations
 
+import argparse
+import json
 import os
 import platform
+import shutil
 import signal
 import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from led_ros.config import RunConfig
 from led_ros.core.network import NetworkShape
+from led_ros.core.xnes import XNES, XNESParams
 from led_ros.engines.pymunk_exploration import NetworkPolicy
 from led_ros.tasks import TASK_SPECS
 
-__all__ = ["run_bench"]
+__all__ = ["compare_bench", "cpu_model", "fast_populations", "run_bench", "trained_population"]
+
+REPEATS = 5  # timings per fast-engine figure: the median is reported, with the range
+TRAINED_GENERATIONS = 30
+POPULATION_SIZES = {"exploration": 16, "positioning": 20}  # xNES's lambda for 56 and 212 parameters
 
 GRAPH_TARGETS = {"one_process": 1500.0, "across_processes": 1000.0}  # steps/s (the issue's targets)
 SIM_START_TIMEOUT = 60.0  # s: the sim subprocess's start-up (imports, numba cache) and discovery
@@ -60,21 +82,80 @@ def _rate(work: Callable[[], int], seconds: float) -> tuple[float, float]:
             return steps / elapsed, elapsed / calls
 
 
-def _task_figures(task: str, population_size: int, seconds: float) -> dict:
-    spec = TASK_SPECS[task]
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo on Linux), else what ``platform`` knows."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as info:
+            for line in info:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _task_setup(task: str):
     world = RunConfig(task=task).world
     shape = NetworkShape(world.network_inputs, 6, 2)
-    population = np.random.default_rng(0).standard_normal((population_size, shape.n_params))
+    return TASK_SPECS[task], world, shape
+
+
+def trained_population(task: str, generations: int = TRAINED_GENERATIONS, seed: int = 0) -> np.ndarray:
+    """The population that generation ``generations`` of a seeded xNES run asks for (module docstring).
+
+    xNES with the paper's defaults from an N(0, 1) start, each generation on its own seeded trials,
+    the fitness being the mean over trials of the fast engine (one thread).
+    """
+    spec, world, shape = _task_setup(task)
+    engine = spec.fast_engine(world, shape, threads=1)
+    rng = np.random.default_rng(seed)
+    search = XNES(rng.standard_normal(shape.n_params), XNESParams.default(shape.n_params), rng)
+    for generation in range(generations):
+        samples = search.ask()
+        trials = spec.make_trials(world, (seed, 1, generation), world.trials_per_evaluation)
+        search.tell(engine.evaluate(samples, trials).mean(axis=1))
+    return search.ask()
+
+
+def fast_populations(task: str) -> dict[str, np.ndarray]:
+    """The bench's two populations of a task: "n01" and "trained" (module docstring)."""
+    shape = _task_setup(task)[2]
+    n01 = np.random.default_rng(0).standard_normal((POPULATION_SIZES[task], shape.n_params))
+    return {"n01": n01, "trained": trained_population(task)}
+
+
+def _summary(rates: list[float]) -> dict:
+    return {"median": float(np.median(rates)), "min": float(min(rates)), "max": float(max(rates)),
+            "repeats": [float(r) for r in rates]}
+
+
+def _fast_figures(task: str, populations: dict[str, np.ndarray], seconds: float) -> dict:
+    """Each population's fast-engine rate: median and range of REPEATS timings, one core."""
+    spec, world, shape = _task_setup(task)
     trials = spec.make_trials(world, 0, world.trials_per_evaluation)
     fast = spec.fast_engine(world, shape, threads=1)
-    fast.evaluate(population, trials)  # compile, or load the cache
-    fast_rate, generation_seconds = _rate(lambda: int(fast.evaluate_with_steps(population, trials)[1].sum()), seconds)
+    figures = {}
+    for name, population in populations.items():
+        fast.evaluate(population, trials)  # compile, or load the cache
+        runs = [_rate(lambda: int(fast.evaluate_with_steps(population, trials)[1].sum()), seconds / REPEATS)
+                for _ in range(REPEATS)]
+        figures[name] = _summary([rate for rate, _ in runs])
+        figures[name]["generation_seconds"] = float(np.median([per_call for _, per_call in runs]))
+    return figures
+
+
+def _task_figures(task: str, seconds: float) -> dict:
+    spec, world, shape = _task_setup(task)
+    populations = fast_populations(task)
+    fast = _fast_figures(task, populations, seconds)
+    trials = spec.make_trials(world, 0, world.trials_per_evaluation)
     slow = spec.pymunk_engine_class()(world)
-    policy = NetworkPolicy(shape, population[0])
+    policy = NetworkPolicy(shape, populations["n01"][0])
     slow_rate, _ = _rate(lambda: len(slow.run_episode(policy, trials, 0).speeds), seconds)
-    return {"shape": str(shape), "population": population_size, "trials": len(trials),
-            "fast_steps_per_s": fast_rate, "fast_generation_seconds": generation_seconds,
-            "pymunk_steps_per_s": slow_rate, "fast_over_pymunk": fast_rate / slow_rate}
+    n01 = fast["n01"]
+    return {"shape": str(shape), "population": POPULATION_SIZES[task], "trials": len(trials),
+            "fast_steps_per_s": n01["median"], "fast_generation_seconds": n01["generation_seconds"],
+            "fast": fast, "pymunk_steps_per_s": slow_rate, "fast_over_pymunk": n01["median"] / slow_rate}
 
 
 def _graph_figures(seconds: float) -> dict:
@@ -176,14 +257,22 @@ def _graph_line(where: str, rate: float | None, target: float, error: str | None
     return f"{head} {rate:,.0f} steps/s (target {target:,.0f})"
 
 
+def _range(figure: dict, scale: float) -> str:
+    return f"{figure['median'] / scale:.2f} [{figure['min'] / scale:.2f}-{figure['max'] / scale:.2f}]"
+
+
 def run_bench(seconds: float = 2.0) -> dict:
     """Measure both engines of both tasks; return figures and the printable lines."""
-    exploration = _task_figures("exploration", 16, seconds)
-    positioning = _task_figures("positioning", 20, seconds)
+    exploration = _task_figures("exploration", seconds)
+    positioning = _task_figures("positioning", seconds)
     world = RunConfig(task="exploration").world
     e_run_steps = (100 + 500 * 16) * world.trials_per_evaluation * world.trial_steps
+    cpu = cpu_model()
     report = {
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "cpu": cpu,
+        "repeats": REPEATS,
+        "trained_generations": TRAINED_GENERATIONS,
         "exploration": exploration,
         "positioning": positioning,
         "paper_e_run_steps": e_run_steps,
@@ -192,9 +281,11 @@ def run_bench(seconds: float = 2.0) -> dict:
     }
     lines = []
     for task, f in (("exploration", exploration), ("positioning", positioning)):
+        where = f"1 core of {cpu}" if task == "exploration" else "1 core"
         lines += [
-            f"{task}, fast engine, {f['shape']} network, 1 core: {f['fast_steps_per_s'] / 1e6:.2f} M robot-steps/s "
-            f"({f['fast_generation_seconds'] * 1e3:.0f} ms per generation of {f['population']} x {f['trials']} trials)",
+            f"{task}, fast engine, {f['shape']} network, {where}: M robot-steps/s, median [range] of "
+            f"{REPEATS}: N(0, 1) {_range(f['fast']['n01'], 1e6)}, trained {_range(f['fast']['trained'], 1e6)} "
+            f"({f['fast_generation_seconds'] * 1e3:.0f} ms per N(0, 1) generation of {f['population']} x {f['trials']} trials)",
             f"{task}, pymunk engine, {f['shape']} network:       {f['pymunk_steps_per_s'] / 1e3:.1f} k robot-steps/s "
             f"(fast / pymunk: {f['fast_over_pymunk']:.0f}x)",
         ]
@@ -206,3 +297,139 @@ def run_bench(seconds: float = 2.0) -> dict:
                                  graph[f"{key}_error"]))
     report["lines"] = lines
     return report
+
+
+# The worker of ``compare_bench``: run with PYTHONPATH at one source tree, it times that tree's fast
+# engines on the populations in DATA, one request ("task population seconds") per stdin line.  It
+# uses only what every version of the engines has (TASK_SPECS, RunConfig, evaluate_with_steps).
+_WORKER = r"""
+import json, sys, time
+import numpy as np
+tree, data = sys.argv[1], sys.argv[2]
+import led_ros
+if not led_ros.__file__.startswith(tree):
+    sys.exit(f"bench worker: led_ros imported from {led_ros.__file__}, not from {tree}")
+from led_ros.config import RunConfig
+from led_ros.core.network import NetworkShape
+from led_ros.tasks import TASK_SPECS
+pops = np.load(data)
+setups = {}
+for task in ("exploration", "positioning"):
+    spec, world = TASK_SPECS[task], RunConfig(task=task).world
+    engine = spec.fast_engine(world, NetworkShape(world.network_inputs, 6, 2), threads=1)
+    trials = spec.make_trials(world, 0, world.trials_per_evaluation)
+    for name in ("n01", "trained"):
+        engine.evaluate_with_steps(pops[f"{task}/{name}"], trials)  # compile, or load the cache
+    setups[task] = (engine, trials)
+print("ready", flush=True)
+for line in sys.stdin:
+    task, name, seconds = line.split()
+    engine, trials = setups[task]
+    population = pops[f"{task}/{name}"]
+    steps, start = 0, time.perf_counter()
+    while True:
+        steps += int(engine.evaluate_with_steps(population, trials)[1].sum())
+        elapsed = time.perf_counter() - start
+        if elapsed >= float(seconds):
+            break
+    print(json.dumps(steps / elapsed), flush=True)
+"""
+
+
+class _Worker:
+    """A worker process timing one source tree (see ``_WORKER``)."""
+
+    def __init__(self, tree: Path, data: Path, cwd: Path) -> None:
+        # One thread everywhere: the figures are one core's, and idle BLAS threads must not spin.
+        env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1",
+                   OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+        self.proc = subprocess.Popen([sys.executable, "-c", _WORKER, str(tree), str(data)], cwd=cwd, env=env,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+
+    def wait_ready(self) -> None:
+        if self.proc.stdout.readline().strip() != "ready":
+            raise RuntimeError(f"the bench worker exited with status {self.proc.wait()}")
+
+    def rate(self, task: str, name: str, seconds: float) -> float:
+        self.proc.stdin.write(f"{task} {name} {seconds}\n")
+        self.proc.stdin.flush()
+        return float(json.loads(self.proc.stdout.readline()))
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait()
+
+
+def compare_bench(rev: str, seconds: float = 2.0) -> dict:
+    """The fast-engine figures of git revision ``rev`` and of this tree, measured side by side.
+
+    ``rev`` is checked out in a temporary worktree; each tree runs in its own worker process on the
+    same populations (``fast_populations``, made here); for each figure the two workers take
+    REPEATS turns of ``seconds / REPEATS``, in alternating order, and each turn's ratio (this tree
+    over ``rev``) is kept.  Returns figures and the printable lines.
+    """
+    here = Path(__file__).resolve().parents[1]
+    top = subprocess.run(["git", "-C", str(here), "rev-parse", "--show-toplevel"], capture_output=True, text=True)
+    if top.returncode != 0 or Path(top.stdout.strip()).resolve() != here:
+        raise RuntimeError(f"--compare needs led_ros to run from a git checkout ({here} is not one)")
+    commit = subprocess.run(["git", "-C", str(here), "rev-parse", "--verify", f"{rev}^{{commit}}"],
+                            capture_output=True, text=True)
+    if commit.returncode != 0:
+        raise RuntimeError(f"--compare: {rev!r} is not a revision of {here}")
+    sha = commit.stdout.strip()
+    tmp = Path(tempfile.mkdtemp(prefix="led_ros_bench_"))
+    base = tmp / "tree"
+    workers: list[_Worker] = []
+    try:
+        subprocess.run(["git", "-C", str(here), "worktree", "add", "--detach", str(base), sha],
+                       check=True, capture_output=True)
+        data = tmp / "populations.npz"
+        np.savez(data, **{f"{task}/{name}": pop for task in POPULATION_SIZES
+                          for name, pop in fast_populations(task).items()})
+        workers = [_Worker(base, data, tmp), _Worker(here, data, tmp)]
+        for worker in workers:
+            worker.wait_ready()
+        figures, lines = {}, [f"fast engines, 1 core of {cpu_model()}: {rev} ({sha[:10]}) against this tree "
+                              f"({here}), median [range] of {REPEATS} interleaved repeats"]
+        for task in POPULATION_SIZES:
+            for name in ("n01", "trained"):
+                rates: list[list[float]] = [[], []]
+                for repeat in range(REPEATS):
+                    order = (0, 1) if repeat % 2 == 0 else (1, 0)
+                    for k in order:
+                        rates[k].append(workers[k].rate(task, name, seconds / REPEATS))
+                ratios = [new / old for old, new in zip(*rates)]
+                figure = {"base": _summary(rates[0]), "this": _summary(rates[1]), "ratio": _summary(ratios)}
+                figures[f"{task}/{name}"] = figure
+                label = "N(0, 1)" if name == "n01" else "trained"
+                lines.append(f"{task}, {label}: {rev} {_range(figure['base'], 1e6)} M/s, this tree "
+                             f"{_range(figure['this'], 1e6)} M/s, ratio {_range(figure['ratio'], 1.0)}")
+        return {"cpu": cpu_model(), "rev": rev, "commit": sha, "repeats": REPEATS, "figures": figures,
+                "lines": lines}
+    finally:
+        for worker in workers:
+            worker.close()
+        subprocess.run(["git", "-C", str(here), "worktree", "remove", "--force", str(base)], capture_output=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m led_ros.bench``: the bench, or with --compare REV the side-by-side ratios."""
+    parser = argparse.ArgumentParser(prog="python -m led_ros.bench", description=__doc__.split("\n")[0])
+    parser.add_argument("--compare", metavar="REV", help="measure git revision REV's fast engines beside this tree's")
+    parser.add_argument("--seconds", type=float, default=2.0, help="timing per figure and version")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    if not 0 < args.seconds < 3600:
+        parser.error(f"--seconds must be a number of seconds in (0, 3600), got {args.seconds}")
+    try:
+        report = compare_bench(args.compare, args.seconds) if args.compare else run_bench(args.seconds)
+    except RuntimeError as exc:
+        print(f"python -m led_ros.bench: error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(report) if args.json else "\n".join(report["lines"]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
