@@ -10,6 +10,11 @@ The same episode kernel also drives learning: with the demonstrator at the wheel
 backprop it is offline demonstration learning; with the learner at the wheels it is online
 demonstration learning (the demonstrator's action at the learner's pose is the teaching input);
 with batch accumulation it gives E&D's weight change w.
+
+``evaluate`` runs a generation's episodes side by side instead, as the lanes of a batched kernel
+(``_run_lanes``, see ``led_ros.engines.lanes``): robots innermost, so LLVM vectorises each stage of
+a step, and the same operations in the same order, so its fitnesses are the episode kernel's to
+the bit.
 """
 
 from __future__ import annotations
@@ -22,6 +27,18 @@ import numba
 import numpy as np
 
 from led_ros.core.network import NetworkShape
+from led_ros.engines.lanes import (
+    BLOCK,
+    check_exponents,
+    compact,
+    hidden_preactivations,
+    lane_weights,
+    logistic_at,
+    output_preactivations,
+    power,
+    table_strengths,
+    zero_input_outputs,
+)
 from led_ros.engines.netkernels import (
     DRIVER_DEMONSTRATOR,
     DRIVER_NETWORK,
@@ -243,22 +260,223 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
     return float(n_visited), sq_error
 
 
-def _evaluate_all(w, params, n_hidden, driver, cyl, start, keys, fitness):  # pragma: no mutate block (compiled by a call below: mutmut must not wrap it)
-    """Fill fitness (P, T) with every (sample, trial) episode; prange-parallel when compiled so."""
+@numba.njit(cache=True, error_model="numpy")
+def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, start: np.ndarray,
+               keys: np.ndarray, first: int, count: int, fitness: np.ndarray) -> None:
+    """Run the network episodes first .. first + count - 1 together, one lane each (see ``lanes``).
+
+    Episode e is sample e // T on trial e % T; its cells visited go to fitness[e // T, e % T].
+    A step is a sequence of loops over lanes.  Lanes with nothing in IR range (the common case)
+    have all-zero inputs, so their wheel speeds are the network's constant zero-input speeds.  For
+    the others each object is taken in the scalar kernel's order with the lanes in its range, so
+    every reading is the same sum of the same terms.
+    """
+    n_trials = start.shape[0]
+    n_sens = w.sensor_cos.shape[0]
+    n_cyl = cyl.shape[1]
+    wt = lane_weights(params, n_trials, first, count)
+    hz = np.empty((n_hidden, count))
+    oz = np.empty((2, count))
+    zero_input_outputs(wt, n_sens, n_hidden, 2, count, hz, oz)
+    x, y, th = np.empty(count), np.empty(count), np.empty(count)
+    c, s = np.empty(count), np.empty(count)
+    nx, ny = np.empty(count), np.empty(count)
+    v_l, v_r = np.empty(count), np.empty(count)
+    vz_l, vz_r = np.empty(count), np.empty(count)
+    flag = np.empty(count, dtype=np.int64)
+    near = np.empty(count, dtype=np.int64)  # the lanes with something in IR range
+    lanes = np.empty(count, dtype=np.int64)  # those in range of one object
+    cx, cy = np.empty((n_cyl, count)), np.empty((n_cyl, count))
+    key = np.empty(count, dtype=np.uint64)
+    ir = np.zeros((n_sens, count))
+    pre = np.empty((n_hidden, count))
+    hid = np.empty((n_hidden, count))
+    acc = np.empty((2, count))
+    out = np.empty((2, count))
+    # Per in-range (object, lane) pair: the geometry, the table strength and one sensor's term.
+    gap, dist, ex, ey = np.empty(count), np.empty(count), np.empty(count), np.empty(count)
+    pc, ps, strength = np.empty(count), np.empty(count), np.empty(count)
+    term = np.empty((n_sens, count))
+    gaps = np.empty((4, count))  # each lane's body distance to each wall
+    dist2 = np.empty((n_cyl, count))  # and squared centre distance to each cylinder
+    in_table = np.empty(count, dtype=np.bool_)
+    cell = np.empty(count, dtype=np.int64)
+    n_words = (w.cells * w.cells + 63) // 64
+    bits = np.zeros((n_words, count), dtype=np.uint64)
+    one = np.uint64(1)
+    for j in range(count):
+        t = (first + j) % n_trials
+        x[j], y[j], th[j] = start[t, 0], start[t, 1], start[t, 2]
+        key[j] = keys[t]
+        for k in range(n_cyl):
+            cx[k, j], cy[k, j] = cyl[t, k, 0], cyl[t, k, 1]
+        vz_l[j] = output_to_speed(oz[0, j], w.vmax)
+        vz_r[j] = output_to_speed(oz[1, j], w.vmax)
+        cell[j] = cell_index(x[j], y[j], w.arena, w.cells)
+    r = w.robot_r
+    reach = w.robot_r + w.cyl_r + w.cyl_range
+    reach2 = reach * reach
+    limit = (r + w.cyl_r) * (r + w.cyl_r)
+    noisy = w.sensor_noise > 0.0
+    for t in range(w.steps + 1):
+        # The cell of each lane's pose (the start, then after each move) joins its visited set.
+        for wd in range(n_words):
+            for j in range(count):
+                hit = (cell[j] >> 6) == wd
+                bits[wd, j] |= (one << np.uint64(cell[j] & 63)) if hit else np.uint64(0)
+        if t == w.steps:
+            break
+        for j in range(count):  # one loop: LLVM makes the pair one sincos call (the same bits)
+            c[j] = math.cos(th[j])
+            s[j] = math.sin(th[j])
+        # Which lanes have a wall or a cylinder within IR range (the scalar kernel's culling tests).
+        for j in range(count):
+            gaps[0, j] = x[j] - r
+            gaps[1, j] = w.arena - x[j] - r
+            gaps[2, j] = y[j] - r
+            gaps[3, j] = w.arena - y[j] - r
+            flag[j] = ((gaps[0, j] < w.wall_range) | (gaps[1, j] < w.wall_range)
+                       | (gaps[2, j] < w.wall_range) | (gaps[3, j] < w.wall_range) | noisy)
+        for k in range(n_cyl):
+            for j in range(count):
+                dx = cx[k, j] - x[j]
+                dy = cy[k, j] - y[j]
+                dist2[k, j] = dx * dx + dy * dy
+                flag[j] |= dist2[k, j] < reach2
+        m = compact(flag, count, near)
+        for i in range(n_sens):
+            for j in range(count):
+                ir[i, j] = 0.0
+        # Object by object in the scalar kernel's order: the near lanes it is in range of, packed,
+        # then each sensor's term for them, added to their readings.
+        for obj in range(4 + n_cyl):
+            n = 0
+            if obj < 4:
+                for q in range(m):
+                    j = near[q]
+                    lanes[n] = j
+                    n += gaps[obj, j] < w.wall_range
+                for u in range(n):
+                    j = lanes[u]
+                    gap[u] = gaps[obj, j]
+                    pc[u] = c[j]
+                    ps[u] = s[j]
+                table_strengths(w.table, w.table_step, WALL, gap, n, strength, in_table)
+                nrm_x = -1.0 if obj == 0 else (1.0 if obj == 1 else 0.0)
+                nrm_y = -1.0 if obj == 2 else (1.0 if obj == 3 else 0.0)
+                for i in range(n_sens):
+                    sc, ss = w.sensor_cos[i], w.sensor_sin[i]
+                    for u in range(n):
+                        ux = pc[u] * sc - ps[u] * ss
+                        uy = ps[u] * sc + pc[u] * ss
+                        cos_phi = ux * nrm_x + uy * nrm_y
+                        value = strength[u] * power(cos_phi, w.wall_exp)
+                        term[i, u] = value if (cos_phi > 0.0) & in_table[u] else 0.0
+            else:
+                k = obj - 4
+                for q in range(m):
+                    j = near[q]
+                    lanes[n] = j
+                    n += dist2[k, j] < reach2
+                for u in range(n):
+                    j = lanes[u]
+                    ex[u] = cx[k, j] - x[j]
+                    ey[u] = cy[k, j] - y[j]
+                    dist[u] = math.sqrt(dist2[k, j])
+                    gap[u] = dist[u] - w.robot_r - w.cyl_r
+                    pc[u] = c[j]
+                    ps[u] = s[j]
+                table_strengths(w.table, w.table_step, CYLINDER, gap, n, strength, in_table)
+                for i in range(n_sens):
+                    sc, ss = w.sensor_cos[i], w.sensor_sin[i]
+                    for u in range(n):
+                        ux = pc[u] * sc - ps[u] * ss
+                        uy = ps[u] * sc + pc[u] * ss
+                        cos_phi = (ux * ex[u] + uy * ey[u]) / dist[u]
+                        value = strength[u] * power(cos_phi, w.cyl_exp)
+                        term[i, u] = value if (cos_phi > 0.0) & in_table[u] else 0.0
+            for u in range(n):
+                j = lanes[u]
+                for i in range(n_sens):
+                    ir[i, j] += term[i, u]
+        for i in range(n_sens):
+            for j in range(count):
+                v = ir[i, j]
+                if noisy:
+                    v += w.sensor_noise * noise_uniform(key[j], t, i)
+                ir[i, j] = min(max(v, 0.0), 1.0)
+        hidden_preactivations(wt, ir, n_sens, n_hidden, count, pre)
+        for h in range(n_hidden):
+            for j in range(count):
+                hid[h, j] = hz[h, j]
+        logistic_at(pre, n_hidden, near, m, hid)
+        output_preactivations(wt, hid, n_sens, n_hidden, 2, count, acc)
+        logistic_at(acc, 2, near, m, out)
+        for j in range(count):
+            v_l[j] = vz_l[j]
+            v_r[j] = vz_r[j]
+        for q in range(m):
+            j = near[q]
+            v_l[j] = output_to_speed(out[0, j], w.vmax)
+            v_r[j] = output_to_speed(out[1, j], w.vmax)
+        if w.motor_noise > 0.0:
+            for j in range(count):
+                v_l[j] += w.motor_noise * w.vmax * noise_uniform(key[j], t, n_sens)
+                v_r[j] += w.motor_noise * w.vmax * noise_uniform(key[j], t, n_sens + 1)
+        # The move, undone where it would overlap (``_overlaps``); the turn is kept.
+        for j in range(count):
+            v, omega = body_velocity(v_l[j], v_r[j], w.axle)
+            nx[j] = x[j] + v * c[j] * w.dt
+            ny[j] = y[j] + v * s[j] * w.dt
+            th[j] = th[j] + omega * w.dt
+            flag[j] = (nx[j] < r) | (ny[j] < r) | (nx[j] > w.arena - r) | (ny[j] > w.arena - r)
+        for k in range(n_cyl):
+            for j in range(count):
+                dx = cx[k, j] - nx[j]
+                dy = cy[k, j] - ny[j]
+                flag[j] |= dx * dx + dy * dy < limit
+        for j in range(count):
+            stay = flag[j] != 0
+            x[j] = x[j] if stay else nx[j]
+            y[j] = y[j] if stay else ny[j]
+            cell[j] = cell_index(x[j], y[j], w.arena, w.cells)
+    for j in range(count):
+        n_visited = 0
+        for wd in range(n_words):
+            b = bits[wd, j]
+            while b:
+                b &= b - one
+                n_visited += 1
+        e = first + j
+        fitness[e // n_trials, e % n_trials] = float(n_visited)
+
+
+def _evaluate_lanes(w, params, n_hidden, cyl, start, keys, fitness):  # pragma: no mutate block (compiled by a call below: mutmut must not wrap it)
+    """Fill fitness (P, T) with every network episode, in blocks of ``BLOCK`` lanes."""
+    n_episodes = fitness.shape[0] * start.shape[0]
+    for b in numba.prange((n_episodes + BLOCK - 1) // BLOCK):
+        first = b * BLOCK
+        _run_lanes(w, params, n_hidden, cyl, start, keys, first, min(BLOCK, n_episodes - first), fitness)
+
+
+_evaluate_lanes_serial = numba.njit(cache=True)(_evaluate_lanes)
+_evaluate_lanes_parallel = numba.njit(cache=True, parallel=True)(_evaluate_lanes)
+
+
+@numba.njit(cache=True)
+def _evaluate_episodes(w, params, n_hidden, driver, cyl, start, keys, fitness):
+    """Fill fitness (P, T) episode by episode with the scalar kernel: the demonstrator's
+    evaluation, and the reference that the batched kernel is held to."""
     n_trials = start.shape[0]
     no_rec2 = np.empty((0, 2))
     no_ir = np.empty((0, w.sensor_cos.shape[0]))
     no_pose = np.empty((0, 3))
     no_grad = np.empty(0)
-    for job in numba.prange(fitness.shape[0] * n_trials):
+    for job in range(fitness.shape[0] * n_trials):
         p = job // n_trials
         t = job % n_trials
         fitness[p, t] = _episode(w, params[p], n_hidden, driver, LEARN_NONE, 0.0, no_grad, cyl[t],
                                  start[t], keys[t], no_ir, no_rec2, no_rec2, no_pose)[0]
-
-
-_evaluate_serial = numba.njit(cache=True)(_evaluate_all)
-_evaluate_parallel = numba.njit(cache=True, parallel=True)(_evaluate_all)
 
 
 @numba.njit(cache=True)
@@ -303,8 +521,8 @@ def _train_patterns(params, inputs, targets, lr, n_hidden):
 class FastExplorationEngine:
     """Batched, compiled evaluation and demonstration learning for the exploration task.
 
-    ``threads`` > 1 spreads the (sample, trial) episodes of ``evaluate`` over numba threads; the
-    results do not depend on it.
+    ``threads`` > 1 spreads the blocks of lanes of ``evaluate`` over numba threads; the results do
+    not depend on it.
     """
 
     def __init__(self, config: ExplorationConfig, shape: NetworkShape, threads: int = 1) -> None:
@@ -313,6 +531,7 @@ class FastExplorationEngine:
             raise ValueError(f"exploration needs a {config.n_sensors}-H-2 network, got {shape}")
         if threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads}")
+        check_exponents(config.ir.wall_exponent, config.ir.cylinder_exponent)
         self.config = config
         self.shape = shape
         self.threads = threads
@@ -346,19 +565,19 @@ class FastExplorationEngine:
         """Cells visited, (P, T), by each of the P networks params (P, n_params) on each trial."""
         params = self.shape.checked_params(params, batched=True)
         fitness = np.empty((params.shape[0], len(trials)))
-        kernel = _evaluate_serial
+        kernel = _evaluate_lanes_serial
         if self.threads > 1:
             numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
-            kernel = _evaluate_parallel
-        kernel(self._world, params, self.shape.n_hidden, int(Driver.NETWORK), trials.cylinders,
-               trials.start, trials.noise_key, fitness)
+            kernel = _evaluate_lanes_parallel
+        kernel(self._world, params, self.shape.n_hidden, trials.cylinders, trials.start,
+               trials.noise_key, fitness)
         return fitness
 
     def evaluate_demonstrator(self, trials: Trials) -> np.ndarray:
         """Cells visited, (T,), by the hand-designed demonstrator on each trial."""
         dummy = np.zeros((1, self.shape.n_params))
         fitness = np.empty((1, len(trials)))
-        _evaluate_serial(self._world, dummy, self.shape.n_hidden, int(Driver.DEMONSTRATOR),
+        _evaluate_episodes(self._world, dummy, self.shape.n_hidden, int(Driver.DEMONSTRATOR),
                          trials.cylinders, trials.start, trials.noise_key, fitness)
         return fitness[0]
 

@@ -9,6 +9,9 @@ and blue are circles.  IR is 10 cm long in a 5 m arena, so each object is first 
 range and the per-sensor work is done only for the few in reach; the camera computes the two
 cylinders' bearings and half-widths once per step (``camera_view``).
 
+``evaluate`` runs a generation's episodes as the lanes of a batched kernel (``_run_lanes``, see
+``led_ros.engines.lanes``), the episode kernel's fitnesses and step counts to the bit.
+
 Episodes have variable length: a trial ends when the robot touches red (see the world module).
 ``LearnResult.steps`` and ``Rollout.steps`` hold the real step counts, and
 ``evaluate_with_steps`` returns the steps simulated beside the fitness, as both engines do.
@@ -27,6 +30,16 @@ import numpy as np
 
 from led_ros.core.network import NetworkShape
 from led_ros.engines.fast_exploration import Driver, LearnResult, train_patterns
+from led_ros.engines.lanes import (
+    check_exponents,
+    compact,
+    hidden_preactivations,
+    lane_weights,
+    logistic_rows,
+    output_preactivations,
+    power,
+    table_strengths,
+)
 from led_ros.engines.netkernels import (
     DRIVER_DEMONSTRATOR,
     DRIVER_NETWORK,
@@ -45,6 +58,7 @@ from led_ros.worlds.positioning import (
     RED,
     PositioningConfig,
     Trials,
+    _ray_hit,
     camera_view,
     demonstrator_speeds,
     positioning_fitness,
@@ -290,24 +304,336 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
     return fitness, sq_error, steps, touched
 
 
-def _evaluate_all(w, params, n_hidden, driver, cyl, start, keys, fitness, steps):  # pragma: no mutate block (compiled by a call below: mutmut must not wrap it)
-    """Fill fitness and steps (P, T) with every (sample, trial) episode."""
+# Lanes per block: at 212 parameters a network is 1.7 kB, and a block's weights should stay in L1.
+BLOCK = 64
+# Rows of the lane state in ``_run_lanes``.
+_X, _Y, _TH, _X0, _Y0, _RX, _RY, _BX, _BY = range(9)
+_FIELDS = 9
+
+
+@numba.njit(cache=True, inline="always")
+def _wrap_difference(a: float) -> float:
+    """``wrap_angle(a)`` for a in [-2 pi, 2 pi] (a difference of two atan2 bearings), with no branch.
+
+    wrap_angle is (a + pi) % (2 pi) - pi, Python's modulo: fmod, then + 2 pi if negative, +0.0 if
+    zero.  With a + pi in [-pi, 3 pi], fmod is v - 2 pi (exact, by Sterbenz's lemma) or v itself.
+    """
+    two_pi = 2.0 * math.pi
+    v = a + math.pi
+    rem = v - two_pi if v >= two_pi else v
+    mod = rem + two_pi if rem < 0.0 else rem
+    mod = 0.0 if rem == 0.0 else mod
+    return mod - math.pi
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, start: np.ndarray,
+               keys: np.ndarray, first: int, count: int, fitness: np.ndarray, steps: np.ndarray) -> None:
+    """Run the network episodes first .. first + count - 1 together, one lane each (see ``lanes``).
+
+    Episode e is sample e // T on trial e % T.  Lanes live in columns 0 .. live - 1; an episode
+    that touches red is finished and the last live lane moves into its column, so every loop runs
+    over running episodes only.  IR readings are computed, object by object in the scalar
+    kernel's order, for the lanes with something in range; the camera for every lane, its
+    intervals added to the sectors with no branch (``add_interval``'s sums, term for term).
+    """
+    n_trials = start.shape[0]
+    n_ir = w.sensor_cos.shape[0]
+    n_groups = n_ir // w.group_size
+    n_sec = w.sectors
+    n_in = n_groups + 2 * n_sec
+    wt = lane_weights(params, n_trials, first, count)
+    st = np.empty((_FIELDS, count))
+    key = np.empty(count, dtype=np.uint64)
+    episode = np.empty(count, dtype=np.int64)
+    for j in range(count):
+        e = first + j
+        t = e % n_trials
+        episode[j] = e
+        key[j] = keys[t]
+        st[_X, j], st[_Y, j], st[_TH, j] = start[t, 0], start[t, 1], start[t, 2]
+        st[_X0, j], st[_Y0, j] = start[t, 0], start[t, 1]
+        st[_RX, j], st[_RY, j] = cyl[t, RED, 0], cyl[t, RED, 1]
+        st[_BX, j], st[_BY, j] = cyl[t, BLUE, 0], cyl[t, BLUE, 1]
+    x, y, th = st[_X], st[_Y], st[_TH]
+    rx, ry, bx, by = st[_RX], st[_RY], st[_BX], st[_BY]
+    c, s = np.empty(count), np.empty(count)
+    flag = np.empty(count, dtype=np.int64)
+    near = np.empty(count, dtype=np.int64)
+    lanes = np.empty(count, dtype=np.int64)
+    gaps = np.empty((6, count))  # body distance to each wall, then squared centre distance to red, blue
+    inp = np.empty((n_in, count))
+    ir = np.empty((n_ir, count))
+    gap, dist, ex, ey = np.empty(count), np.empty(count), np.empty(count), np.empty(count)
+    pc, ps, strength = np.empty(count), np.empty(count), np.empty(count)
+    in_table = np.empty(count, dtype=np.bool_)
+    term = np.empty((n_ir, count))
+    # Camera: each cylinder's distance, bearing and half-width, and the three angular pieces
+    # (the front colour's interval, the back colour's two visible parts) in sector units.
+    d0, d1, b0, b1 = np.empty(count), np.empty(count), np.empty(count), np.empty(count)
+    h0, h1 = np.empty(count), np.empty(count)
+    red_front = np.empty(count, dtype=np.int64)
+    piece_lo, piece_hi = np.empty((3, count)), np.empty((3, count))
+    a, b = np.empty(count), np.empty(count)
+    sectors = np.empty((3, n_sec, count))
+    pre = np.empty((n_hidden, count))
+    hid = np.empty((n_hidden, count))
+    acc = np.empty((2, count))
+    out = np.empty((2, count))
+    nx, ny = np.empty(count), np.empty(count)
+    r = w.robot_r
+    reach_red = w.robot_r + w.red_r + w.cyl_range
+    reach_blue = w.robot_r + w.blue_r + w.cyl_range
+    touch = w.robot_r + w.red_r
+    block = r + w.blue_r
+    noisy = w.sensor_noise > 0.0
+    width = 2.0 * math.pi / n_sec
+    shift = 0.5 - w.first_sector_centre / width
+    # Piece ends lie within 2.5 pi of 0 (bearings in [-pi, pi], blue unwrapped within pi of red,
+    # half-widths up to pi / 2): 1.25 n_sec + |shift| sectors, so this many wraps each way suffice.
+    wraps = 2 + int(math.ceil(abs(shift) / n_sec))
+    live = count
+    for t in range(w.steps):
+        if live == 0:
+            break
+        n = live
+        for j in range(n):  # one loop: LLVM makes the pair one sincos call (the same bits)
+            c[j] = math.cos(th[j])
+            s[j] = math.sin(th[j])
+        # IR: which lanes have something in range (``_read_inputs``'s tests), then object by object.
+        for j in range(n):
+            gaps[0, j] = x[j] - r
+            gaps[1, j] = w.arena - x[j] - r
+            gaps[2, j] = y[j] - r
+            gaps[3, j] = w.arena - y[j] - r
+            dx, dy = rx[j] - x[j], ry[j] - y[j]
+            gaps[4, j] = dx * dx + dy * dy
+            dx, dy = bx[j] - x[j], by[j] - y[j]
+            gaps[5, j] = dx * dx + dy * dy
+            flag[j] = ((gaps[0, j] < w.wall_range) | (gaps[1, j] < w.wall_range)
+                       | (gaps[2, j] < w.wall_range) | (gaps[3, j] < w.wall_range)
+                       | (gaps[4, j] < reach_red * reach_red) | (gaps[5, j] < reach_blue * reach_blue) | noisy)
+        m = compact(flag, n, near)
+        for g in range(n_groups):
+            for j in range(n):
+                inp[g, j] = 0.0
+        for q in range(m):
+            j = near[q]
+            for i in range(n_ir):
+                ir[i, j] = 0.0
+        for obj in range(6):
+            k = 0
+            if obj < 4:
+                for q in range(m):
+                    j = near[q]
+                    lanes[k] = j
+                    k += gaps[obj, j] < w.wall_range
+                nrm_x = -1.0 if obj == 0 else (1.0 if obj == 1 else 0.0)
+                nrm_y = -1.0 if obj == 2 else (1.0 if obj == 3 else 0.0)
+                for u in range(k):
+                    j = lanes[u]
+                    gap[u] = gaps[obj, j]
+                    # Cosine and sine of the wall normal's angle from the heading.
+                    pc[u] = c[j] * nrm_x + s[j] * nrm_y
+                    ps[u] = c[j] * nrm_y - s[j] * nrm_x
+                table_strengths(w.table, w.table_step, WALL, gap, k, strength, in_table)
+                exponent = w.wall_exp
+            else:
+                red = obj == 4
+                reach = reach_red if red else reach_blue
+                for q in range(m):
+                    j = near[q]
+                    lanes[k] = j
+                    k += gaps[obj, j] < reach * reach
+                for u in range(k):
+                    j = lanes[u]
+                    dx = (rx[j] if red else bx[j]) - x[j]
+                    dy = (ry[j] if red else by[j]) - y[j]
+                    dist[u] = math.sqrt(gaps[obj, j])
+                    gap[u] = dist[u] - w.robot_r - (w.red_r if red else w.blue_r)
+                    pc[u] = (c[j] * dx + s[j] * dy) / dist[u]
+                    ps[u] = (c[j] * dy - s[j] * dx) / dist[u]
+                table_strengths(w.table, w.table_step, CYLINDER, gap, k, strength, in_table)
+                exponent = w.cyl_exp
+            for i in range(n_ir):
+                sc, ss = w.sensor_cos[i], w.sensor_sin[i]
+                for u in range(k):
+                    cos_phi = pc[u] * sc + ps[u] * ss
+                    value = strength[u] * power(cos_phi, exponent)
+                    term[i, u] = value if (cos_phi > 0.0) & in_table[u] else 0.0
+            for u in range(k):
+                j = lanes[u]
+                for i in range(n_ir):
+                    ir[i, j] += term[i, u]
+        for q in range(m):
+            j = near[q]
+            for g in range(n_groups):
+                total = 0.0
+                for i in range(g * w.group_size, (g + 1) * w.group_size):
+                    v = ir[i, j]
+                    if noisy:
+                        v += w.sensor_noise * noise_uniform(key[j], t, i)
+                    total += min(max(v, 0.0), 1.0)
+                inp[g, j] = total / w.group_size
+        # Camera (``camera_view``): bearings and half-widths, occlusion, then the sectors.
+        for j in range(n):
+            ex0, ey0 = rx[j] - x[j], ry[j] - y[j]
+            ex1, ey1 = bx[j] - x[j], by[j] - y[j]
+            d0[j] = math.sqrt(ex0 * ex0 + ey0 * ey0)
+            d1[j] = math.sqrt(ex1 * ex1 + ey1 * ey1)
+            b0[j] = c[j] * ey0 - s[j] * ex0  # atan2's arguments, y here and x in a
+            a[j] = c[j] * ex0 + s[j] * ey0
+            b1[j] = c[j] * ey1 - s[j] * ex1
+            b[j] = c[j] * ex1 + s[j] * ey1
+            vis0 = (d0[j] > w.red_r) & ((w.camera_range <= 0.0) | (d0[j] <= w.camera_range))
+            vis1 = (d1[j] > w.blue_r) & ((w.camera_range <= 0.0) | (d1[j] <= w.camera_range))
+            h0[j] = w.red_r / d0[j] if vis0 else 0.0  # asin's argument; asin(0) = 0 for the unseen
+            h1[j] = w.blue_r / d1[j] if vis1 else 0.0
+            flag[j] = vis0 & vis1
+        for j in range(n):
+            b0[j] = math.atan2(b0[j], a[j])
+            b1[j] = math.atan2(b1[j], b[j])
+            h0[j] = math.asin(h0[j])
+            h1[j] = math.asin(h1[j])
+        for j in range(n):
+            b1u = b0[j] + _wrap_difference(b1[j] - b0[j])  # blue's bearing unwrapped next to red's
+            lo0, hi0 = b0[j] - h0[j], b0[j] + h0[j]
+            lo1, hi1 = b1u - h1[j], b1u + h1[j]
+            b1[j] = b1u
+            flag[j] &= min(hi0, hi1) > max(lo0, lo1)
+        k = compact(flag, n, lanes)
+        for j in range(n):
+            red_front[j] = 1
+        for q in range(k):  # overlapping intervals: which cylinder a ray through the middle meets first
+            j = lanes[q]
+            lo0, hi0 = b0[j] - h0[j], b0[j] + h0[j]
+            lo1, hi1 = b1[j] - h1[j], b1[j] + h1[j]
+            mid = 0.5 * (max(lo0, lo1) + min(hi0, hi1))
+            red_front[j] = _ray_hit(d0[j], mid - b0[j], w.red_r) <= _ray_hit(d1[j], mid - b1[j], w.blue_r)
+        for j in range(n):
+            lo0, hi0 = b0[j] - h0[j], b0[j] + h0[j]
+            lo1, hi1 = b1[j] - h1[j], b1[j] + h1[j]
+            both = flag[j] != 0
+            front = red_front[j] != 0
+            # The front colour's whole interval; the back colour's parts left and right of it.
+            f_lo, f_hi = (lo0, hi0) if front else (lo1, hi1)
+            k_lo, k_hi = (lo1, hi1) if front else (lo0, hi0)
+            piece_lo[0, j] = f_lo / width + shift
+            piece_hi[0, j] = f_hi / width + shift
+            piece_lo[1, j] = k_lo / width + shift
+            piece_hi[1, j] = (min(k_hi, f_lo) if both else k_hi) / width + shift
+            piece_lo[2, j] = (max(k_lo, f_hi) if both else 0.0) / width + shift
+            piece_hi[2, j] = (k_hi if both else 0.0) / width + shift
+        for p in range(3):
+            for j in range(n):
+                a[j] = piece_lo[p, j]
+            for _ in range(wraps):
+                for j in range(n):
+                    a[j] = a[j] + n_sec if a[j] < 0.0 else a[j]
+            for _ in range(wraps):
+                for j in range(n):
+                    a[j] = a[j] - n_sec if a[j] >= n_sec else a[j]
+            for j in range(n):
+                b[j] = a[j] + (piece_hi[p, j] - piece_lo[p, j])
+            # Sector q's share of [a, b) at q and at q + n_sec (b < 2 n_sec); at most one is > 0.
+            for q in range(n_sec):
+                for j in range(n):
+                    part = min(b[j], q + 1.0) - max(a[j], float(q))
+                    wrapped = min(b[j], q + n_sec + 1.0) - max(a[j], float(q + n_sec))
+                    sectors[p, q, j] = (part if part > 0.0 else 0.0) + (wrapped if wrapped > 0.0 else 0.0)
+        for q in range(n_sec):
+            for j in range(n):
+                whole = sectors[0, q, j]
+                back = sectors[1, q, j] + sectors[2, q, j]
+                front = red_front[j] != 0
+                inp[n_groups + q, j] = min(whole if front else back, 1.0)
+                inp[n_groups + n_sec + q, j] = min(back if front else whole, 1.0)
+        if noisy:
+            for q in range(2 * n_sec):
+                for j in range(n):
+                    v = inp[n_groups + q, j] + w.sensor_noise * noise_uniform(key[j], t, CAMERA_NOISE_CHANNEL + q)
+                    inp[n_groups + q, j] = min(max(v, 0.0), 1.0)
+        hidden_preactivations(wt, inp, n_in, n_hidden, n, pre)
+        logistic_rows(pre, n_hidden, n, hid)
+        output_preactivations(wt, hid, n_in, n_hidden, 2, n, acc)
+        logistic_rows(acc, 2, n, out)
+        # The move: onto red it is a touch (undone, the turn kept, the episode over); onto a wall
+        # or blue it is undone, the turn kept.
+        for j in range(n):
+            v_l = output_to_speed(out[0, j], w.vmax)
+            v_r = output_to_speed(out[1, j], w.vmax)
+            if w.motor_noise > 0.0:
+                v_l += w.motor_noise * w.vmax * noise_uniform(key[j], t, MOTOR_NOISE_CHANNEL)
+                v_r += w.motor_noise * w.vmax * noise_uniform(key[j], t, MOTOR_NOISE_CHANNEL + 1)
+            v, omega = body_velocity(v_l, v_r, w.axle)
+            nx[j] = x[j] + v * c[j] * w.dt
+            ny[j] = y[j] + v * s[j] * w.dt
+            th[j] = th[j] + omega * w.dt
+            dx, dy = rx[j] - nx[j], ry[j] - ny[j]
+            flag[j] = dx * dx + dy * dy < touch * touch
+            dx, dy = bx[j] - nx[j], by[j] - ny[j]
+            stay = ((nx[j] < r) | (ny[j] < r) | (nx[j] > w.arena - r) | (ny[j] > w.arena - r)
+                    | (dx * dx + dy * dy < block * block) | (flag[j] != 0))
+            x[j] = x[j] if stay else nx[j]
+            y[j] = y[j] if stay else ny[j]
+        for j in range(n - 1, -1, -1):  # from the end, so the lane moved in has been checked
+            if flag[j]:
+                _finish_lane(w, st, episode[j], j, t + 1, n_trials, fitness, steps)
+                live -= 1
+                _move_lane(st, wt, key, episode, live, j)
+    for j in range(live):
+        _finish_lane(w, st, episode[j], j, w.steps, n_trials, fitness, steps)
+
+
+@numba.njit(cache=True, inline="always")
+def _finish_lane(w: _World, st: np.ndarray, e: int, j: int, n_steps: int, n_trials: int,
+                 fitness: np.ndarray, steps: np.ndarray) -> None:
+    p, t = e // n_trials, e % n_trials
+    fitness[p, t] = positioning_fitness(st[_X, j], st[_Y, j], st[_TH, j], st[_X0, j], st[_Y0, j],
+                                        st[_RX, j], st[_RY, j], st[_BX, j], st[_BY, j], w.robot_r,
+                                        w.red_r, w.norm_fixed, w.position_scale)
+    steps[p, t] = n_steps
+
+
+@numba.njit(cache=True, inline="always")
+def _move_lane(st: np.ndarray, wt: np.ndarray, key: np.ndarray, episode: np.ndarray, src: int,
+               dst: int) -> None:
+    for f in range(st.shape[0]):
+        st[f, dst] = st[f, src]
+    for k in range(wt.shape[0]):
+        wt[k, dst] = wt[k, src]
+    key[dst] = key[src]
+    episode[dst] = episode[src]
+
+
+def _evaluate_lanes(w, params, n_hidden, cyl, start, keys, fitness, steps):  # pragma: no mutate block (compiled by a call below: mutmut must not wrap it)
+    """Fill fitness and steps (P, T) with every network episode, in blocks of ``BLOCK`` lanes."""
+    n_episodes = fitness.shape[0] * start.shape[0]
+    for blk in numba.prange((n_episodes + BLOCK - 1) // BLOCK):
+        first = blk * BLOCK
+        _run_lanes(w, params, n_hidden, cyl, start, keys, first, min(BLOCK, n_episodes - first), fitness, steps)
+
+
+_evaluate_lanes_serial = numba.njit(cache=True)(_evaluate_lanes)
+_evaluate_lanes_parallel = numba.njit(cache=True, parallel=True)(_evaluate_lanes)
+
+
+@numba.njit(cache=True)
+def _evaluate_episodes(w, params, n_hidden, driver, cyl, start, keys, fitness, steps):
+    """Fill fitness and steps (P, T) episode by episode with the scalar kernel: the demonstrator's
+    evaluation, and the reference that the batched kernel is held to."""
     n_trials = start.shape[0]
     no_rec2 = np.empty((0, 2))
     no_ir = np.empty((0, 1))
     no_pose = np.empty((0, 3))
     no_grad = np.empty(0)
-    for job in numba.prange(fitness.shape[0] * n_trials):
+    for job in range(fitness.shape[0] * n_trials):
         p = job // n_trials
         t = job % n_trials
         result = _episode(w, params[p], n_hidden, driver, LEARN_NONE, 0.0, no_grad, cyl[t], start[t],
                           keys[t], no_ir, no_rec2, no_rec2, no_pose)
         fitness[p, t] = result[0]
         steps[p, t] = result[2]
-
-
-_evaluate_serial = numba.njit(cache=True)(_evaluate_all)
-_evaluate_parallel = numba.njit(cache=True, parallel=True)(_evaluate_all)
 
 
 @numba.njit(cache=True)
@@ -361,7 +687,7 @@ class FastPositioningEngine:
     """Batched, compiled evaluation and demonstration learning for the positioning task.
 
     The same methods and return types as ``FastExplorationEngine``; ``threads`` > 1 spreads the
-    (sample, trial) episodes of ``evaluate`` over numba threads without changing the results.
+    blocks of lanes of ``evaluate`` over numba threads without changing the results.
     """
 
     def __init__(self, config: PositioningConfig, shape: NetworkShape, threads: int = 1) -> None:
@@ -370,6 +696,7 @@ class FastPositioningEngine:
             raise ValueError(f"positioning needs a {config.network_inputs}-H-2 network, got {shape}")
         if threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads}")
+        check_exponents(config.ir.wall_exponent, config.ir.cylinder_exponent)
         self.config = config
         self.shape = shape
         self.threads = threads
@@ -408,12 +735,11 @@ class FastPositioningEngine:
         params = self.shape.checked_params(params, batched=True)
         fitness = np.empty((params.shape[0], len(trials)))
         steps = np.empty((params.shape[0], len(trials)), dtype=np.int64)
-        kernel = _evaluate_serial
+        kernel = _evaluate_lanes_serial
         if self.threads > 1:
             numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
-            kernel = _evaluate_parallel
-        kernel(self._world, params, self.shape.n_hidden, int(Driver.NETWORK), *self._arrays(trials),
-               fitness, steps)
+            kernel = _evaluate_lanes_parallel
+        kernel(self._world, params, self.shape.n_hidden, *self._arrays(trials), fitness, steps)
         return fitness, steps
 
     def evaluate(self, params: np.ndarray, trials: Trials) -> np.ndarray:
@@ -425,7 +751,7 @@ class FastPositioningEngine:
         dummy = np.zeros((1, self.shape.n_params))
         fitness = np.empty((1, len(trials)))
         steps = np.empty((1, len(trials)), dtype=np.int64)
-        _evaluate_serial(self._world, dummy, self.shape.n_hidden, int(Driver.DEMONSTRATOR),
+        _evaluate_episodes(self._world, dummy, self.shape.n_hidden, int(Driver.DEMONSTRATOR),
                          *self._arrays(trials), fitness, steps)
         return fitness[0]
 

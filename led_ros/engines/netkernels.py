@@ -8,6 +8,7 @@ step with no Python and no garbage.  Tests hold them to the reference.
 from __future__ import annotations
 
 import math
+import sys
 
 import numba
 import numpy as np
@@ -15,6 +16,30 @@ import numpy as np
 # Who drives an episode, and how the network learns from the teaching input meanwhile.
 DRIVER_NETWORK, DRIVER_DEMONSTRATOR = 0, 1
 LEARN_NONE, LEARN_ONLINE, LEARN_BATCH = 0, 1, 2
+
+# Beyond these bounds 1 / (1 + exp(v)) is exactly 0 or 1 in float64: exp(v) is inf above EXP_MAX,
+# and 1 + exp(v) rounds to 1 below EXP_NEGLIGIBLE.  Trained networks saturate often, and the math
+# library's overflow and underflow paths (errno handling) cost many times a normal exp.
+EXP_MAX = math.log(sys.float_info.max)  # the largest v with exp(v) finite
+EXP_NEGLIGIBLE = -50.0
+
+
+@numba.njit(cache=True, inline="always")
+def clamped_exp(v: float) -> float:
+    """exp(v) with v clamped to [EXP_NEGLIGIBLE, EXP_MAX]: never overflows or underflows."""
+    return math.exp(min(max(v, EXP_NEGLIGIBLE), EXP_MAX))
+
+
+@numba.njit(cache=True, inline="always")
+def logistic_of_exp(v: float, e: float) -> float:
+    """1 / (1 + exp(v)) given e = clamped_exp(v): the same bits as the unclamped formula."""
+    return 0.0 if v > EXP_MAX else 1.0 / (1.0 + e)
+
+
+@numba.njit(cache=True, inline="always")
+def logistic(a: float) -> float:
+    """1 / (1 + exp(-a)), bit for bit, without exp's overflow and underflow paths."""
+    return logistic_of_exp(-a, clamped_exp(-a))
 
 
 @numba.njit(cache=True, inline="always")
@@ -43,13 +68,13 @@ def forward_into(params: np.ndarray, x: np.ndarray, hidden: np.ndarray, out: np.
         for h in range(n_hid):
             hidden[h] += params[h * n_in + i] * xi
     for h in range(n_hid):
-        hidden[h] = 1.0 / (1.0 + math.exp(-hidden[h]))
+        hidden[h] = logistic(hidden[h])
     for o in range(n_out):
         acc = params[b2 + o]
         row = w2 + o * n_hid
         for h in range(n_hid):
             acc += params[row + h] * hidden[h]
-        out[o] = 1.0 / (1.0 + math.exp(-acc))
+        out[o] = logistic(acc)
 
 
 @numba.njit(cache=True, inline="always")

@@ -1,0 +1,164 @@
+"""Structure-of-arrays helpers for the batched evaluation kernels of the fast engines.
+
+A generation's (sample, trial) episodes run together as *lanes*: every per-robot quantity is an
+array over lanes, and each stage of a step is a loop over lanes that LLVM vectorises.  A lane
+computes exactly what the scalar episode kernel computes, operation for operation and in the same
+order, with no fastmath: a value that the scalar kernel skips (an object out of range, a zero
+input) is added here as an exact 0.0, and a branch becomes a select.  So a lane's result does not
+depend on its neighbours, on its place in a vector or on how lanes are split into blocks, and the
+batched kernels equal the scalar one bit for bit.
+
+The math library's exp, cos, sin, atan2 and asin have no vector form that rounds as the scalar
+calls do, so they stay scalar calls; the kernels call them only where the value can change (for a
+network whose inputs are all zero the outputs are a per-network constant, computed once).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from led_ros.engines.netkernels import clamped_exp, logistic, logistic_of_exp
+
+__all__ = ["BLOCK", "EXPONENT_BITS", "check_exponents", "compact", "hidden_preactivations", "lane_weights",
+           "logistic_at", "logistic_rows", "output_preactivations", "power", "table_strengths",
+           "zero_input_outputs"]
+
+# Lanes per block: a block's weights and state stay in L1, and blocks are the unit of threading.
+BLOCK = 64
+EXPONENT_BITS = 6  # ``power`` takes exponents below 2 ** EXPONENT_BITS
+
+
+def check_exponents(*exponents: int) -> None:
+    """Raise ValueError unless every IR exponent is an integer that ``power`` takes."""
+    for e in exponents:
+        if int(e) != e or not 0 <= e < 2**EXPONENT_BITS:
+            raise ValueError(f"IR exponents must be integers in [0, {2**EXPONENT_BITS}), got {e}")
+
+
+@numba.njit(cache=True, inline="always")
+def lane_weights(params: np.ndarray, n_trials: int, first: int, count: int) -> np.ndarray:
+    """(n_params, count): the network of each lane; lane j is episode first + j, sample (first + j) // T."""
+    wt = np.empty((params.shape[1], count))
+    for j in range(count):
+        p = (first + j) // n_trials
+        for k in range(params.shape[1]):
+            wt[k, j] = params[p, k]
+    return wt
+
+
+@numba.njit(cache=True, inline="always")
+def compact(flags: np.ndarray, count: int, idx: np.ndarray) -> int:
+    """Write the lanes whose flag is set into idx[:m] in ascending order; return m (no branch)."""
+    m = 0
+    for j in range(count):
+        idx[m] = j
+        m += flags[j]
+    return m
+
+
+@numba.njit(cache=True, inline="always")
+def hidden_preactivations(wt: np.ndarray, inp: np.ndarray, n_in: int, n_hid: int, count: int,
+                          pre: np.ndarray) -> None:
+    """pre[h] = b1[h] + w[h, 0] x[0] + w[h, 1] x[1] + ..., in input order, for every lane.
+
+    ``forward_into`` skips zero inputs; here they add w * 0.0 = +-0.0, which changes no sum.
+    """
+    b1 = n_hid * n_in
+    for h in range(n_hid):
+        for j in range(count):
+            pre[h, j] = wt[b1 + h, j]
+    for h in range(n_hid):
+        row = h * n_in
+        # Four terms per pass over the lanes (added one by one, in order): fewer loads and stores.
+        i = 0
+        while i + 4 <= n_in:
+            for j in range(count):
+                pre[h, j] = (((pre[h, j] + wt[row + i, j] * inp[i, j]) + wt[row + i + 1, j] * inp[i + 1, j])
+                             + wt[row + i + 2, j] * inp[i + 2, j]) + wt[row + i + 3, j] * inp[i + 3, j]
+            i += 4
+        while i < n_in:
+            for j in range(count):
+                pre[h, j] += wt[row + i, j] * inp[i, j]
+            i += 1
+
+
+@numba.njit(cache=True, inline="always")
+def output_preactivations(wt: np.ndarray, hidden: np.ndarray, n_in: int, n_hid: int, n_out: int,
+                          count: int, acc: np.ndarray) -> None:
+    """acc[o] = b2[o] + v[o, 0] h[0] + v[o, 1] h[1] + ... for every lane."""
+    w2 = n_hid * n_in + n_hid
+    b2 = w2 + n_out * n_hid
+    for o in range(n_out):
+        for j in range(count):
+            acc[o, j] = wt[b2 + o, j]
+        row = w2 + o * n_hid
+        for h in range(n_hid):
+            for j in range(count):
+                acc[o, j] += wt[row + h, j] * hidden[h, j]
+
+
+@numba.njit(cache=True, inline="always")
+def logistic_at(pre: np.ndarray, rows: int, idx: np.ndarray, m: int, out: np.ndarray) -> None:
+    """out[r, j] = logistic(pre[r, j]) for the m lanes j in idx (the scalar exp calls first)."""
+    for r in range(rows):
+        for q in range(m):
+            j = idx[q]
+            out[r, j] = clamped_exp(-pre[r, j])
+        for q in range(m):
+            j = idx[q]
+            out[r, j] = logistic_of_exp(-pre[r, j], out[r, j])
+
+
+@numba.njit(cache=True, inline="always")
+def logistic_rows(pre: np.ndarray, rows: int, count: int, out: np.ndarray) -> None:
+    """out[r, j] = logistic(pre[r, j]) for lanes 0 .. count - 1 (the exp calls, then a vector loop)."""
+    for r in range(rows):
+        for j in range(count):
+            out[r, j] = clamped_exp(-pre[r, j])
+        for j in range(count):
+            out[r, j] = logistic_of_exp(-pre[r, j], out[r, j])
+
+
+@numba.njit(cache=True, inline="always")
+def zero_input_outputs(wt: np.ndarray, n_in: int, n_hid: int, n_out: int, count: int,
+                       hidden: np.ndarray, out: np.ndarray) -> None:
+    """The hidden (H, L) and output (O, L) activations of each lane's network when every input is 0.
+
+    The same operations as ``forward_into`` with no nonzero input, so the same bits.
+    """
+    b1 = n_hid * n_in
+    w2 = b1 + n_hid
+    b2 = w2 + n_out * n_hid
+    for j in range(count):
+        for h in range(n_hid):
+            hidden[h, j] = logistic(wt[b1 + h, j])
+        for o in range(n_out):
+            acc = wt[b2 + o, j]
+            row = w2 + o * n_hid
+            for h in range(n_hid):
+                acc += wt[row + h, j] * hidden[h, j]
+            out[o, j] = logistic(acc)
+
+
+@numba.njit(cache=True, inline="always")
+def table_strengths(table: np.ndarray, step: float, kind: int, gap: np.ndarray, n: int,
+                    strength: np.ndarray, in_table: np.ndarray) -> None:
+    """``ir_contribution``'s strength at each of n gaps (m), and whether the gap lies in the table."""
+    top = table.shape[1] - 1
+    for u in range(n):
+        xs = max(gap[u], 0.0) / step
+        i = min(int(xs), top - 1)  # clamped only to keep the read in bounds; in_table decides
+        frac = xs - i
+        strength[u] = table[kind, i] * (1.0 - frac) + table[kind, i + 1] * frac
+        in_table[u] = int(xs) < top
+
+
+@numba.njit(cache=True, inline="always")
+def power(base: float, exponent: int) -> float:
+    """base ** exponent by squaring, the multiplications of ``ir_contribution`` (0 <= exponent < 64)."""
+    result = 1.0
+    for bit in range(EXPONENT_BITS):  # a fixed count, so the lane loop around it vectorises
+        result *= base if (exponent >> bit) & 1 else 1.0
+        base *= base
+    return result
