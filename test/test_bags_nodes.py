@@ -20,7 +20,6 @@ import math
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -30,81 +29,30 @@ import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # the probe's own participant
 
-import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
 
 from led_ros.bags.reader import message_class, open_bag  # noqa: E402
 from led_ros.bags.rollouts import record_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.nodes import messages as m  # noqa: E402
 from led_ros.worlds.exploration import ExplorationConfig, make_trials  # noqa: E402
+import graph_processes  # noqa: E402
 from domains import domain_id
 
 DOMAIN_ID = domain_id("bags-nodes")
 TRIAL = {"seed": 6, "index": 2, "steps": 200}
 WORLD = dataclasses.replace(ExplorationConfig(), trial_steps=TRIAL["steps"])
 TOPICS = ("/markers", "/ir", "/clock", "/odom", "/cmd_vel", "/teaching_input", "/episode/result")
-LIB = Path(sys.prefix) / "lib" / "led_ros"
-
-
-def node_env() -> dict[str, str]:
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(DOMAIN_ID),
-               PYTHONUNBUFFERED="1", AMENT_PREFIX_PATH=sys.prefix)
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    return env
 
 
 def start(name: str, args: list[str], logs: Path) -> subprocess.Popen:
-    return subprocess.Popen([str(LIB / args[0]), *args[1:]], env=node_env(), stdin=subprocess.DEVNULL,
-                            stdout=open(logs / f"{name}.out", "wb"), stderr=open(logs / f"{name}.err", "wb"))
+    return graph_processes.start(name, args, logs, DOMAIN_ID)
 
 
-def stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.kill()
-        proc.wait(timeout=10)
-
-
-class Probe:
+class Probe(graph_processes.Probe):
     def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
-        self.node = rclpy.create_node("bags_probe", context=self.context, start_parameter_services=False)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.subscriptions = []
-        self.clients: dict[str, Any] = {}
-
-    def spin_until(self, done, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while not done():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.02)
-        return True
-
-    def trigger(self, name: str, timeout: float = 10.0) -> Trigger.Response:
-        # One client per service, kept: a new client per call (a test polling /episode_status) is a
-        # DDS endpoint made, discovered and removed each time, churn that later graphs then wait on.
-        client = self.clients.get(name)
-        if client is None:
-            client = self.clients[name] = self.node.create_client(Trigger, name)
-        assert self.spin_until(client.service_is_ready, timeout), f"no service {name}"
-        future = client.call_async(Trigger.Request())
-        assert self.spin_until(future.done, timeout), f"{name} did not answer"
-        return future.result()
-
-    def subscribers_by(self, topic: str, node_name: str) -> int:
-        return sum(1 for i in self.node.get_subscriptions_info_by_topic(topic) if i.node_name == node_name)
-
-    def close(self) -> None:
-        self.node.destroy_node()
-        self.executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
+        super().__init__(DOMAIN_ID, "bags_probe")
 
 
 @pytest.fixture(scope="module")
@@ -129,7 +77,7 @@ def graph(tmp_path_factory):
     finally:
         probe.close()
         for proc in procs.values():
-            stop(proc)
+            graph_processes.stop(proc)
 
 
 def run_recorded_episode(probe: Probe, logs: Path, target: Path, extra: list[str] = ()) -> subprocess.Popen:
@@ -140,36 +88,6 @@ def run_recorded_episode(probe: Probe, logs: Path, target: Path, extra: list[str
     state = json.loads(probe.trigger("/reset").message)
     assert state["trial"] == TRIAL["index"]
     return recorder
-
-
-def set_parameter(probe: Probe, node: str, name: str, value) -> bool:
-    """Set one parameter through the node's set_parameters service; whether it was accepted."""
-    from rclpy.parameter import Parameter
-    from rcl_interfaces.srv import SetParameters
-
-    client = probe.node.create_client(SetParameters, f"{node}/set_parameters")
-    try:
-        assert probe.spin_until(client.service_is_ready, 10)
-        future = client.call_async(SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()]))
-        assert probe.spin_until(future.done, 10)
-        return future.result().results[0].successful
-    finally:
-        probe.node.destroy_client(client)
-
-
-def get_parameters(probe: Probe, node: str, names: list[str]) -> dict:
-    """The values of ``names`` through the node's get_parameters service (what ros2 param get asks)."""
-    from rcl_interfaces.srv import GetParameters
-    from rclpy.parameter import parameter_value_to_python
-
-    client = probe.node.create_client(GetParameters, f"{node}/get_parameters")
-    try:
-        assert probe.spin_until(client.service_is_ready, 10)
-        future = client.call_async(GetParameters.Request(names=names))
-        assert probe.spin_until(future.done, 10)
-        return dict(zip(names, (parameter_value_to_python(v) for v in future.result().values)))
-    finally:
-        probe.node.destroy_client(client)
 
 
 def decoded(bag, topic: str) -> list:
@@ -196,9 +114,9 @@ def close_values(a, b, path: str = "") -> None:
 
 def test_record_and_replay_executables_resolve_like_ros2_run():
     for exe in ("record", "replay"):
-        path = LIB / exe
+        path = graph_processes.executable(exe)
         assert path.is_file() and os.access(path, os.X_OK), path
-        done = subprocess.run([str(path), "--help"], env=node_env(), capture_output=True, text=True, timeout=60)
+        done = subprocess.run([str(path), "--help"], env=graph_processes.node_env(DOMAIN_ID), capture_output=True, text=True, timeout=60)
         assert done.returncode == 0 and "usage" in done.stdout.lower(), done.stderr
 
 
@@ -249,7 +167,7 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
     lasts as long as its two episodes, not from that old reset."""
     procs, probe, logs = graph
     steps = 1500  # full-length episodes: the recorder falls behind the lockstep loop, as in use
-    assert set_parameter(probe, "/sim", "trial_steps", steps)
+    assert probe.set_parameter("/sim", "trial_steps", steps)
     try:
         run_unrecorded_episode(probe)  # its arena stays latched
         recorder = start("record", ["record", str(tmp_path / "two"), "--episodes", "2", "--time", time_source],
@@ -260,7 +178,7 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
         run_unrecorded_episode(probe)
         assert recorder.wait(timeout=30) == 0, (logs / "record.err").read_text()[-3000:]
     finally:
-        assert set_parameter(probe, "/sim", "trial_steps", TRIAL["steps"])
+        assert probe.set_parameter("/sim", "trial_steps", TRIAL["steps"])
     bag = open_bag(tmp_path / "two")
     counts = {t: bag.topics[t].count for t in TOPICS}
     ns = lambda t: t.sec * 10**9 + t.nanosec  # noqa: E731
@@ -304,7 +222,10 @@ def test_replay_into_a_live_subscriber(graph, tmp_path):
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
         probe.subscriptions.append(probe.node.create_subscription(
             message_class(info.type), f"/replayed{topic}",
-            lambda msg, topic=topic: received.append((topic, time.monotonic(), serialize_message(msg))), qos))
+            # The publication (source) time, stamped by the replay node: the schedule it keeps, not
+            # this process's scheduling of the arrivals.
+            lambda msg, info, topic=topic: received.append((topic, info["source_timestamp"] / 1e9,
+                                                            serialize_message(msg))), qos))
     rate = 3.0
     player = start("replay", ["replay", str(bag_dir), "--rate", str(rate), "--start-paused", *remap], logs)
     try:
@@ -323,7 +244,7 @@ def test_replay_into_a_live_subscriber(graph, tmp_path):
         assert player.returncode == 0
         probe.spin_until(lambda: False, 0.3)
     finally:
-        stop(player)
+        graph_processes.stop(player)
         for sub in probe.subscriptions:
             probe.node.destroy_subscription(sub)
         probe.subscriptions = []
@@ -336,14 +257,15 @@ def test_replay_into_a_live_subscriber(graph, tmp_path):
         assert got == [repr(decoder(m.data)) for m in expected if m.topic == topic], topic
     clocks = [bag.decoder("/clock")(r[2]).clock for r in received if r[0] == "/clock"]
     assert [c.sec * 10**9 + c.nanosec for c in clocks] == [m.log_time for m in expected if m.topic == "/clock"]
-    # Timing: after the three stepped messages, arrivals follow the log times divided by the rate.
+    # Timing: after the three stepped messages, publications follow the log times divided by the
+    # rate, on an absolute schedule: a late one (the machine busy) does not shift the rest.
     scans = [(t, m.log_time) for (topic, t, _), m in zip([r for r in received if r[0] == "/ir"],
                                                          [m for m in expected if m.topic == "/ir"])][5:]
-    arrival = np.array([t for t, _ in scans]) - scans[0][0]
+    published = np.array([t for t, _ in scans]) - scans[0][0]
     planned = (np.array([lt for _, lt in scans]) - scans[0][1]) / 1e9 / rate
-    assert np.all(np.diff(arrival) > 0)
-    assert np.max(np.abs(arrival - planned)) < 0.25, np.max(np.abs(arrival - planned))
-    assert abs(arrival[-1] - planned[-1]) < 0.1 * planned[-1] + 0.05
+    assert np.all(np.diff(published) > 0)
+    assert np.median(np.abs(published - planned)) < 0.02, np.abs(published - planned)
+    assert abs(published[-1] - planned[-1]) < 0.05, (published[-1], planned[-1])
 
 
 def test_replay_loops_until_interrupted(tmp_path):
@@ -368,7 +290,7 @@ def test_replay_loops_until_interrupted(tmp_path):
         player.send_signal(signal.SIGINT)
         assert player.wait(timeout=5) == 0
     finally:
-        stop(player)
+        graph_processes.stop(player)
         if probe is not None:
             probe.close()
 
@@ -390,19 +312,19 @@ def test_replay_state_is_parameters(tmp_path):
         got = []
         probe.node.create_subscription(LaserScan, "/param_replay/ir", got.append, QoSProfile(depth=100))
         node = "/param_replay"
-        state = get_parameters(probe, node, ["rate", "loop", "paused", "bag", "topics"])
+        state = probe.get_parameters(node, ["rate", "loop", "paused", "bag", "topics"])
         assert state == {"rate": 0.5, "loop": False, "paused": True, "bag": str(bag_dir),
                          "topics": [t for t, info in open_bag(bag_dir).topics.items() if info.count > 0]}
-        assert not set_parameter(probe, node, "rate", 0.0)  # out of range
-        assert not set_parameter(probe, node, "bag", "other")  # read-only
+        assert not probe.set_parameter(node, "rate", 0.0)  # out of range
+        assert not probe.set_parameter(node, "bag", "other")  # read-only
         assert probe.trigger(f"{node}/resume").message == "playing"
-        assert get_parameters(probe, node, ["paused"]) == {"paused": False}
-        assert set_parameter(probe, node, "paused", True)
+        assert probe.get_parameters(node, ["paused"]) == {"paused": False}
+        assert probe.set_parameter(node, "paused", True)
         probe.spin_until(lambda: False, 0.3)
         held = len(got)
         probe.spin_until(lambda: False, 0.5)
         assert len(got) == held  # paused by the parameter
-        assert set_parameter(probe, node, "rate", 50.0) and set_parameter(probe, node, "paused", False)
+        assert probe.set_parameter(node, "rate", 50.0) and probe.set_parameter(node, "paused", False)
         started = time.monotonic()
         # The rest (40 scans, 2 s at the recorded timing) at 50x: well under the 4 s it takes at 0.5x.
         assert probe.spin_until(lambda: player.poll() is not None, 30), (tmp_path / "params.err").read_text()[-2000:]
@@ -410,7 +332,7 @@ def test_replay_state_is_parameters(tmp_path):
         probe.spin_until(lambda: False, 0.2)
         assert len(got) == 40
     finally:
-        stop(player)
+        graph_processes.stop(player)
         if probe is not None:
             probe.close()
 
@@ -418,7 +340,7 @@ def test_replay_state_is_parameters(tmp_path):
 def test_killed_record_node_leaves_its_completed_chunks(graph, tmp_path):
     """SIGKILL the record node in the middle of an episode: the chunks it finished come back."""
     _, probe, logs = graph
-    assert set_parameter(probe, "/sim", "trial_steps", 1500)  # long enough to be killed in its middle
+    assert probe.set_parameter("/sim", "trial_steps", 1500)  # long enough to be killed in its middle
     target = tmp_path / "killed"
     recorder = run_recorded_episode(probe, logs, target, ["--chunk-size", "4096", "--flush-period", "0"])
     path = target / "killed_0.mcap"

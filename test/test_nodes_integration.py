@@ -31,17 +31,10 @@ import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # the probe's own DDS participant
 
-import rclpy  # noqa: E402
-from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
-from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
-from rcl_interfaces.srv import SetParameters  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import LaserScan  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
 
 from led_ros.config import RunConfig  # noqa: E402
 from led_ros.core.controller import Controller, save_controller  # noqa: E402
@@ -49,32 +42,11 @@ from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.engines.pymunk_exploration import PymunkExplorationEngine  # noqa: E402
 from led_ros.nodes import messages as m  # noqa: E402
 from led_ros.worlds.exploration import ExplorationConfig, make_trials  # noqa: E402
+import graph_processes  # noqa: E402
 from domains import domain_id
 
 DOMAIN_ID = domain_id("nodes-integration")
-# Where `ros2 run` looks: this interpreter's prefix first (the venv that pip installed led_ros into,
-# as scripts/env.sh does), then the caller's AMENT_PREFIX_PATH (a sourced colcon workspace).
-AMENT_PREFIX_PATH = os.pathsep.join(dict.fromkeys(
-    [sys.prefix] + [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]))
-
-
-def _package_prefix() -> Path:
-    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-
-    saved = os.environ.get("AMENT_PREFIX_PATH")
-    os.environ["AMENT_PREFIX_PATH"] = AMENT_PREFIX_PATH
-    try:
-        return Path(get_package_prefix("led_ros"))
-    except PackageNotFoundError:
-        return Path(sys.prefix)  # test_executables_resolve_under_the_prefix reports it
-    finally:
-        if saved is None:
-            del os.environ["AMENT_PREFIX_PATH"]
-        else:
-            os.environ["AMENT_PREFIX_PATH"] = saved
-
-
-PREFIX = _package_prefix()
+AMENT_PREFIX_PATH, PREFIX = graph_processes.AMENT_PREFIX_PATH, graph_processes.PREFIX
 EXECUTABLES = ("sim", "demonstrator", "policy")
 SHAPE = NetworkShape(6, 6, 2)
 WORLD = ExplorationConfig()
@@ -83,34 +55,15 @@ ROBOT2 = {"seed": 12, "index": 0, "steps": 300}
 
 
 def node_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(DOMAIN_ID),
-               AMENT_PREFIX_PATH=AMENT_PREFIX_PATH, PYTHONUNBUFFERED="1")
-    env.pop("ROS_LOCALHOST_ONLY", None)
-    return env
+    return graph_processes.node_env(DOMAIN_ID)
 
 
-def executable(name: str) -> Path:
-    return PREFIX / "lib" / "led_ros" / name
+executable = graph_processes.executable
 
 
-class Process:
-    """One node process, its output in files."""
-
+class Process(graph_processes.NodeProcess):
     def __init__(self, name: str, args: list[str], logs: Path) -> None:
-        self.name = name
-        self.out, self.err = logs / f"{name}.out", logs / f"{name}.err"
-        with open(self.out, "wb") as out, open(self.err, "wb") as err:
-            self.popen = subprocess.Popen([str(executable(args[0])), *args[1:]], env=node_env(),
-                                          stdout=out, stderr=err, stdin=subprocess.DEVNULL)
-
-    def stderr(self) -> str:
-        return self.err.read_text(errors="replace")
-
-    def stop(self) -> None:
-        if self.popen.poll() is None:
-            self.popen.kill()
-            self.popen.wait(timeout=10)
+        super().__init__(name, args, logs, DOMAIN_ID)
 
 
 def random_controller(path: Path, seed: int = 3) -> np.ndarray:
@@ -120,53 +73,9 @@ def random_controller(path: Path, seed: int = 3) -> np.ndarray:
     return params
 
 
-class Probe:
-    """The test's own node, on its own rclpy Context and executor."""
-
+class Probe(graph_processes.Probe):
     def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
-        self.node = rclpy.create_node("integration_probe", context=self.context, start_parameter_services=False)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.clients: dict[str, object] = {}
-        self.subscriptions: list = []
-
-    def spin_until(self, done: Callable[[], bool], timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while not done():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.05)
-        return True
-
-    def record(self, msg_type, topic: str, qos=m.QOS_STREAM) -> list:
-        out: list = []
-        self.subscriptions.append(self.node.create_subscription(msg_type, topic, out.append, qos))
-        return out
-
-    def forget(self) -> None:
-        """Drop every recording subscription (a recording probe slows the loop it listens to)."""
-        for sub in self.subscriptions:
-            self.node.destroy_subscription(sub)
-        self.subscriptions = []
-
-    def call(self, srv_type, name: str, request=None, timeout: float = 10.0):
-        if name not in self.clients:
-            self.clients[name] = self.node.create_client(srv_type, name)
-        client = self.clients[name]
-        assert self.spin_until(client.service_is_ready, timeout), f"no service {name}"
-        future = client.call_async(request if request is not None else srv_type.Request())
-        assert self.spin_until(future.done, timeout), f"{name} did not answer"
-        return future.result()
-
-    def trigger(self, name: str) -> Trigger.Response:
-        return self.call(Trigger, name)
-
-    def close(self) -> None:
-        self.node.destroy_node()
-        self.executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
+        super().__init__(DOMAIN_ID, "integration_probe")
 
 
 @pytest.fixture(scope="module")
@@ -208,8 +117,8 @@ def test_executables_resolve_under_the_prefix(monkeypatch):
 
     monkeypatch.setenv("AMENT_PREFIX_PATH", AMENT_PREFIX_PATH)
     prefix = Path(get_package_prefix("led_ros"))
-    if sys.prefix != sys.base_prefix:
-        assert prefix == Path(sys.prefix)  # the pip path: led_ros resolves under the venv
+    if (Path(sys.prefix) / "share" / "ament_index" / "resource_index" / "packages" / "led_ros").exists():
+        assert prefix == Path(sys.prefix)  # pip-installed here: led_ros resolves under this interpreter's prefix
     assert prefix == PREFIX
     share = Path(get_package_share_directory("led_ros"))
     assert share == PREFIX / "share" / "led_ros" and (share / "package.xml").is_file()
@@ -233,17 +142,19 @@ def test_only_led_ros_is_on_path_and_led_ros_node_runs_every_node():
     from led_ros.cli import NODES
 
     bin_dir = Path(sys.prefix) / "bin"
-    if sys.prefix != sys.base_prefix:  # a venv: its bin holds only what this package installed there
+    if PREFIX == Path(sys.prefix) and sys.prefix != sys.base_prefix:
+        # pip into a venv: its bin holds only what this package installed there
         assert not [exe for exe in NODES if (bin_dir / exe).exists()]
-    assert (bin_dir / "led-ros").is_file()
+        assert (bin_dir / "led-ros").is_file()
+    led_ros = executable("led-ros")  # where both layouts put it (colcon puts no script in bin)
     wrappers = Path(__file__).resolve().parents[1] / "lib_wrappers"
     assert sorted(p.name for p in wrappers.iterdir()) == sorted([*NODES, "led-ros"])
-    helps = {exe: subprocess.Popen([str(bin_dir / "led-ros"), "node", exe, "--help"], env=node_env(),
+    helps = {exe: subprocess.Popen([str(led_ros), "node", exe, "--help"], env=node_env(),
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for exe in NODES}
     for exe, proc in helps.items():
         out, err = proc.communicate(timeout=60)
         assert proc.returncode == 0 and out.startswith(f"usage: {exe} "), (exe, out, err)
-    bad = subprocess.run([str(bin_dir / "led-ros"), "node", "simulator"], env=node_env(), capture_output=True,
+    bad = subprocess.run([str(led_ros), "node", "simulator"], env=node_env(), capture_output=True,
                          text=True, timeout=60)
     assert bad.returncode == 2 and "invalid choice: 'simulator'" in bad.stderr and bad.stderr.count("\n") == 1
 
@@ -374,16 +285,10 @@ def test_lockstep_speed_across_processes(graph):
     print(f"\nlockstep across processes: {', '.join(f'{r:.0f}' for r in rates)} steps/s")
 
 
-def set_parameter(probe: Probe, node: str, name: str, value: str) -> bool:
-    request = SetParameters.Request(parameters=[ParameterMsg(
-        name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value))])
-    return probe.call(SetParameters, f"{node}/set_parameters", request).results[0].successful
-
-
 def test_service_round_trip_and_parameters_over_the_graph(graph):
     _, probe, _ = graph
-    assert not set_parameter(probe, "/robot1/sim", "mode", "warp")
-    assert set_parameter(probe, "/robot1/sim", "mode", "realtime")  # 20 Hz: slow enough to catch running
+    assert not probe.set_parameter("/robot1/sim", "mode", "warp")
+    assert probe.set_parameter("/robot1/sim", "mode", "realtime")  # 20 Hz: slow enough to catch running
     try:
         state = json.loads(probe.trigger("/robot1/reset").message)
         status = json.loads(probe.trigger("/robot1/episode_status").message)
@@ -395,7 +300,7 @@ def test_service_round_trip_and_parameters_over_the_graph(graph):
         assert json.loads(probe.trigger("/robot1/episode_status").message) == result
         assert json.loads(probe.trigger("/robot1/end_episode").message) == result  # already over: same result
     finally:
-        assert set_parameter(probe, "/robot1/sim", "mode", "lockstep")
+        assert probe.set_parameter("/robot1/sim", "mode", "lockstep")
 
 
 def test_bad_arguments_exit_2_with_one_line(tmp_path):
@@ -405,6 +310,9 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path):
         "no controller": (["policy"], "required"),
         "wrong type": (["sim", "--ros-args", "-p", "trial_index:=abc"], "trial_index"),
         "unknown argument": (["demonstrator", "--bogus"], "unrecognized arguments"),
+        "unknown parameter": (["sim", "--ros-args", "-p", "trial_sead:=3"], "unknown parameter 'trial_sead'"),
+        "out of range": (["sim", "--ros-args", "-p", "trial_index:=-2"], "trial_index out of range"),
+        "misspelt parameter": (["demonstrator", "--ros-args", "-p", "drives:=true"], "unknown parameter 'drives'"),
     }
     procs = {k: subprocess.Popen([str(executable(a[0])), *a[1:]], env=node_env(), stdout=subprocess.PIPE,
                                  stderr=subprocess.PIPE, text=True) for k, (a, _) in runs.items()}

@@ -36,10 +36,12 @@ import os
 import signal
 import sys
 import threading
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
-__all__ = ["TEARDOWN_SECONDS", "StopRequest", "apply_loopback_default", "finish", "init", "non_ros_args", "run",
-           "spin_until", "tear_down"]
+__all__ = ["ROS_PARAMETERS", "TEARDOWN_SECONDS", "StopRequest", "apply_loopback_default", "declare_parameters",
+           "finish", "init", "non_ros_args", "run", "spin_until", "tear_down"]
+
+ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")  # every rclpy node's own
 
 
 def apply_loopback_default(environ: dict | None = None) -> None:
@@ -47,6 +49,43 @@ def apply_loopback_default(environ: dict | None = None) -> None:
     env = os.environ if environ is None else environ
     if "ROS_AUTOMATIC_DISCOVERY_RANGE" not in env and "ROS_LOCALHOST_ONLY" not in env:
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+def declare_parameters(node: Any, parameters: Mapping[str, tuple[Any, str]], *, read_only: Iterable[str] = (),
+                       ranges: Mapping[str, Any] | None = None, refuse_unknown: bool = True) -> None:
+    """Declare a node's ``parameters`` {name: (default, description)}.
+
+    Every one gets a typed default, so ``ros2 param dump`` shows them all (rclpy answers a
+    get_parameters request that names an unset parameter with an empty list).  The descriptor says
+    which are read-only and carries ``ranges`` {name: IntegerRange or FloatingPointRange}, which
+    rclpy then enforces on every set.  An override for a name the node does not declare is refused
+    (``refuse_unknown``): rclpy would ignore it, so a misspelt ``-p trial_sead:=3`` would silently
+    run the default.  A node that shares its process with others (the learner's sim) passes False,
+    since a process's ``-p`` overrides reach every node in it.
+    UsageError, one line, for that, a wrong type or a value out of range.
+    """
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+    from led_ros.errors import UsageError
+
+    read_only, ranges = set(read_only), ranges or {}
+    unknown = sorted(name for name in node._parameter_overrides if refuse_unknown
+                     and name not in parameters and name not in ROS_PARAMETERS and not name.startswith("qos_overrides."))
+    if unknown:
+        raise UsageError(f"unknown parameter {unknown[0]!r}; the {node.get_name()} node's parameters: "
+                         f"{', '.join(parameters)}")
+    try:
+        for name, (default, text) in parameters.items():
+            descriptor = ParameterDescriptor(description=text, read_only=name in read_only)
+            bound = ranges.get(name)
+            if isinstance(bound, IntegerRange):
+                descriptor.integer_range = [bound]
+            elif isinstance(bound, FloatingPointRange):
+                descriptor.floating_point_range = [bound]
+            node.declare_parameter(name, default, descriptor)
+    except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+        raise UsageError(" ".join(str(exc).split())) from None
 
 
 def non_ros_args(argv: Sequence[str], prog: str) -> list[str]:

@@ -30,19 +30,18 @@ from typing import Any, Callable
 
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import InvalidParameterTypeException
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import LaserScan
-from diagnostic_msgs.msg import DiagnosticArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from led_ros.errors import UsageError
 from led_ros.nodes import messages as m
-from led_ros.nodes._ros import run
+from led_ros.nodes._ros import declare_parameters, run
 from led_ros.worlds import exploration, positioning
 
 __all__ = ["DEMONSTRATORS", "DemonstratorNode", "DemonstratorTask", "main"]
@@ -112,17 +111,13 @@ class DemonstratorNode(Node):
     """Observations in (IR; for positioning the exact state); the demonstrator's action out on
     teaching_input (and cmd_vel if driving)."""
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, refuse_unknown_parameters: bool = True, **kwargs: Any) -> None:
         super().__init__("demonstrator", **kwargs)
         # use_sim_time defaults to true here: log times then read in sim time.  The command line,
         # a params file or the constructor's parameter_overrides (all in _parameter_overrides) win.
         if "use_sim_time" not in self._parameter_overrides:
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
-        try:
-            for name, (default, text) in PARAMETERS.items():
-                self.declare_parameter(name, default, ParameterDescriptor(description=text))
-        except InvalidParameterTypeException as exc:
-            raise UsageError(str(exc)) from None
+        declare_parameters(self, PARAMETERS, refuse_unknown=refuse_unknown_parameters)
         task = self.get_parameter("task").value
         if task not in DEMONSTRATORS:
             raise UsageError(f"unknown task {task!r}; valid tasks: {', '.join(DEMONSTRATORS)}")

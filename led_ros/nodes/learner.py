@@ -57,8 +57,8 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, InvalidTopicNameException
+from rcl_interfaces.msg import IntegerRange
+from rclpy.exceptions import InvalidTopicNameException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.validate_topic_name import validate_topic_name
@@ -67,7 +67,15 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from led_ros.config import MAX_COUNT, MAX_SEED
 from led_ros.errors import UsageError
 from led_ros.nodes import messages as m
-from led_ros.nodes._ros import apply_loopback_default, finish, init, non_ros_args, spin_until, tear_down
+from led_ros.nodes._ros import (
+    apply_loopback_default,
+    declare_parameters,
+    finish,
+    init,
+    non_ros_args,
+    spin_until,
+    tear_down,
+)
 from led_ros.nodes.graph_episodes import EpisodeClient, SimUnavailable
 
 __all__ = ["LearnerNode", "LearnerSettings", "PROGRESS_FIELDS", "main", "progress_msg", "settings_from_values",
@@ -85,7 +93,6 @@ STARTUP_WAIT = 10.0  # s: the shortest wait for the sim at start-up, whatever si
 # shows them all; for task, condition, seed, iterations and threads the default ('' or -1) means
 # "the config file's value, or RunConfig's default", as the flags of `led-ros train` do.
 UNSET_STRING, UNSET_NUMBER = "", -1
-ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")  # every rclpy node's own
 PARAMETERS: dict[str, tuple[Any, str]] = {
     "task": (UNSET_STRING, "the task; '' = the config file's, else exploration"),
     "condition": (UNSET_STRING, "e, d-offline, d-online, ed or d-then-e; '' = the config file's, else ed"),
@@ -219,20 +226,7 @@ class LearnerNode(Node):
                   "iterations": IntegerRange(from_value=UNSET_NUMBER, to_value=MAX_COUNT, step=1),
                   "threads": IntegerRange(from_value=UNSET_NUMBER, to_value=1024, step=1),
                   "show_every": IntegerRange(from_value=0, to_value=MAX_COUNT, step=1)}
-        try:
-            for name, (default, text) in PARAMETERS.items():
-                descriptor = ParameterDescriptor(description=text, read_only=True)
-                if name in ranges:
-                    descriptor.integer_range = [ranges[name]]
-                self.declare_parameter(name, default, descriptor)
-        except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
-            raise UsageError(str(exc).splitlines()[0]) from None
-        # rclpy ignores an override of a parameter nobody declares: a misspelt -p iteration:=2
-        # would silently train the config's iterations.
-        unknown = sorted(name for name in self._parameter_overrides
-                         if name not in PARAMETERS and name not in ROS_PARAMETERS and not name.startswith("qos_overrides."))
-        if unknown:
-            raise UsageError(f"unknown parameter {unknown[0]!r}; the learner's parameters: {', '.join(PARAMETERS)}")
+        declare_parameters(self, PARAMETERS, read_only=PARAMETERS, ranges=ranges)
         values = {name: self.get_parameter(name).value for name in PARAMETERS}
         unset = {"task": UNSET_STRING, "condition": UNSET_STRING, "seed": UNSET_NUMBER, "iterations": UNSET_NUMBER,
                  "threads": UNSET_NUMBER}
@@ -390,14 +384,15 @@ def main(args: Sequence[str] | None = None) -> int:
             from led_ros.nodes.sim import SimNode
 
             config = settings.config
-            sim = SimNode(parameter_overrides=[
+            # This process's -p overrides (the learner's) reach these nodes too: not refused there.
+            sim = SimNode(refuse_unknown_parameters=False, parameter_overrides=[
                 Parameter("task", value=config.task), Parameter("autostart", value=False),
                 Parameter("trial_seed", value=int(config.seed)), Parameter("trial_index", value=0),
                 Parameter("trial_steps", value=int(config.world.trial_steps))])
             nodes.append(sim)
             if settings.backend == "graph":  # two lines per episode otherwise
                 sim.get_logger().set_level(LoggingSeverity.WARN)
-            nodes.append(DemonstratorNode(parameter_overrides=[
+            nodes.append(DemonstratorNode(refuse_unknown_parameters=False, parameter_overrides=[
                 Parameter("task", value=config.task), Parameter("use_sim_time", value=False)]))
             differs = world_differences(config)
             if differs and settings.show_every:

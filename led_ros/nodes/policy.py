@@ -17,8 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from geometry_msgs.msg import Twist
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import InvalidParameterTypeException
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import LaserScan
@@ -29,7 +28,7 @@ from led_ros.core.controller import load_controller
 from led_ros.engines.pymunk_exploration import NetworkPolicy
 from led_ros.errors import UsageError
 from led_ros.nodes import messages as m
-from led_ros.nodes._ros import run
+from led_ros.nodes._ros import declare_parameters, run
 
 __all__ = ["LoadedPolicy", "PolicyNode", "load_policy", "main"]
 
@@ -78,11 +77,7 @@ class PolicyNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("policy", **kwargs)
-        try:
-            for name, (default, text) in PARAMETERS.items():
-                self.declare_parameter(name, default, ParameterDescriptor(description=text))
-        except InvalidParameterTypeException as exc:
-            raise UsageError(str(exc)) from None
+        declare_parameters(self, PARAMETERS)
         self._policy = load_policy(self.get_parameter("controller").value)
         self.get_logger().info(f"controller {self._policy.path}: {self._policy.network.shape} network, "
                                f"task {self._policy.task}")

@@ -37,7 +37,15 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from led_ros.nodes._ros import apply_loopback_default, finish, init, non_ros_args, spin_until, tear_down
+from led_ros.nodes._ros import (
+    apply_loopback_default,
+    declare_parameters,
+    finish,
+    init,
+    non_ros_args,
+    spin_until,
+    tear_down,
+)
 
 __all__ = ["Player", "main"]
 
@@ -127,23 +135,14 @@ class Player:
         The defaults are the flags; ``-p rate:=2.0`` (a params file, a launch file) overrides them,
         and the player takes the values.  UsageError for an override out of range or of a wrong type.
         """
-        from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-        from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-
-        from led_ros.errors import UsageError
+        from rcl_interfaces.msg import FloatingPointRange
 
         node = self.node
         values = {"bag": bag_path, "topics": topics, "rate": float(self.rate), "loop": bool(self.loop),
                   "paused": bool(self.paused)}
-        try:
-            for name, text in PARAMETERS.items():
-                descriptor = ParameterDescriptor(description=text, read_only=name in ("bag", "topics"))
-                if name == "rate":
-                    descriptor.floating_point_range = [FloatingPointRange(from_value=MIN_RATE, to_value=MAX_RATE,
-                                                                          step=0.0)]
-                node.declare_parameter(name, values[name], descriptor)
-        except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
-            raise UsageError(" ".join(str(exc).split())) from None
+        declare_parameters(node, {name: (values[name], text) for name, text in PARAMETERS.items()},
+                           read_only=("bag", "topics"),
+                           ranges={"rate": FloatingPointRange(from_value=MIN_RATE, to_value=MAX_RATE, step=0.0)})
         self.rate = float(node.get_parameter("rate").value)
         self.loop = bool(node.get_parameter("loop").value)
         self.paused = bool(node.get_parameter("paused").value)

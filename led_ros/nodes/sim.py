@@ -34,30 +34,30 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
-from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import LaserScan
-from diagnostic_msgs.msg import DiagnosticArray
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from led_ros.bags.rollouts import ObservationLayout
 from led_ros.engines.pymunk_exploration import PymunkExplorationEngine
 from led_ros.engines.pymunk_positioning import PymunkPositioningEngine
-from led_ros.errors import UsageError
+from led_ros.config import MAX_COUNT, MAX_SEED
 from led_ros.nodes import messages as m
-from led_ros.nodes._ros import run
+from led_ros.nodes._ros import declare_parameters, run
 from led_ros.worlds import exploration, positioning
 
 __all__ = ["SIM_TASKS", "SimNode", "SimSettings", "SimTask", "check_parameter", "main", "settings_from_parameters"]
@@ -100,6 +100,14 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "resend_period": (1.0, "s >= 0 of wall time: lockstep republishes the waiting observation; 0 = never"),
     "cmd_vel_timeout": (0.5, "s > 0 of wall time: in realtime mode the wheels stop when no cmd_vel came for so long"),
     "autostart": (True, "bool: start an episode on the configured trial at start-up"),
+}
+
+# The bounds a range can state (rclpy enforces them on every set); the rest is check_parameter's.
+PARAMETER_RANGES = {
+    "trial_seed": IntegerRange(from_value=0, to_value=MAX_SEED, step=1),
+    "trial_index": IntegerRange(from_value=0, to_value=MAX_COUNT, step=1),
+    "trial_steps": IntegerRange(from_value=0, to_value=MAX_COUNT, step=1),
+    "resend_period": FloatingPointRange(from_value=0.0, to_value=math.inf, step=0.0),
 }
 
 
@@ -148,13 +156,9 @@ def settings_from_parameters(values: dict[str, Any]) -> SimSettings:
 class SimNode(Node):
     """One simulated robot: observations out, wheel commands in, episodes through services."""
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, refuse_unknown_parameters: bool = True, **kwargs: Any) -> None:
         super().__init__("sim", **kwargs)
-        try:
-            for name, (default, text) in PARAMETERS.items():
-                self.declare_parameter(name, default, ParameterDescriptor(description=text))
-        except InvalidParameterTypeException as exc:
-            raise UsageError(str(exc)) from None
+        declare_parameters(self, PARAMETERS, ranges=PARAMETER_RANGES, refuse_unknown=refuse_unknown_parameters)
         self._settings: SimSettings | None = None
         self._settings_error = ""
         try:
