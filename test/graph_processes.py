@@ -63,12 +63,12 @@ def node_env(domain: int, **extra: str) -> dict[str, str]:
 class NodeProcess:
     """One executable of the package (``argv[0]``, as ``ros2 run`` names it), its output in files."""
 
-    def __init__(self, name: str, argv: list[str], logs: Path, domain: int) -> None:
+    def __init__(self, name: str, argv: list[str], logs: Path, domain: int, cwd: Path | None = None) -> None:
         self.name = name
         self.out, self.err = logs / f"{name}.out", logs / f"{name}.err"
         with open(self.out, "wb") as out, open(self.err, "wb") as err:
             self.popen = subprocess.Popen([str(executable(argv[0])), *argv[1:]], env=node_env(domain),
-                                          stdout=out, stderr=err, stdin=subprocess.DEVNULL)
+                                          stdout=out, stderr=err, stdin=subprocess.DEVNULL, cwd=cwd)
 
     def stderr(self) -> str:
         return self.err.read_text(errors="replace")
@@ -80,9 +80,9 @@ class NodeProcess:
         stop(self.popen)
 
 
-def start(name: str, argv: list[str], logs: Path, domain: int) -> subprocess.Popen:
+def start(name: str, argv: list[str], logs: Path, domain: int, cwd: Path | None = None) -> subprocess.Popen:
     """``NodeProcess(...)``'s process, for a test that signals and polls it itself."""
-    return NodeProcess(name, argv, logs, domain).popen
+    return NodeProcess(name, argv, logs, domain, cwd).popen
 
 
 def stop(popen: subprocess.Popen) -> None:

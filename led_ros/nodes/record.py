@@ -248,7 +248,8 @@ class RecorderNode:
         active = [t for t in self.last_source.values() if now - t < 1_000_000_000]
         while self.pending:
             source, topic, data, is_result = self.pending[0]
-            if not (everything or now - source > 200_000_000 or all(t > source for t in active)):
+            if not everything and (not self.published  # no sim time known yet: wait for the first
+                                   or not (now - source > 200_000_000 or all(t > source for t in active))):
                 break
             self.pending.pop(0)
             t = self._sim_time_at(source)
