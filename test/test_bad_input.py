@@ -32,9 +32,10 @@ import yaml
 
 from conftest import cli_command, snapshot, tiny
 from domains import domain_id
+from graph_processes import AMENT_PREFIX_PATH, executable
 
 ROOT = Path(__file__).resolve().parents[1]
-LEARNER = Path(sys.prefix) / "lib" / "led_ros" / "learner"  # pip's ros2-run entry point of the venv
+LEARNER = executable("learner")  # what ros2 run led_ros learner runs, in either install layout
 TRAIN_SH = ROOT / "scripts" / "train.sh"
 TIMEOUT = 30.0  # s; a bad input is refused in about one; a missed one would train or benchmark
 
@@ -370,9 +371,8 @@ def base_env() -> dict[str, str]:
     domain = str(domain_id("bad-input"))
     env = dict(os.environ)
     env.pop("ROS_LOCALHOST_ONLY", None)
-    prefixes = [sys.prefix] + [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=domain,
-               AMENT_PREFIX_PATH=os.pathsep.join(dict.fromkeys(prefixes)), PYTHONDONTWRITEBYTECODE="1",
+               AMENT_PREFIX_PATH=AMENT_PREFIX_PATH, PYTHONDONTWRITEBYTECODE="1",
                PYTHONUNBUFFERED="1",
                # the scripts: this test run's venv (as in test_scripts.py) and the same ROS domain
                LED_ROS_VENV=sys.prefix, LED_ROS_DOMAIN_ID=domain)

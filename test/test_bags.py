@@ -42,6 +42,7 @@ from led_ros.worlds.exploration import ExplorationConfig
 from led_ros.worlds.exploration import make_trials as exploration_trials
 from led_ros.worlds.positioning import PositioningConfig, make_post_trials
 from domains import domain_id
+from graph_processes import executable
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "bags" / "sample_exploration_demonstrator"
@@ -707,7 +708,7 @@ def run(args: list[str]) -> subprocess.CompletedProcess:
 
 def test_plot_bag_and_replay_reject_bad_recordings_with_one_line(tmp_path):
     cases = bad_recordings(tmp_path)
-    replay = Path(sys.prefix) / "lib" / "led_ros" / "replay"
+    replay = executable("replay")
     procs = {}
     for case, (path, _) in cases.items():
         procs[("plot-bag", case)] = subprocess.Popen(
@@ -750,7 +751,7 @@ def test_a_recording_is_never_overwritten_without_force(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "already exists" in err and "--force" in err and len(err.strip().splitlines()) == 1
     assert {p.name: p.read_bytes() for p in target.iterdir()} == before
-    recorder = run([str(Path(sys.prefix) / "lib" / "led_ros" / "record"), str(target)])
+    recorder = run([str(executable("record")), str(target)])
     assert recorder.returncode == 2 and "already exists" in recorder.stderr
     assert len(recorder.stderr.strip().splitlines()) == 1
     assert {p.name: p.read_bytes() for p in target.iterdir()} == before

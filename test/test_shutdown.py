@@ -21,9 +21,10 @@ from pathlib import Path
 
 import pytest
 
+import graph_processes
 from domains import domain_id
 
-LIB = Path(sys.prefix) / "lib" / "led_ros"
+LIB = graph_processes.LIB  # what ros2 run runs, in either install layout
 ROUNDS = int(os.environ.get("LED_ROS_SHUTDOWN_ROUNDS", "3"))
 STOP_SECONDS = 3.0
 
