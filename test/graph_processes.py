@@ -116,7 +116,7 @@ class Probe:
 
     def record(self, msg_type: type, topic: str, qos: Any = None) -> list:
         """Every message received on ``topic`` from now on (default QoS: the graph's streams)."""
-        from led_ros.nodes import messages as m
+        from led_ros import messages as m
 
         out: list = []
         self.subscriptions.append(self.node.create_subscription(msg_type, topic, out.append,

@@ -19,7 +19,7 @@ from rclpy.parameter import Parameter
 from diagnostic_msgs.msg import DiagnosticArray
 from std_srvs.srv import Trigger
 
-from led_ros.nodes import messages as m
+from led_ros import messages as m
 from led_ros.nodes.sim import SimNode
 
 _namespaces = itertools.count()

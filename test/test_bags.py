@@ -325,7 +325,7 @@ def test_file_layout_is_rosbag2s(serialized):
 
 def test_offered_qos_yaml_is_rosbag2s_serialisation():
     """serialize_rclcpp_qos_vector (version 9): a yaml-cpp block list, no trailing newline."""
-    from led_ros.nodes import messages as m
+    from led_ros import messages as m
 
     text = dump_qos([graph_offered_qos(m.QOS_LATCHED)])
     assert text == ("- history: unknown\n  depth: 0\n  reliability: reliable\n  durability: transient_local\n"
@@ -433,7 +433,7 @@ def rosbag2_style_file(path: Path, *, version: int = 9, start_wall: int = 1_700_
     from rcl_interfaces.msg import Log
     from rclpy.serialization import serialize_message
 
-    from led_ros.nodes import messages as m
+    from led_ros import messages as m
 
     path.mkdir()
     world = ExplorationConfig()
@@ -917,7 +917,7 @@ def test_pairs_a_rosbag2_lockstep_recording_in_publication_order(tmp_path):
     from mcap.writer import CompressionType, Writer
     from rclpy.serialization import serialize_message
 
-    from led_ros.nodes import messages as m
+    from led_ros import messages as m
 
     world = ExplorationConfig()
     trials = exploration_trials(world, 8, 1)

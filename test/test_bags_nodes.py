@@ -35,7 +35,7 @@ from rclpy.serialization import serialize_message  # noqa: E402
 from led_ros.bags.reader import message_class, open_bag  # noqa: E402
 from led_ros.bags.rollouts import record_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
-from led_ros.nodes import messages as m  # noqa: E402
+from led_ros import messages as m  # noqa: E402
 from led_ros.worlds.exploration import ExplorationConfig, make_trials  # noqa: E402
 import graph_processes  # noqa: E402
 from domains import domain_id

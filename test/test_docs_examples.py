@@ -35,7 +35,7 @@ from geometry_msgs.msg import Twist  # noqa: E402
 
 import graph_processes  # noqa: E402
 from domains import domain_id  # noqa: E402
-from led_ros.nodes import messages as m  # noqa: E402
+from led_ros import messages as m  # noqa: E402
 
 DOCS = Path(__file__).resolve().parents[1] / "msg_docs"
 DOMAIN_ID = domain_id("docs-examples")

@@ -32,7 +32,7 @@ from led_ros.config import RunConfig  # noqa: E402
 from led_ros.core.controller import Controller, save_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.engines.pymunk_exploration import NetworkPolicy, PymunkExplorationEngine  # noqa: E402
-from led_ros.nodes import messages as m  # noqa: E402
+from led_ros import messages as m  # noqa: E402
 from ros_graph import Graph  # noqa: E402
 from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
 from led_ros.nodes.policy import PolicyNode  # noqa: E402

@@ -40,7 +40,7 @@ from led_ros.config import RunConfig  # noqa: E402
 from led_ros.core.controller import Controller, save_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.engines.pymunk_exploration import PymunkExplorationEngine  # noqa: E402
-from led_ros.nodes import messages as m  # noqa: E402
+from led_ros import messages as m  # noqa: E402
 from led_ros.worlds.exploration import ExplorationConfig, make_trials  # noqa: E402
 import graph_processes  # noqa: E402
 from domains import domain_id

@@ -67,7 +67,7 @@ def _arena(markers: Any) -> tuple[list[np.ndarray], list]:
 
 def episodes(bag: Bag, namespace: str | None = None) -> list[PlotEpisode]:
     """The recording cut into episodes: a new one at each marker array (a reset), results attached."""
-    from led_ros.nodes.messages import result_from_msg
+    from led_ros.messages import result_from_msg
 
     topics = bag.require(NEEDS, namespace, optional=OPTIONAL)
     names = {topic: name for name, topic in topics.items()}

@@ -2,7 +2,7 @@
 
 A recording made here holds what ``ros2 bag record`` (or the ``record`` node) captures from a
 lockstep sim driven by the same controller on the same trials: the same topics and types, built by
-the same functions (``led_ros.nodes.messages``), in the order the graph publishes them, stamped the
+the same functions (``led_ros.messages``), in the order the graph publishes them, stamped the
 same way (step k of an episode at ``start + k * 50 ms``, the first episode starting at 0 and each
 next one a control period after the previous episode's last step), with the same frames and
 offered QoS.  Per episode of n steps:
@@ -112,7 +112,7 @@ def _resolve(name: str, namespace: str) -> str:
 
 def topic_names(task: str, namespace: str = "/", teaching: bool = True) -> dict[str, str]:
     """{graph name: recorded topic} of a task's recording (``ir`` -> ``/ir``, ``/clock`` stays)."""
-    from led_ros.nodes import messages as m
+    from led_ros import messages as m
 
     names = [m.TOPIC_MARKERS, m.TOPIC_IR]
     if task == "positioning":
@@ -125,7 +125,7 @@ def topic_names(task: str, namespace: str = "/", teaching: bool = True) -> dict[
 
 
 def _topic_types() -> dict[str, tuple[str, Any]]:
-    from led_ros.nodes import messages as m
+    from led_ros import messages as m
 
     stream, latched, clock = m.QOS_STREAM, m.QOS_LATCHED, m.QOS_CLOCK
     return {
@@ -147,7 +147,7 @@ class ObservationLayout:
     """How a task's observations and arena become messages (the recordings' and the sim node's)."""
 
     def __init__(self, task: str, world: Any) -> None:
-        from led_ros.nodes import messages as m
+        from led_ros import messages as m
 
         self.task = task
         self.world = world
@@ -199,7 +199,7 @@ class ObservationLayout:
     def markers(self, cylinders: np.ndarray, stamp: Any) -> Any:
         from std_msgs.msg import ColorRGBA
 
-        from led_ros.nodes import messages as m
+        from led_ros import messages as m
 
         w = self.world
         if self.task == "exploration":
@@ -226,7 +226,7 @@ def write_episodes(target: Path | str, task: str, world: Any, episodes: Sequence
 
     Returns the bag directory.  UsageError if the target exists (unless ``force``).
     """
-    from led_ros.nodes import messages as m
+    from led_ros import messages as m
 
     check_target(target, force)
     layout = ObservationLayout(task, world)

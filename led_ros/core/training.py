@@ -291,7 +291,7 @@ def _record_best(config: RunConfig, task, params: np.ndarray, out: Path, log: Ca
     """
     try:
         from led_ros.bags.rollouts import episodes_from_rollout, write_episodes
-        from led_ros.nodes import messages  # noqa: F401 (the ROS 2 message packages)
+        from led_ros import messages  # noqa: F401 (the ROS 2 message packages)
     except ImportError as exc:  # the ROS 2 message packages are not installed
         log(f"{label} not recording bags/best: {exc}")
         return

@@ -40,7 +40,7 @@ from sensor_msgs.msg import LaserScan
 from visualization_msgs.msg import Marker, MarkerArray
 
 from led_ros.errors import UsageError
-from led_ros.nodes import messages as m
+from led_ros import messages as m
 from led_ros.nodes._ros import declare_parameters, run
 from led_ros.worlds import exploration, positioning
 

@@ -67,7 +67,7 @@ from std_srvs.srv import Trigger
 from led_ros.core.network import NetworkShape, forward, gradient
 from led_ros.engines.fast_exploration import Driver, LearnResult
 from led_ros.engines.pymunk_common import NetworkPolicy
-from led_ros.nodes import messages as m
+from led_ros import messages as m
 from led_ros.worlds.drive import speed_to_target
 
 __all__ = ["EpisodeClient", "EpisodeResult", "GraphEngine", "Learning", "SimUnavailable", "graph_task", "graph_trial_seed",

@@ -66,7 +66,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from led_ros.config import MAX_COUNT, MAX_SEED
 from led_ros.errors import UsageError
-from led_ros.nodes import messages as m
+from led_ros import messages as m
 from led_ros.nodes._ros import (
     apply_loopback_default,
     declare_parameters,

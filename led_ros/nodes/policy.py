@@ -27,7 +27,7 @@ from led_ros.config import RunConfig, from_dict
 from led_ros.core.controller import load_controller
 from led_ros.engines.pymunk_exploration import NetworkPolicy
 from led_ros.errors import UsageError
-from led_ros.nodes import messages as m
+from led_ros import messages as m
 from led_ros.nodes._ros import declare_parameters, run
 
 __all__ = ["LoadedPolicy", "PolicyNode", "load_policy", "main"]

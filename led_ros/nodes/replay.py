@@ -200,7 +200,7 @@ class Player:
     def _publish(self, message: Any) -> None:
         self.publishers[message.topic].publish(message.data)
         if self.clock is not None and message.log_time != self._last_clock:
-            from led_ros.nodes.messages import clock_msg
+            from led_ros.messages import clock_msg
 
             self._last_clock = message.log_time
             self.clock.publish(clock_msg(message.log_time))

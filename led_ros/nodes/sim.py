@@ -56,7 +56,7 @@ from led_ros.bags.rollouts import ObservationLayout
 from led_ros.engines.pymunk_exploration import PymunkExplorationEngine
 from led_ros.engines.pymunk_positioning import PymunkPositioningEngine
 from led_ros.config import MAX_COUNT, MAX_SEED
-from led_ros.nodes import messages as m
+from led_ros import messages as m
 from led_ros.nodes._ros import declare_parameters, run
 from led_ros.worlds import exploration, positioning
 

@@ -1,5 +1,7 @@
 """Conversions between the core's numpy arrays and the ROS messages of the node graph.
 
+The message layer: below both ``led_ros.nodes`` (which publish these messages) and
+``led_ros.bags`` (which records and reads them), so recording never imports a node module.
 Nothing here creates a node or touches the ROS graph, and no function has side effects beyond
 rewriting a message passed as ``out=``; all are tested on their own (``test/test_nodes.py``).  The
 layouts, units, frames, topic names and QoS are those documented in ``msg_docs/topics.md``; this
