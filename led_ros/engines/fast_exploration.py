@@ -285,7 +285,6 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
     vz_l, vz_r = np.empty(count), np.empty(count)
     flag = np.empty(count, dtype=np.int64)
     near = np.empty(count, dtype=np.int64)  # the lanes with something in IR range
-    lanes = np.empty(count, dtype=np.int64)  # those in range of one object
     cx, cy = np.empty((n_cyl, count)), np.empty((n_cyl, count))
     key = np.empty(count, dtype=np.uint64)
     ir = np.zeros((n_sens, count))
@@ -293,13 +292,20 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
     hid = np.empty((n_hidden, count))
     acc = np.empty((2, count))
     out = np.empty((2, count))
-    # Per in-range (object, lane) pair: the geometry, the table strength and one sensor's term.
-    gap, dist, ex, ey = np.empty(count), np.empty(count), np.empty(count), np.empty(count)
-    pc, ps, strength = np.empty(count), np.empty(count), np.empty(count)
-    term = np.empty((n_sens, count))
+    # Per in-range (object, lane) pair: the lane, the object, the geometry, the table strength and
+    # one sensor's term.
+    # A lane is within range of at most two walls unless the arena is narrower than two ranges.
+    walls_in_range = 2 if w.arena >= 2.0 * (w.robot_r + w.wall_range) else 4
+    n_pairs = count * (walls_in_range + n_cyl)
+    lanes, objs = np.empty(n_pairs, dtype=np.int64), np.empty(n_pairs, dtype=np.int64)
+    gap, dist, ex, ey = np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)
+    pc, ps, strength = np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)
+    in_table = np.empty(n_pairs, dtype=np.bool_)
+    term = np.empty(n_pairs)
+    normal_x = np.array([-1.0, 1.0, 0.0, 0.0])  # the walls' outward normals, as ``_read_ir`` has them
+    normal_y = np.array([0.0, 0.0, -1.0, 1.0])
     gaps = np.empty((4, count))  # each lane's body distance to each wall
     dist2 = np.empty((n_cyl, count))  # and squared centre distance to each cylinder
-    in_table = np.empty(count, dtype=np.bool_)
     cell = np.empty(count, dtype=np.int64)
     n_words = (w.cells * w.cells + 63) // 64
     bits = np.zeros((n_words, count), dtype=np.uint64)
@@ -347,65 +353,54 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
         for i in range(n_sens):
             for j in range(count):
                 ir[i, j] = 0.0
-        # Object by object in the scalar kernel's order: the near lanes it is in range of, packed,
-        # then each sensor's term for them, added to their readings.
+        # The (object, lane) pairs in range, object by object in the scalar kernel's order, so
+        # that adding their terms in list order gives every reading the scalar kernel's sum.
+        k = 0
+        k_walls = 0
         for obj in range(4 + n_cyl):
-            n = 0
-            if obj < 4:
-                for q in range(m):
-                    j = near[q]
-                    lanes[n] = j
-                    n += gaps[obj, j] < w.wall_range
-                for u in range(n):
-                    j = lanes[u]
-                    gap[u] = gaps[obj, j]
-                    pc[u] = c[j]
-                    ps[u] = s[j]
-                table_strengths(w.table, w.table_step, WALL, gap, n, strength, in_table)
-                nrm_x = -1.0 if obj == 0 else (1.0 if obj == 1 else 0.0)
-                nrm_y = -1.0 if obj == 2 else (1.0 if obj == 3 else 0.0)
-                for i in range(n_sens):
-                    sc, ss = w.sensor_cos[i], w.sensor_sin[i]
-                    for u in range(n):
-                        ux = pc[u] * sc - ps[u] * ss
-                        uy = ps[u] * sc + pc[u] * ss
-                        cos_phi = ux * nrm_x + uy * nrm_y
-                        value = strength[u] * power(cos_phi, w.wall_exp)
-                        term[i, u] = value if (cos_phi > 0.0) & in_table[u] else 0.0
-            else:
-                k = obj - 4
-                for q in range(m):
-                    j = near[q]
-                    lanes[n] = j
-                    n += dist2[k, j] < reach2
-                for u in range(n):
-                    j = lanes[u]
-                    ex[u] = cx[k, j] - x[j]
-                    ey[u] = cy[k, j] - y[j]
-                    dist[u] = math.sqrt(dist2[k, j])
-                    gap[u] = dist[u] - w.robot_r - w.cyl_r
-                    pc[u] = c[j]
-                    ps[u] = s[j]
-                table_strengths(w.table, w.table_step, CYLINDER, gap, n, strength, in_table)
-                for i in range(n_sens):
-                    sc, ss = w.sensor_cos[i], w.sensor_sin[i]
-                    for u in range(n):
-                        ux = pc[u] * sc - ps[u] * ss
-                        uy = ps[u] * sc + pc[u] * ss
-                        cos_phi = (ux * ex[u] + uy * ey[u]) / dist[u]
-                        value = strength[u] * power(cos_phi, w.cyl_exp)
-                        term[i, u] = value if (cos_phi > 0.0) & in_table[u] else 0.0
-            for u in range(n):
-                j = lanes[u]
-                for i in range(n_sens):
-                    ir[i, j] += term[i, u]
+            for q in range(m):
+                j = near[q]
+                lanes[k] = j
+                objs[k] = obj
+                k += (gaps[obj, j] < w.wall_range) if obj < 4 else (dist2[obj - 4, j] < reach2)
+            if obj == 3:
+                k_walls = k
+        for u in range(k_walls):  # a wall as its normal at distance 1: (ux nx + uy ny) / 1.0 is exact
+            j = lanes[u]
+            gap[u] = gaps[objs[u], j]
+            ex[u] = normal_x[objs[u]]
+            ey[u] = normal_y[objs[u]]
+            dist[u] = 1.0
+            pc[u] = c[j]
+            ps[u] = s[j]
+        for u in range(k_walls, k):
+            j = lanes[u]
+            cyl_k = objs[u] - 4
+            ex[u] = cx[cyl_k, j] - x[j]
+            ey[u] = cy[cyl_k, j] - y[j]
+            dist[u] = math.sqrt(dist2[cyl_k, j])
+            gap[u] = dist[u] - w.robot_r - w.cyl_r
+            pc[u] = c[j]
+            ps[u] = s[j]
+        table_strengths(w.table, w.table_step, WALL, gap, 0, k_walls, strength, in_table)
+        table_strengths(w.table, w.table_step, CYLINDER, gap, k_walls, k, strength, in_table)
+        for i in range(n_sens):
+            sc, ss = w.sensor_cos[i], w.sensor_sin[i]
+            for u in range(k):
+                ux = pc[u] * sc - ps[u] * ss
+                uy = ps[u] * sc + pc[u] * ss
+                cos_phi = (ux * ex[u] + uy * ey[u]) / dist[u]
+                value = strength[u] * power(cos_phi, w.wall_exp if u < k_walls else w.cyl_exp)
+                term[u] = value if (cos_phi > 0.0) & in_table[u] else 0.0
+            for u in range(k):
+                ir[i, lanes[u]] += term[u]
         for i in range(n_sens):
             for j in range(count):
                 v = ir[i, j]
                 if noisy:
                     v += w.sensor_noise * noise_uniform(key[j], t, i)
                 ir[i, j] = min(max(v, 0.0), 1.0)
-        hidden_preactivations(wt, ir, n_sens, n_hidden, count, pre)
+        hidden_preactivations(wt, ir, n_sens, n_hidden, count, pre, 0)
         for h in range(n_hidden):
             for j in range(count):
                 hid[h, j] = hz[h, j]

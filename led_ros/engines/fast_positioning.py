@@ -305,7 +305,7 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
 
 
 # Lanes per block: at 212 parameters a network is 1.7 kB, and a block's weights should stay in L1.
-BLOCK = 64
+BLOCK = 96
 # Rows of the lane state in ``_run_lanes``.
 _X, _Y, _TH, _X0, _Y0, _RX, _RY, _BX, _BY = range(9)
 _FIELDS = 9
@@ -360,14 +360,17 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
     c, s = np.empty(count), np.empty(count)
     flag = np.empty(count, dtype=np.int64)
     near = np.empty(count, dtype=np.int64)
-    lanes = np.empty(count, dtype=np.int64)
+    lanes = np.empty(6 * count, dtype=np.int64)  # also the lanes whose camera intervals overlap
     gaps = np.empty((6, count))  # body distance to each wall, then squared centre distance to red, blue
     inp = np.empty((n_in, count))
-    ir = np.empty((n_ir, count))
-    gap, dist, ex, ey = np.empty(count), np.empty(count), np.empty(count), np.empty(count)
-    pc, ps, strength = np.empty(count), np.empty(count), np.empty(count)
-    in_table = np.empty(count, dtype=np.bool_)
-    term = np.empty((n_ir, count))
+    ir = np.empty((count, n_ir))  # lane by lane: a pair's terms go to one row
+    # Per in-range (object, lane) pair: the object, the gap, the cosine and sine of the object's
+    # direction from the heading, the table strength.
+    objs = np.empty(6 * count, dtype=np.int64)
+    gap, pc, ps, strength = np.empty(6 * count), np.empty(6 * count), np.empty(6 * count), np.empty(6 * count)
+    in_table = np.empty(6 * count, dtype=np.bool_)
+    normal_x = np.array([-1.0, 1.0, 0.0, 0.0])  # the walls' outward normals, as ``_read_inputs`` has them
+    normal_y = np.array([0.0, 0.0, -1.0, 1.0])
     # Camera: each cylinder's distance, bearing and half-width, and the three angular pieces
     # (the front colour's interval, the back colour's two visible parts) in sector units.
     d0, d1, b0, b1 = np.empty(count), np.empty(count), np.empty(count), np.empty(count)
@@ -417,60 +420,55 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
         for g in range(n_groups):
             for j in range(n):
                 inp[g, j] = 0.0
+        # The (object, lane) pairs in range, object by object in the scalar kernel's order; each
+        # pair's terms are added to its lane's 24 readings (a loop over sensors) in list order.
+        k = 0
+        k_walls = 0
+        for obj in range(6):
+            bound = w.wall_range if obj < 4 else (reach_red * reach_red if obj == 4 else reach_blue * reach_blue)
+            for q in range(m):
+                j = near[q]
+                lanes[k] = j
+                objs[k] = obj
+                k += gaps[obj, j] < bound
+            if obj == 3:
+                k_walls = k
+        for u in range(k_walls):
+            j = lanes[u]
+            gap[u] = gaps[objs[u], j]
+            nrm_x, nrm_y = normal_x[objs[u]], normal_y[objs[u]]
+            # Cosine and sine of the wall normal's angle from the heading.
+            pc[u] = c[j] * nrm_x + s[j] * nrm_y
+            ps[u] = c[j] * nrm_y - s[j] * nrm_x
+        for u in range(k_walls, k):
+            j = lanes[u]
+            red = objs[u] == 4
+            dx = (rx[j] if red else bx[j]) - x[j]
+            dy = (ry[j] if red else by[j]) - y[j]
+            dist = math.sqrt(gaps[objs[u], j])
+            gap[u] = dist - w.robot_r - (w.red_r if red else w.blue_r)
+            pc[u] = (c[j] * dx + s[j] * dy) / dist
+            ps[u] = (c[j] * dy - s[j] * dx) / dist
+        table_strengths(w.table, w.table_step, WALL, gap, 0, k_walls, strength, in_table)
+        table_strengths(w.table, w.table_step, CYLINDER, gap, k_walls, k, strength, in_table)
         for q in range(m):
             j = near[q]
             for i in range(n_ir):
-                ir[i, j] = 0.0
-        for obj in range(6):
-            k = 0
-            if obj < 4:
-                for q in range(m):
-                    j = near[q]
-                    lanes[k] = j
-                    k += gaps[obj, j] < w.wall_range
-                nrm_x = -1.0 if obj == 0 else (1.0 if obj == 1 else 0.0)
-                nrm_y = -1.0 if obj == 2 else (1.0 if obj == 3 else 0.0)
-                for u in range(k):
-                    j = lanes[u]
-                    gap[u] = gaps[obj, j]
-                    # Cosine and sine of the wall normal's angle from the heading.
-                    pc[u] = c[j] * nrm_x + s[j] * nrm_y
-                    ps[u] = c[j] * nrm_y - s[j] * nrm_x
-                table_strengths(w.table, w.table_step, WALL, gap, k, strength, in_table)
-                exponent = w.wall_exp
-            else:
-                red = obj == 4
-                reach = reach_red if red else reach_blue
-                for q in range(m):
-                    j = near[q]
-                    lanes[k] = j
-                    k += gaps[obj, j] < reach * reach
-                for u in range(k):
-                    j = lanes[u]
-                    dx = (rx[j] if red else bx[j]) - x[j]
-                    dy = (ry[j] if red else by[j]) - y[j]
-                    dist[u] = math.sqrt(gaps[obj, j])
-                    gap[u] = dist[u] - w.robot_r - (w.red_r if red else w.blue_r)
-                    pc[u] = (c[j] * dx + s[j] * dy) / dist[u]
-                    ps[u] = (c[j] * dy - s[j] * dx) / dist[u]
-                table_strengths(w.table, w.table_step, CYLINDER, gap, k, strength, in_table)
-                exponent = w.cyl_exp
+                ir[j, i] = 0.0
+        for u in range(k):
+            j = lanes[u]
+            pcu, psu, strength_u, ok = pc[u], ps[u], strength[u], in_table[u]
+            exponent = w.wall_exp if u < k_walls else w.cyl_exp
             for i in range(n_ir):
-                sc, ss = w.sensor_cos[i], w.sensor_sin[i]
-                for u in range(k):
-                    cos_phi = pc[u] * sc + ps[u] * ss
-                    value = strength[u] * power(cos_phi, exponent)
-                    term[i, u] = value if (cos_phi > 0.0) & in_table[u] else 0.0
-            for u in range(k):
-                j = lanes[u]
-                for i in range(n_ir):
-                    ir[i, j] += term[i, u]
+                cos_phi = pcu * w.sensor_cos[i] + psu * w.sensor_sin[i]
+                value = strength_u * power(cos_phi, exponent)
+                ir[j, i] += value if (cos_phi > 0.0) & ok else 0.0
         for q in range(m):
             j = near[q]
             for g in range(n_groups):
                 total = 0.0
                 for i in range(g * w.group_size, (g + 1) * w.group_size):
-                    v = ir[i, j]
+                    v = ir[j, i]
                     if noisy:
                         v += w.sensor_noise * noise_uniform(key[j], t, i)
                     total += min(max(v, 0.0), 1.0)
@@ -533,14 +531,20 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
             for _ in range(wraps):
                 for j in range(n):
                     a[j] = a[j] - n_sec if a[j] >= n_sec else a[j]
+            top = 0.0
             for j in range(n):
                 b[j] = a[j] + (piece_hi[p, j] - piece_lo[p, j])
-            # Sector q's share of [a, b) at q and at q + n_sec (b < 2 n_sec); at most one is > 0.
+                top = max(top, b[j])
+            # Sector q's share of [a, b) at q, then at q + n_sec (b < 2 n_sec; at most one is > 0):
+            # past the step's largest b the second is never positive, so it is added only below.
             for q in range(n_sec):
                 for j in range(n):
                     part = min(b[j], q + 1.0) - max(a[j], float(q))
+                    sectors[p, q, j] = part if part > 0.0 else 0.0
+            for q in range(min(max(int(top) - n_sec + 1, 0), n_sec)):
+                for j in range(n):
                     wrapped = min(b[j], q + n_sec + 1.0) - max(a[j], float(q + n_sec))
-                    sectors[p, q, j] = (part if part > 0.0 else 0.0) + (wrapped if wrapped > 0.0 else 0.0)
+                    sectors[p, q, j] += wrapped if wrapped > 0.0 else 0.0
         for q in range(n_sec):
             for j in range(n):
                 whole = sectors[0, q, j]
@@ -553,7 +557,8 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
                 for j in range(n):
                     v = inp[n_groups + q, j] + w.sensor_noise * noise_uniform(key[j], t, CAMERA_NOISE_CHANNEL + q)
                     inp[n_groups + q, j] = min(max(v, 0.0), 1.0)
-        hidden_preactivations(wt, inp, n_in, n_hidden, n, pre)
+        # With no lane near anything the IR inputs are all 0: their terms (+-0.0) are skipped.
+        hidden_preactivations(wt, inp, n_in, n_hidden, n, pre, 0 if m else n_groups)
         logistic_rows(pre, n_hidden, n, hid)
         output_preactivations(wt, hid, n_in, n_hidden, 2, n, acc)
         logistic_rows(acc, 2, n, out)

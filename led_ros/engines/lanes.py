@@ -59,28 +59,41 @@ def compact(flags: np.ndarray, count: int, idx: np.ndarray) -> int:
 
 @numba.njit(cache=True, inline="always")
 def hidden_preactivations(wt: np.ndarray, inp: np.ndarray, n_in: int, n_hid: int, count: int,
-                          pre: np.ndarray) -> None:
-    """pre[h] = b1[h] + w[h, 0] x[0] + w[h, 1] x[1] + ..., in input order, for every lane.
+                          pre: np.ndarray, first: int) -> None:
+    """pre[h] = b1[h] + w[h, first] x[first] + w[h, first + 1] x[first + 1] + ..., for every lane.
 
-    ``forward_into`` skips zero inputs; here they add w * 0.0 = +-0.0, which changes no sum.
+    Inputs before ``first`` must be 0 in every lane.  ``forward_into`` skips zero inputs; here they
+    add w * 0.0 = +-0.0, which changes no sum, so both give the same bits.
     """
     b1 = n_hid * n_in
     for h in range(n_hid):
         for j in range(count):
             pre[h, j] = wt[b1 + h, j]
-    for h in range(n_hid):
-        row = h * n_in
-        # Four terms per pass over the lanes (added one by one, in order): fewer loads and stores.
-        i = 0
+    # Two hidden units and four inputs per pass over the lanes, each sum's terms added one by one
+    # in input order: an input read serves both sums, and each sum is loaded and stored once.
+    h = 0
+    while h + 2 <= n_hid:
+        r0, r1 = h * n_in, (h + 1) * n_in
+        i = first
         while i + 4 <= n_in:
             for j in range(count):
-                pre[h, j] = (((pre[h, j] + wt[row + i, j] * inp[i, j]) + wt[row + i + 1, j] * inp[i + 1, j])
-                             + wt[row + i + 2, j] * inp[i + 2, j]) + wt[row + i + 3, j] * inp[i + 3, j]
+                x0, x1, x2, x3 = inp[i, j], inp[i + 1, j], inp[i + 2, j], inp[i + 3, j]
+                pre[h, j] = (((pre[h, j] + wt[r0 + i, j] * x0) + wt[r0 + i + 1, j] * x1)
+                             + wt[r0 + i + 2, j] * x2) + wt[r0 + i + 3, j] * x3
+                pre[h + 1, j] = (((pre[h + 1, j] + wt[r1 + i, j] * x0) + wt[r1 + i + 1, j] * x1)
+                                 + wt[r1 + i + 2, j] * x2) + wt[r1 + i + 3, j] * x3
             i += 4
         while i < n_in:
             for j in range(count):
-                pre[h, j] += wt[row + i, j] * inp[i, j]
+                pre[h, j] += wt[r0 + i, j] * inp[i, j]
+                pre[h + 1, j] += wt[r1 + i, j] * inp[i, j]
             i += 1
+        h += 2
+    if h < n_hid:
+        row = h * n_in
+        for i in range(first, n_in):
+            for j in range(count):
+                pre[h, j] += wt[row + i, j] * inp[i, j]
 
 
 @numba.njit(cache=True, inline="always")
@@ -142,11 +155,11 @@ def zero_input_outputs(wt: np.ndarray, n_in: int, n_hid: int, n_out: int, count:
 
 
 @numba.njit(cache=True, inline="always")
-def table_strengths(table: np.ndarray, step: float, kind: int, gap: np.ndarray, n: int,
+def table_strengths(table: np.ndarray, step: float, kind: int, gap: np.ndarray, lo: int, hi: int,
                     strength: np.ndarray, in_table: np.ndarray) -> None:
-    """``ir_contribution``'s strength at each of n gaps (m), and whether the gap lies in the table."""
+    """``ir_contribution``'s strength at gaps lo .. hi - 1 (m), and whether the gap lies in the table."""
     top = table.shape[1] - 1
-    for u in range(n):
+    for u in range(lo, hi):
         xs = max(gap[u], 0.0) / step
         i = min(int(xs), top - 1)  # clamped only to keep the read in bounds; in_table decides
         frac = xs - i

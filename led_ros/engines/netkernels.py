@@ -7,11 +7,16 @@ step with no Python and no garbage.  Tests hold them to the reference.
 
 from __future__ import annotations
 
+import ctypes
 import math
 import sys
 
 import numba
 import numpy as np
+from llvmlite import binding as llvm_binding
+from llvmlite import ir as llvm_ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
 # Who drives an episode, and how the network learns from the teaching input meanwhile.
 DRIVER_NETWORK, DRIVER_DEMONSTRATOR = 0, 1
@@ -24,15 +29,53 @@ EXP_MAX = math.log(sys.float_info.max)  # the largest v with exp(v) finite
 EXP_NEGLIGIBLE = -50.0
 
 
+
+
+def _c_exp_address() -> int:
+    """The address of the C library's exp, as the process resolves the name.
+
+    numba's math.exp calls it through numba's helper and, on glibc, the old-ABI exp whose SVID
+    error wrapper costs about a fifth of the call; both end in the same function, and the tests
+    hold ``clamped_exp`` to math.exp bit for bit.  Where the name cannot be resolved (Windows),
+    numba's own helper is used.
+    """
+    try:
+        return ctypes.cast(ctypes.CDLL(None).exp, ctypes.c_void_p).value
+    except (OSError, AttributeError, TypeError):
+        from numba import _helperlib
+
+        return _helperlib.c_helpers["exp"]
+
+
+# A symbol of our own: compiled (and cached) kernels call it by name, resolved at load.
+llvm_binding.add_symbol("led_ros_c_exp", _c_exp_address())
+
+
+@intrinsic
+def _c_exp(typingctx, v):  # noqa: ARG001 (numba's intrinsic signature)
+    if not isinstance(v, types.Float):
+        return None
+
+    def codegen(context, builder, signature, args):
+        double = llvm_ir.DoubleType()
+        fn = cgutils.get_or_insert_function(builder.module, llvm_ir.FunctionType(double, [double]), "led_ros_c_exp")
+        return builder.call(fn, [context.cast(builder, args[0], signature.args[0], types.float64)])
+
+    return types.float64(v), codegen
+
+
 @numba.njit(cache=True, inline="always")
 def clamped_exp(v: float) -> float:
-    """exp(v) with v clamped to [EXP_NEGLIGIBLE, EXP_MAX]: never overflows or underflows."""
-    return math.exp(min(max(v, EXP_NEGLIGIBLE), EXP_MAX))
+    """exp(v) where ``logistic_of_exp`` uses it: v raised to EXP_NEGLIGIBLE, and 0 past EXP_MAX.
+
+    Never on exp's overflow or underflow paths (past EXP_MAX the value is not used).
+    """
+    return _c_exp(0.0 if v > EXP_MAX else max(v, EXP_NEGLIGIBLE))
 
 
 @numba.njit(cache=True, inline="always")
 def logistic_of_exp(v: float, e: float) -> float:
-    """1 / (1 + exp(v)) given e = clamped_exp(v): the same bits as the unclamped formula."""
+    """1 / (1 + exp(v)) given e = clamped_exp(v): the same bits as the plain formula."""
     return 0.0 if v > EXP_MAX else 1.0 / (1.0 + e)
 
 
