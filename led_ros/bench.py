@@ -57,7 +57,7 @@ from led_ros.config import RunConfig
 from led_ros.core.network import NetworkShape
 from led_ros.core.xnes import XNES, XNESParams
 from led_ros.engines.pymunk_exploration import NetworkPolicy
-from led_ros.tasks import TASK_SPECS
+from led_ros.tasks import get_task
 
 __all__ = ["compare_bench", "cpu_model", "fast_populations", "run_bench", "trained_population"]
 
@@ -97,7 +97,7 @@ def cpu_model() -> str:
 def _task_setup(task: str):
     world = RunConfig(task=task).world
     shape = NetworkShape(world.network_inputs, 6, 2)
-    return TASK_SPECS[task], world, shape
+    return get_task(task), world, shape
 
 
 def trained_population(task: str, generations: int = TRAINED_GENERATIONS, seed: int = 0) -> np.ndarray:
@@ -177,13 +177,13 @@ def _graph_figures(seconds: float) -> dict:
         from rclpy.parameter import Parameter
 
         from led_ros.nodes.graph_episodes import EpisodeClient, SimUnavailable
-        from led_ros.nodes.sim import SIM_TASKS, SimNode
+        from led_ros.nodes.sim import SimNode
     except ImportError as exc:
         reason = f"rclpy not importable ({exc})"
         figures["one_process_error"] = figures["across_processes_error"] = reason
         return figures
 
-    world = SIM_TASKS["exploration"].world()
+    world = get_task("exploration").world()
     shape = NetworkShape(world.network_inputs, 6, 2)
     params = np.random.default_rng(0).standard_normal(shape.n_params)
     figures["episode_steps"] = int(world.trial_steps)
@@ -301,7 +301,8 @@ def run_bench(seconds: float = 2.0) -> dict:
 
 # The worker of ``compare_bench``: run with PYTHONPATH at one source tree, it times that tree's fast
 # engines on the populations in DATA, one request ("task population seconds") per stdin line.  It
-# uses only what every version of the engines has (TASK_SPECS, RunConfig, evaluate_with_steps).
+# uses only what every version of the engines has (the task registry, RunConfig, evaluate_with_steps;
+# trees before the task folders have TASK_SPECS instead of get_task).
 _WORKER = r"""
 import json, sys, time
 import numpy as np
@@ -311,11 +312,15 @@ if not led_ros.__file__.startswith(tree):
     sys.exit(f"bench worker: led_ros imported from {led_ros.__file__}, not from {tree}")
 from led_ros.config import RunConfig
 from led_ros.core.network import NetworkShape
-from led_ros.tasks import TASK_SPECS
+try:
+    from led_ros.tasks import get_task
+except ImportError:
+    from led_ros.tasks import TASK_SPECS
+    get_task = TASK_SPECS.__getitem__
 pops = np.load(data)
 setups = {}
 for task in ("exploration", "positioning"):
-    spec, world = TASK_SPECS[task], RunConfig(task=task).world
+    spec, world = get_task(task), RunConfig(task=task).world
     engine = spec.fast_engine(world, NetworkShape(world.network_inputs, 6, 2), threads=1)
     trials = spec.make_trials(world, 0, world.trials_per_evaluation)
     for name in ("n01", "trained"):

@@ -19,14 +19,14 @@ from typing import Any, Union
 import yaml
 
 from led_ros.errors import UsageError
-from led_ros.worlds.exploration import ExplorationConfig
-from led_ros.worlds.positioning import PositioningConfig
+from led_ros.tasks import TASK_NAMES, get_task
 
 __all__ = [
     "CONDITIONS",
     "PAPER_CONDITIONS",
     "MAX_SEED",
     "TASKS",
+    "world_config_class",
     "DThenEConfig",
     "DemonstrationConfig",
     "EDConfig",
@@ -39,9 +39,13 @@ __all__ = [
     "resolve_config",
 ]
 
-# Each task's world configuration class: the `world` section of a config is read with it.
-WORLD_CONFIGS: dict[str, type] = {"exploration": ExplorationConfig, "positioning": PositioningConfig}
-TASKS = tuple(WORLD_CONFIGS)
+TASKS = TASK_NAMES  # the registry's (led_ros.tasks.REGISTRY)
+
+
+def world_config_class(task: str) -> type:
+    """The world configuration class of ``task``: the ``world`` section of a config is read with it."""
+    return get_task(task).world
+
 # The paper's conditions, and d-then-e: the sequential baseline its introduction argues against.
 PAPER_CONDITIONS = ("e", "d-offline", "d-online", "ed")
 CONDITIONS = PAPER_CONDITIONS + ("d-then-e",)
@@ -135,7 +139,7 @@ class RunConfig:
     hidden: int = 6
     threads: int = 1  # numba threads for evaluation; results do not depend on it
     # The task's world; None means its defaults (filled in by __post_init__).
-    world: Union[ExplorationConfig, PositioningConfig, None] = None
+    world: Any = None  # the task's world configuration, an instance of world_config_class(task)
     xnes: XNESConfig = field(default_factory=XNESConfig)
     demonstration: DemonstrationConfig = field(default_factory=DemonstrationConfig)
     ed: EDConfig = field(default_factory=EDConfig)
@@ -143,15 +147,15 @@ class RunConfig:
     selection: SelectionConfig = field(default_factory=SelectionConfig)
 
     def __post_init__(self) -> None:
-        if self.world is None and self.task in WORLD_CONFIGS:
-            object.__setattr__(self, "world", WORLD_CONFIGS[self.task]())
+        if self.world is None and self.task in TASKS:
+            object.__setattr__(self, "world", world_config_class(self.task)())
 
     def validate(self) -> None:
         """Raise UsageError for the first value that cannot run."""
         _choice("task", self.task, TASKS)
         check_seed(self.seed, "seed")
         _check_finite(self.resolved())
-        if not isinstance(self.world, WORLD_CONFIGS[self.task]):
+        if not isinstance(self.world, world_config_class(self.task)):
             raise UsageError(f"the world section does not describe the {self.task} task")
         _choice("condition", self.condition, CONDITIONS)
         _choice("ed.demonstration", self.ed.demonstration, ("offline", "online"))
@@ -283,9 +287,9 @@ def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     hints = typing.get_type_hints(cls)
     if cls is RunConfig:
         task = data.get("task", RunConfig.task)
-        if not isinstance(task, str) or task not in WORLD_CONFIGS:
+        if not isinstance(task, str) or task not in TASKS:
             raise UsageError(f"unknown task {task!r}; valid choices: {', '.join(TASKS)}")
-        hints["world"] = WORLD_CONFIGS[task]
+        hints["world"] = world_config_class(task)
     names = [f.name for f in dataclasses.fields(cls)]
     unknown = [k for k in data if k not in names]
     if unknown:

@@ -23,7 +23,7 @@ from led_ros.config import RunConfig, from_dict
 from led_ros.core.controller import load_controller
 from led_ros.core.network import NetworkShape
 from led_ros.errors import UsageError
-from led_ros.tasks import TASK_SPECS
+from led_ros.tasks import get_task
 
 __all__ = ["PROTOCOLS", "evaluate_controller", "summarize"]
 
@@ -66,7 +66,7 @@ def evaluate_controller(task: str, controller: str, trials: int | None, seed: in
 
     ``record``: also write the episodes as a recording there (see the module docstring).
     """
-    spec = TASK_SPECS[task]
+    spec = get_task(task)
     if protocol == "systematic" and spec.post_trials is None:
         raise UsageError(f"the {task} task has no systematic protocol; valid protocols: random")
     world, params, shape, label = _controller_world(task, controller)

@@ -46,6 +46,7 @@ __all__ = [
     "ODOM_FRAME",
     "MalformedMessage",
     "ObservationAssembler",
+    "ObservationLayout",
     "QOS_CLOCK",
     "QOS_LATCHED",
     "QOS_STREAM",
@@ -53,8 +54,6 @@ __all__ = [
     "SERVICE_END",
     "SERVICE_RESET",
     "SERVICE_STATUS",
-    "TOPIC_CAMERA_BLUE",
-    "TOPIC_CAMERA_RED",
     "TOPIC_CLOCK",
     "TOPIC_CMD_VEL",
     "TOPIC_IR",
@@ -66,7 +65,6 @@ __all__ = [
     "arena_markers",
     "clock_msg",
     "dt_ns",
-    "exploration_scan_layout",
     "fast_publisher_events",
     "fast_subscription_events",
     "ir_from_scan",
@@ -225,16 +223,6 @@ def scan_layout(angles_deg: Sequence[float], range_max: float, scan_time: float)
     if any(abs(b - a - step) > 1e-9 for a, b in zip(angles, angles[1:])):
         raise ValueError(f"sensor angles {tuple(angles_deg)} are not evenly spaced: not a LaserScan")
     return ScanLayout(len(angles), angles[0], step, angles[-1], float(range_max), float(scan_time))
-
-
-def exploration_scan_layout(config: Any) -> ScanLayout:
-    """The Khepera's 6 IR sensors: +60 deg down to -60 deg in steps of -24 deg.
-
-    ``range_max`` is the robot radius plus the IR model's longest reach (walls, 40 mm from the
-    body), since LaserScan ranges are measured from the frame's origin, the robot's centre.
-    """
-    reach = max(config.ir.range_m(0), config.ir.range_m(1))
-    return scan_layout(config.ir_angles_deg, config.robot_radius + reach, config.dt)
 
 
 def ir_scan(ir: np.ndarray, layout: ScanLayout, stamp: Time, frame_id: str = BASE_FRAME,
@@ -426,6 +414,54 @@ def arena_markers(arena_size: float, cylinders: np.ndarray, cylinder_radius: flo
     return out
 
 
+# --- A task's observation layout -----------------------------------------------------------------
+
+
+class ObservationLayout:
+    """How a task's observations and arena become messages: the sim node's and the recordings'.
+
+    A task's ``ros_layout`` (``led_ros.tasks.definition``) subclasses it and sets ``scans``: the
+    LaserScans an observation is published as, in input order, as (topic, ScanLayout, columns of
+    the observation).  The ``ir`` scan's ranges are the true distance along each beam to the first
+    wall or cylinder (+Inf beyond ``range_max``); other scans get theirs from ``scan_ranges``.
+    """
+
+    scans: list[tuple[str, ScanLayout, slice]]
+
+    def __init__(self, world: Any) -> None:
+        self.world = world
+
+    def cylinder_radii(self, cylinders: np.ndarray) -> list[float]:
+        return [float(self.world.cylinder_radius)] * len(cylinders)
+
+    def scan_ranges(self, topic: str, inputs: np.ndarray, x: float, y: float, cylinders: np.ndarray,
+                    radii: list[float]) -> np.ndarray:
+        raise ValueError(f"{type(self).__name__} has no ranges for its scan {topic!r}")
+
+    def ranges(self, observation: np.ndarray, pose: np.ndarray, cylinders: np.ndarray) -> list[np.ndarray]:
+        """Each scan's ``ranges`` (in ``scans`` order) for the robot at ``pose`` among ``cylinders``."""
+        from led_ros.worlds.rays import ray_distances
+
+        x, y, heading = (float(v) for v in pose)
+        radii = self.cylinder_radii(cylinders)
+        out = []
+        for topic, layout, columns in self.scans:
+            if topic == TOPIC_IR:
+                angles = heading + layout.angle_min + layout.angle_increment * np.arange(layout.n)
+                d = ray_distances(x, y, angles, self.world.arena_size, cylinders, radii)
+                out.append(np.where(d <= layout.range_max, d, np.inf))
+            else:
+                out.append(self.scan_ranges(topic, np.asarray(observation[columns]), x, y, cylinders, radii))
+        return out
+
+    def markers(self, cylinders: np.ndarray, stamp: Time) -> MarkerArray:
+        return arena_markers(self.world.arena_size, cylinders, self.world.cylinder_radius, stamp)
+
+    def scan_sizes(self) -> list[tuple[str, int]]:
+        """(topic, size) of each scan, in input order."""
+        return [(topic, columns.stop - columns.start) for topic, _layout, columns in self.scans]
+
+
 # --- Episode results --------------------------------------------------------------------------
 
 
@@ -492,8 +528,6 @@ def result_start_ns(result: dict[str, Any]) -> int:
 # Relative names (a namespace moves the whole graph), except /clock.
 
 TOPIC_IR = "ir"
-TOPIC_CAMERA_RED = "camera/red"  # positioning: red in the 12 camera sectors
-TOPIC_CAMERA_BLUE = "camera/blue"
 TOPIC_ODOM = "odom"
 TOPIC_CMD_VEL = "cmd_vel"
 TOPIC_MARKERS = "markers"

@@ -25,7 +25,6 @@ import yaml
 from led_ros.bags import reader as bag_reader
 from led_ros.bags.reader import BagError, open_bag
 from led_ros.bags.rollouts import (
-    ObservationLayout,
     demonstration_pairs,
     episodes_from_pymunk,
     episodes_from_rollout,
@@ -37,7 +36,8 @@ from led_ros.cli import main
 from led_ros.core.controller import load_controller
 from led_ros.core.network import NetworkShape
 from led_ros.errors import UsageError
-from led_ros.tasks import TASK_SPECS
+from led_ros.tasks import get_task
+from led_ros.tasks.exploration.ros import ir_scan_layout
 from led_ros.worlds.exploration import ExplorationConfig
 from led_ros.worlds.exploration import make_trials as exploration_trials
 from led_ros.worlds.positioning import PositioningConfig, make_post_trials
@@ -127,7 +127,7 @@ def check_episodes(decoded: dict[str, list], episodes, task: str, world, by: str
                       "/odom": n + len(episodes), "/cmd_vel": n, "/teaching_input": n,
                       "/episode/result": len(episodes)}, by
     axle = world.axle
-    layout = ObservationLayout(task, world)  # the beams' true ranges (test_rays.py holds its geometry)
+    layout = get_task(task).ros_layout(world)  # the beams' true ranges (test_rays.py holds its geometry)
     names = list(scans)
     cursor = {t: 0 for t in decoded}
     start = 0
@@ -217,19 +217,19 @@ def serialized(tmp_path_factory):
     root = tmp_path_factory.mktemp("serialized")
     out = {}
     trials = exploration_trials(EXPLORATION, 5, 2)
-    fast = TASK_SPECS["exploration"].fast_engine(EXPLORATION, SHAPE6)
+    fast = get_task("exploration").fast_engine(EXPLORATION, SHAPE6)
     for name, params in (("exploration-demonstrator-fast", None), ("exploration-network-fast", network(SHAPE6))):
         episodes = episodes_from_rollout(EXPLORATION, trials, fast.rollout(params, trials), params, SHAPE6)
         out[name] = (write_episodes(root / name, "exploration", EXPLORATION, episodes, trial_seed=5), episodes,
                      "exploration", EXPLORATION, 5)
-    slow = TASK_SPECS["exploration"].pymunk_engine_class()(EXPLORATION)
+    slow = get_task("exploration").pymunk_engine_class()(EXPLORATION)
     runs = [slow.run_episode(None, trials, k) for k in range(len(trials))]
     episodes = episodes_from_pymunk(EXPLORATION, trials, runs)
     out["exploration-demonstrator-pymunk"] = (
         write_episodes(root / "pymunk", "exploration", EXPLORATION, episodes, trial_seed=5), episodes,
         "exploration", EXPLORATION, 5)
     post = make_post_trials(POSITIONING, 2, 3)
-    pfast = TASK_SPECS["positioning"].fast_engine(POSITIONING, SHAPE32)
+    pfast = get_task("positioning").fast_engine(POSITIONING, SHAPE32)
     for name, params in (("positioning-demonstrator-fast", None), ("positioning-network-fast", network(SHAPE32))):
         episodes = episodes_from_rollout(POSITIONING, post, pfast.rollout(params, post), params, SHAPE32)
         out[name] = (write_episodes(root / name, "positioning", POSITIONING, episodes, trial_seed=2,
@@ -389,7 +389,7 @@ def test_training_records_the_best_controller_as_evaluate_record_does(trained_ru
     config = load_run_config(trained_run / "config.yaml", {})
     loaded = load_controller(trained_run / "best.npz")
     trials = exploration_trials(config.world, 1, 3)
-    rollout = TASK_SPECS["exploration"].fast_engine(config.world, loaded.shape).rollout(loaded.params, trials)
+    rollout = get_task("exploration").fast_engine(config.world, loaded.shape).rollout(loaded.params, trials)
     check_both_readers(best, episodes_from_rollout(config.world, trials, rollout, loaded.params, loaded.shape),
                        "exploration", config.world, 1)
 
@@ -400,13 +400,13 @@ def test_evaluate_record_pymunk_and_positioning(tmp_path):
                  "--record", str(tmp_path / "slow")]) == 0
     world = ExplorationConfig()
     trials = exploration_trials(world, 3, 1)
-    run = TASK_SPECS["exploration"].pymunk_engine_class()(world).run_episode(None, trials, 0)
+    run = get_task("exploration").pymunk_engine_class()(world).run_episode(None, trials, 0)
     check_both_readers(tmp_path / "slow", episodes_from_pymunk(world, trials, [run]), "exploration", world, 3)
     assert main(["evaluate", "--task", "positioning", "--controller", "demonstrator", "--protocol", "systematic",
                  "--seed", "4", "--trials", "2", "--record", str(tmp_path / "pos")]) == 0
     pworld = PositioningConfig()
     post = make_post_trials(pworld, 4, 2)
-    rollout = TASK_SPECS["positioning"].fast_engine(pworld, SHAPE32).rollout(None, post)
+    rollout = get_task("positioning").fast_engine(pworld, SHAPE32).rollout(None, post)
     check_both_readers(tmp_path / "pos", episodes_from_rollout(pworld, post, rollout), "positioning", pworld, 4)
     results = [result_values(e[-1]) for e in read_mcap_ros2(tmp_path / "pos")["/episode/result"]]
     assert [r["protocol"] for r in results] == ["systematic", "systematic"]
@@ -418,7 +418,7 @@ def test_the_tracked_sample_is_the_demonstrator_on_trial_0(tmp_path):
     assert sum(p.stat().st_size for p in SAMPLE.iterdir()) < 400_000
     world = ExplorationConfig()
     trials = exploration_trials(world, 0, 1)
-    rollout = TASK_SPECS["exploration"].fast_engine(world, SHAPE6).rollout(None, trials)
+    rollout = get_task("exploration").fast_engine(world, SHAPE6).rollout(None, trials)
     check_both_readers(SAMPLE, episodes_from_rollout(world, trials, rollout), "exploration", world, 0)
 
 
@@ -437,7 +437,7 @@ def rosbag2_style_file(path: Path, *, version: int = 9, start_wall: int = 1_700_
 
     path.mkdir()
     world = ExplorationConfig()
-    layout = m.exploration_scan_layout(world)
+    layout = ir_scan_layout(world)
     writer = Writer(str(path / f"{path.name}_0.mcap"), chunk_size=768 * 1024, compression=CompressionType.NONE,
                     enable_crcs=False)
     writer.start(profile="ros2", library="libmcap 1.2.1")
@@ -464,7 +464,7 @@ def rosbag2_style_file(path: Path, *, version: int = 9, start_wall: int = 1_700_
         channels[topic] = writer.register_channel(topic, "cdr", schema, {
             "offered_qos_profiles": offered, "topic_type_hash": type_hash(type_name)})
     trials = exploration_trials(world, 9, 1)
-    rollout = TASK_SPECS["exploration"].fast_engine(world, SHAPE6).rollout(None, trials)
+    rollout = get_task("exploration").fast_engine(world, SHAPE6).rollout(None, trials)
     wall = start_wall
     writer.add_message(channels["/markers"], wall, serialize_message(
         m.arena_markers(world.arena_size, trials.cylinders[0], world.cylinder_radius, m.time_from_ns(0))), wall + 9)
@@ -921,7 +921,7 @@ def test_pairs_a_rosbag2_lockstep_recording_in_publication_order(tmp_path):
 
     world = ExplorationConfig()
     trials = exploration_trials(world, 8, 1)
-    rollout = TASK_SPECS["exploration"].fast_engine(world, SHAPE6).rollout(None, trials)
+    rollout = get_task("exploration").fast_engine(world, SHAPE6).rollout(None, trials)
     bag_dir = tmp_path / "lockstep"
     bag_dir.mkdir()
     writer = Writer(str(bag_dir / "lockstep_0.mcap"), compression=CompressionType.NONE, enable_crcs=False)
@@ -931,7 +931,7 @@ def test_pairs_a_rosbag2_lockstep_recording_in_publication_order(tmp_path):
         schema = writer.register_schema(type_name, "ros2msg", message_definition(type_name).encode())
         channels[topic] = writer.register_channel(topic, "cdr", schema, {"offered_qos_profiles": dump_qos([QosSpec()]),
                                                                          "topic_type_hash": type_hash(type_name)})
-    layout = m.exploration_scan_layout(world)
+    layout = ir_scan_layout(world)
     wall = 1_700_000_000_000_000_000
     for k in range(300):
         published_ir, published_cmd = wall + k * 1_000_000, wall + k * 1_000_000 + 400_000

@@ -34,8 +34,8 @@ from led_ros.core.network import NetworkShape, forward  # noqa: E402
 from led_ros.engines.fast_exploration import Driver  # noqa: E402
 from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
 from led_ros.nodes.graph_episodes import EpisodeClient, GraphEngine, SimUnavailable  # noqa: E402
-from led_ros.nodes.sim import SIM_TASKS, SimNode  # noqa: E402
-from led_ros.tasks import TASK_SPECS  # noqa: E402
+from led_ros.nodes.sim import SimNode  # noqa: E402
+from led_ros.tasks import get_task  # noqa: E402
 from led_ros.worlds.exploration import demonstrator_speeds  # noqa: E402
 from test_learner import Process, final_visible_fitness, learner, processes  # noqa: E402,F401 (a fixture)
 
@@ -74,10 +74,10 @@ class InProcessGraph:
 
 
 def task_setup(task: str, hidden: int = 3):
-    world = SIM_TASKS[task].world()
+    world = get_task(task).world()
     world = dataclasses.replace(world, trial_steps=STEPS)
     shape = NetworkShape(world.network_inputs, hidden, 2)
-    spec = TASK_SPECS[task]
+    spec = get_task(task)
     return world, shape, spec.fast_engine(world, shape), spec.make_trials(world, 5, 2)
 
 
@@ -151,8 +151,8 @@ def test_learner_trains_positioning_and_shows_its_episodes(tmp_path, processes):
     best = load_controller(out / "best.npz")
     assert best.task == "positioning"
     world = load_run_config(out / "config.yaml", {}).world
-    engine = TASK_SPECS["positioning"].pymunk_engine_class()(world)
-    trial = TASK_SPECS["positioning"].make_trials(world, 1, 1)
+    engine = get_task("positioning").pymunk_engine_class()(world)
+    trial = get_task("positioning").make_trials(world, 1, 1)
     assert final_visible_fitness(err) == pytest.approx(float(engine.evaluate(best.params, best.shape, trial)[0]),
                                                        abs=1e-6)
 
@@ -193,7 +193,7 @@ def test_backend_graph_learns_from_a_scripted_teacher(tmp_path, processes):
     topic: here a scripted node that always turns on the spot.  The network's teaching error falls
     and its outputs move to that teacher's targets, far from the demonstrator's."""
     domain = domain_id("learner-scripted-teacher")
-    world = SIM_TASKS["exploration"].world()
+    world = get_task("exploration").world()
     assert world.axle == 0.053  # the scripted teacher's
     teacher = Process([sys.executable, "-c", SCRIPTED_TEACHER], domain, tmp_path, "teacher")
     processes.append(teacher)

@@ -33,6 +33,7 @@ from led_ros.core.controller import Controller, save_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.engines.pymunk_exploration import NetworkPolicy, PymunkExplorationEngine  # noqa: E402
 from led_ros import messages as m  # noqa: E402
+from led_ros.tasks.exploration.ros import ir_scan_layout  # noqa: E402
 from ros_graph import Graph  # noqa: E402
 from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
 from led_ros.nodes.policy import PolicyNode  # noqa: E402
@@ -72,7 +73,7 @@ def test_twist_wheels_round_trip_and_clipping():
 
 
 def test_laserscan_layout():
-    layout = m.exploration_scan_layout(WORLD)
+    layout = ir_scan_layout(WORLD)
     ir = np.array([0.0, 0.1, 0.25, 1.0, 0.333333333333, 0.7])
     msg = m.ir_scan(ir, layout, m.time_from_ns(1_250_000_000))
     assert msg.header.frame_id == "base_link"
@@ -360,7 +361,7 @@ def test_bad_messages_are_dropped_and_nodes_keep_running(graph, capfd):
                             and sim.count_publishers(m.TOPIC_CMD_VEL) >= 1)
     assert graph.call(m.SERVICE_RESET).success
     assert graph.spin_until(lambda: len(teaching) == 1)  # the step-0 observation
-    layout = m.exploration_scan_layout(WORLD)
+    layout = ir_scan_layout(WORLD)
     for k, bad in enumerate([[0.1] * 5, [math.nan] * 6, [0.2] * 7, [2.0] * 6]):
         scan_pub.publish(m.ir_scan(np.array(bad), dataclasses.replace(layout, n=len(bad)), m.time_from_ns(10**9 + k)))
     bad_twist = m.twist_msg(math.nan, 0.0)
@@ -393,7 +394,7 @@ def test_policy_drops_bad_scans_and_answers_good_ones(graph, tmp_path, capfd):
     scan_pub = graph.probe.create_publisher(LaserScan, m.TOPIC_IR, m.QOS_STREAM)
     assert graph.spin_until(lambda: policy.count_publishers(m.TOPIC_IR) >= 1
                             and policy.count_subscribers(m.TOPIC_CMD_VEL) >= 1)
-    layout = m.exploration_scan_layout(WORLD)
+    layout = ir_scan_layout(WORLD)
     for k, bad in enumerate([[0.3] * 4, [0.1, 0.2, math.nan, 0.0, 0.0, 0.0], [1.0] * 8]):
         scan_pub.publish(m.ir_scan(np.array(bad), dataclasses.replace(layout, n=len(bad)), m.time_from_ns(k)))
     good = np.array([0.0, 0.2, 0.9, 0.4, 0.0, 0.05])

@@ -24,12 +24,13 @@ from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import LaserScan  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
-from led_ros.bags.rollouts import ObservationLayout  # noqa: E402
 from led_ros.config import RunConfig  # noqa: E402
 from led_ros.core.controller import Controller, save_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.engines.pymunk_positioning import NetworkPolicy, PymunkPositioningEngine  # noqa: E402
 from led_ros import messages as m  # noqa: E402
+from led_ros.tasks import get_task  # noqa: E402
+from led_ros.tasks.positioning.ros import TOPIC_CAMERA_BLUE, TOPIC_CAMERA_RED  # noqa: E402
 from ros_graph import Graph  # noqa: E402
 from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
 from led_ros.nodes.policy import PolicyNode  # noqa: E402
@@ -90,7 +91,7 @@ def test_positioning_demonstration_matches_the_engine(graph):
     sim = graph.add(SimNode, task="positioning", trial_seed=seed, trial_index=index, autostart=False,
                     resend_period=0.0)
     graph.add(DemonstratorNode, task="positioning", drive=True)
-    scans = {t: graph.record(LaserScan, t) for t in (m.TOPIC_IR, m.TOPIC_CAMERA_RED, m.TOPIC_CAMERA_BLUE)}
+    scans = {t: graph.record(LaserScan, t) for t in (m.TOPIC_IR, TOPIC_CAMERA_RED, TOPIC_CAMERA_BLUE)}
     odom = graph.record(Odometry, m.TOPIC_ODOM)
     teaching = graph.record(TwistStamped, m.TOPIC_TEACHING)
     markers = graph.record(MarkerArray, m.TOPIC_MARKERS, m.QOS_LATCHED)
@@ -123,10 +124,10 @@ def test_positioning_demonstration_matches_the_engine(graph):
         assert [m.ns_from_time(x.header.stamp) for x in s] == stamps, topic
 
     # The layout of msg_docs/recording.md: 8 IR groups at g x 45 deg, 12 sectors at j x 30 deg.
-    ir, red, blue = (scans[t][0] for t in (m.TOPIC_IR, m.TOPIC_CAMERA_RED, m.TOPIC_CAMERA_BLUE))
+    ir, red, blue = (scans[t][0] for t in (m.TOPIC_IR, TOPIC_CAMERA_RED, TOPIC_CAMERA_BLUE))
     assert len(ir.intensities) == 8 and len(ir.ranges) == 8
     # Ranges: the true distances of the recordings' layout at the start pose (test_rays.py: geometry).
-    want = ObservationLayout("positioning", WORLD).ranges(np.array(state["observation"]), np.array(state["pose"]),
+    want = get_task("positioning").ros_layout(WORLD).ranges(np.array(state["observation"]), np.array(state["pose"]),
                                                            np.array(state["cylinders"]))
     for scan, beams in zip((ir, red, blue), want):
         np.testing.assert_array_equal(np.asarray(scan.ranges), beams.astype(np.float32))
@@ -172,7 +173,7 @@ def test_positioning_policy_matches_the_engine(graph, tmp_path):
     sim = graph.add(SimNode, task="positioning", trial_seed=seed, trial_index=0, trial_steps=steps,
                     autostart=False, resend_period=0.0)
     graph.add(PolicyNode, controller=str(path))
-    graph.connected(sim, topics=(m.TOPIC_IR, m.TOPIC_CAMERA_RED, m.TOPIC_CAMERA_BLUE))
+    graph.connected(sim, topics=(m.TOPIC_IR, TOPIC_CAMERA_RED, TOPIC_CAMERA_BLUE))
     network = NetworkPolicy(SHAPE, params)
     engine = PymunkPositioningEngine(world)
     for index in (0, 1):

@@ -8,9 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from led_ros.bags.rollouts import ObservationLayout
 from led_ros.core.network import NetworkShape
-from led_ros.tasks import TASK_SPECS
+from led_ros.tasks import get_task
 from led_ros.worlds.exploration import ExplorationConfig
 from led_ros.worlds.exploration import make_trials as exploration_trials
 from led_ros.worlds.positioning import PositioningConfig
@@ -40,7 +39,7 @@ def test_a_cylinder_ahead_is_hit_on_its_near_surface_and_one_behind_or_beside_is
 
 def test_exploration_beams_beyond_the_ir_reach_are_inf():
     world = ExplorationConfig()
-    layout = ObservationLayout("exploration", world)
+    layout = get_task("exploration").ros_layout(world)
     scan = layout.scans[0][1]
     # In the middle of the arena, nothing within reach: every beam +Inf.
     far = layout.ranges(np.zeros(6), np.array([0.5, 0.5, 0.0]), np.zeros((0, 2)))[0]
@@ -61,9 +60,9 @@ def test_a_beam_that_meets_a_surface_within_reach_senses_it():
     IR's reach (80 % of the shorter of the two) is a sensor whose reading is positive, on every 10th
     state of the demonstrator's episodes."""
     world = ExplorationConfig()
-    layout = ObservationLayout("exploration", world)
+    layout = get_task("exploration").ros_layout(world)
     trials = exploration_trials(world, 11, 25)
-    rollout = TASK_SPECS["exploration"].fast_engine(world, NetworkShape(6, 2, 2)).rollout(None, trials)
+    rollout = get_task("exploration").fast_engine(world, NetworkShape(6, 2, 2)).rollout(None, trials)
     reach = world.robot_radius + 0.8 * min(world.ir.range_m(0), world.ir.range_m(1))
     seen = 0
     for t in range(len(trials)):
@@ -77,7 +76,7 @@ def test_a_beam_that_meets_a_surface_within_reach_senses_it():
 
 def test_positioning_camera_ranges_are_the_seen_cylinders_distance():
     world = PositioningConfig()
-    layout = ObservationLayout("positioning", world)
+    layout = get_task("positioning").ros_layout(world)
     cylinders = np.array([[2.0, 2.0], [2.0, 4.0]])  # red, blue
     pose = np.array([1.0, 2.0, 0.0])
     observation = np.zeros(32)

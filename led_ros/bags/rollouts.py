@@ -33,8 +33,8 @@ from led_ros.bags.writer import BagWriter, check_target, graph_offered_qos
 from led_ros.config import PAIRINGS
 from led_ros.core.network import NetworkShape, forward
 
-__all__ = ["Demonstrations", "EpisodeRecord", "ObservationLayout", "demonstration_pairs", "episodes_from_pymunk",
-           "episodes_from_rollout", "observation_scans", "record_controller", "topic_names", "write_episodes"]
+__all__ = ["Demonstrations", "EpisodeRecord", "demonstration_pairs", "episodes_from_pymunk", "episodes_from_rollout",
+           "record_controller", "topic_names", "write_episodes"]
 
 @dataclass(frozen=True)
 class EpisodeRecord:
@@ -110,13 +110,17 @@ def _resolve(name: str, namespace: str) -> str:
     return f"/{ns}/{name}" if ns else f"/{name}"
 
 
-def topic_names(task: str, namespace: str = "/", teaching: bool = True) -> dict[str, str]:
+def _layout(task: str, world: Any) -> Any:
+    from led_ros.tasks import get_task
+
+    return get_task(task).ros_layout(world)
+
+
+def topic_names(task: str, world: Any, namespace: str = "/", teaching: bool = True) -> dict[str, str]:
     """{graph name: recorded topic} of a task's recording (``ir`` -> ``/ir``, ``/clock`` stays)."""
     from led_ros import messages as m
 
-    names = [m.TOPIC_MARKERS, m.TOPIC_IR]
-    if task == "positioning":
-        names += ["camera/red", "camera/blue"]
+    names = [m.TOPIC_MARKERS] + [topic for topic, _ in _layout(task, world).scan_sizes()]
     names += [m.TOPIC_CLOCK, m.TOPIC_ODOM, m.TOPIC_CMD_VEL]
     if teaching:
         names.append(m.TOPIC_TEACHING)
@@ -124,97 +128,20 @@ def topic_names(task: str, namespace: str = "/", teaching: bool = True) -> dict[
     return {name: _resolve(name, namespace) for name in names}
 
 
-def _topic_types() -> dict[str, tuple[str, Any]]:
+def _topic_types(scans: Sequence[str]) -> dict[str, tuple[str, Any]]:
+    """{graph name: (type, QoS)} of a recording whose observation is the LaserScans ``scans``."""
     from led_ros import messages as m
 
     stream, latched, clock = m.QOS_STREAM, m.QOS_LATCHED, m.QOS_CLOCK
     return {
         m.TOPIC_MARKERS: ("visualization_msgs/msg/MarkerArray", latched),
-        m.TOPIC_IR: ("sensor_msgs/msg/LaserScan", stream),
-        "camera/red": ("sensor_msgs/msg/LaserScan", stream),
-        "camera/blue": ("sensor_msgs/msg/LaserScan", stream),
+        **{scan: ("sensor_msgs/msg/LaserScan", stream) for scan in scans},
         m.TOPIC_CLOCK: ("rosgraph_msgs/msg/Clock", clock),
         m.TOPIC_ODOM: ("nav_msgs/msg/Odometry", stream),
         m.TOPIC_CMD_VEL: ("geometry_msgs/msg/Twist", stream),
         m.TOPIC_TEACHING: ("geometry_msgs/msg/TwistStamped", stream),
         m.TOPIC_RESULT: ("diagnostic_msgs/msg/DiagnosticArray", stream),
     }
-
-
-# --- Task layouts ---------------------------------------------------------------------------
-
-class ObservationLayout:
-    """How a task's observations and arena become messages (the recordings' and the sim node's)."""
-
-    def __init__(self, task: str, world: Any) -> None:
-        from led_ros import messages as m
-
-        self.task = task
-        self.world = world
-        if task == "exploration":
-            self.scans = [("ir", m.exploration_scan_layout(world), slice(0, world.n_sensors))]
-        elif task == "positioning":
-            from led_ros.worlds.exploration import WALL
-
-            step = 360.0 / world.n_ir
-            groups = [world.ir_first_angle_deg + (g * world.ir_group_size + (world.ir_group_size - 1) / 2) * step
-                      for g in range(world.n_groups)]
-            sectors = [world.camera_first_sector_centre_deg + 360.0 / world.camera_sectors * j
-                       for j in range(world.camera_sectors)]
-            reach = world.camera_range if world.camera_range > 0 else math.inf
-            g, s = world.n_groups, world.camera_sectors
-            self.scans = [
-                ("ir", m.scan_layout(groups, world.robot_radius + world.ir.range_m(WALL), world.dt), slice(0, g)),
-                ("camera/red", m.scan_layout(sectors, reach, world.dt), slice(g, g + s)),
-                ("camera/blue", m.scan_layout(sectors, reach, world.dt), slice(g + s, g + 2 * s)),
-            ]
-        else:
-            raise ValueError(f"no recording layout for task {task!r}")
-
-    def ranges(self, observation: np.ndarray, pose: np.ndarray, cylinders: np.ndarray) -> list[np.ndarray]:
-        """Each scan's ``ranges`` (in ``scans`` order) for the robot at ``pose`` among ``cylinders``.
-
-        IR beams: the distance along the beam to the first wall or cylinder, +Inf beyond the
-        scan's ``range_max``.  Camera sectors (positioning): the distance to the surface of the
-        sector's colour where the sector sees it (its input > 0), else +Inf.
-        """
-        from led_ros.worlds.rays import ray_distances
-
-        w = self.world
-        x, y, heading = (float(v) for v in pose)
-        radii = ([w.red_radius, w.blue_radius] if self.task == "positioning"
-                 else [w.cylinder_radius] * len(cylinders))
-        out = []
-        for topic, layout, columns in self.scans:
-            if topic == "ir":
-                angles = heading + layout.angle_min + layout.angle_increment * np.arange(layout.n)
-                d = ray_distances(x, y, angles, w.arena_size, cylinders, radii)
-                out.append(np.where(d <= layout.range_max, d, np.inf))
-            else:  # camera/red (cylinder 0) or camera/blue (cylinder 1)
-                k = 0 if topic == "camera/red" else 1
-                gap = float(np.hypot(*(np.asarray(cylinders[k], dtype=float) - (x, y)))) - radii[k]
-                out.append(np.where(np.asarray(observation[columns]) > 0, gap, np.inf))
-        return out
-
-    def markers(self, cylinders: np.ndarray, stamp: Any) -> Any:
-        from std_msgs.msg import ColorRGBA
-
-        from led_ros import messages as m
-
-        w = self.world
-        if self.task == "exploration":
-            return m.arena_markers(w.arena_size, cylinders, w.cylinder_radius, stamp)
-        out = m.arena_markers(w.arena_size, cylinders, w.red_radius, stamp)
-        red, blue = out.markers[2], out.markers[3]  # DELETEALL, walls, red (id 0), blue (id 1)
-        red.color = ColorRGBA(r=0.85, g=0.1, b=0.1, a=1.0)
-        blue.color = ColorRGBA(r=0.1, g=0.2, b=0.85, a=1.0)
-        blue.scale.x = blue.scale.y = 2.0 * float(w.blue_radius)
-        return out
-
-
-def observation_scans(task: str, world: Any) -> list[tuple[str, int]]:
-    """(topic, size) of each LaserScan a ``task`` observation is published as, in input order."""
-    return [(topic, columns.stop - columns.start) for topic, _layout, columns in ObservationLayout(task, world).scans]
 
 
 # --- Writing --------------------------------------------------------------------------------
@@ -229,9 +156,9 @@ def write_episodes(target: Path | str, task: str, world: Any, episodes: Sequence
     from led_ros import messages as m
 
     check_target(target, force)
-    layout = ObservationLayout(task, world)
-    names = topic_names(task, namespace, teaching)
-    types = _topic_types()
+    layout = _layout(task, world)
+    names = topic_names(task, world, namespace, teaching)
+    types = _topic_types([topic for topic, _ in layout.scan_sizes()])
     dt = m.dt_ns(world.dt)
     axle = float(world.axle)
     with BagWriter(target, force=force) as bag:
@@ -277,10 +204,10 @@ def record_controller(target: Path | str, task: str, world: Any, trials: Any, pa
                       shape: NetworkShape, *, trial_seed: int, first: int = 0, protocol: str = "random",
                       engine: str = "fast", force: bool = False, namespace: str = "/") -> Path:
     """Run a controller (``params`` None: the demonstrator) on ``trials`` with an engine and record it."""
-    from led_ros.tasks import TASK_SPECS
+    from led_ros.tasks import get_task
 
     check_target(target, force)
-    spec = TASK_SPECS[task]
+    spec = get_task(task)
     if engine == "fast":
         rollout = spec.fast_engine(world, shape).rollout(params, trials)
         episodes = episodes_from_rollout(world, trials, rollout, params, shape, first)
@@ -351,11 +278,8 @@ def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str 
     if pairing not in PAIRINGS:
         raise ValueError(f"unknown pairing {pairing!r}; valid: {', '.join(PAIRINGS)}")
     bag = open_bag(path)
-    scans = ["ir", "camera/red", "camera/blue"] if task == "positioning" else ["ir"]
-    if task == "positioning":
-        widths = {"ir": world.n_groups, "camera/red": world.camera_sectors, "camera/blue": world.camera_sectors}
-    else:
-        widths = {"ir": world.n_sensors}
+    widths = dict(_layout(task, world).scan_sizes())
+    scans = list(widths)
     needs = {name: ("sensor_msgs/msg/LaserScan",) for name in scans}
     needs["cmd_vel"] = ("geometry_msgs/msg/Twist",)
     needs["teaching_input"] = ("geometry_msgs/msg/TwistStamped",)

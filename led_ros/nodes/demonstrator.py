@@ -25,9 +25,7 @@ gets no second answer.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Callable
-
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -39,54 +37,13 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import LaserScan
 from visualization_msgs.msg import Marker, MarkerArray
 
-from led_ros.errors import UsageError
 from led_ros import messages as m
+from led_ros.errors import UsageError
 from led_ros.nodes._ros import declare_parameters, run
-from led_ros.worlds import exploration, positioning
+from led_ros.tasks import TASK_NAMES, get_task
 
-__all__ = ["DEMONSTRATORS", "DemonstratorNode", "DemonstratorTask", "main"]
+__all__ = ["DemonstratorNode", "main"]
 
-
-@dataclass(frozen=True)
-class DemonstratorTask:
-    """A task's demonstrator: its world and a function (world) -> policy.
-
-    ``state`` False: the policy maps the IR readings (n_sensors,) to wheel speeds.  ``state`` True:
-    it maps the exact state, (pose (3,), cylinders (2, 2): red, blue), to wheel speeds.
-    """
-
-    world: Callable[[], Any]
-    make_policy: Callable[[Any], Callable[..., tuple[float, float]]]
-    state: bool = False
-
-
-def _exploration_policy(world: exploration.ExplorationConfig) -> Callable[[np.ndarray], tuple[float, float]]:
-    left = np.array(world.demonstrator_left_sensors, dtype=np.int64)
-    right = np.array(world.demonstrator_right_sensors, dtype=np.int64)
-    threshold, vmax = float(world.demonstrator_active_threshold), float(world.max_wheel_speed)
-
-    def policy(ir: np.ndarray) -> tuple[float, float]:
-        return exploration.demonstrator_speeds(ir, left, right, threshold, vmax)
-
-    return policy
-
-
-def _positioning_policy(world: positioning.PositioningConfig) -> Callable[[np.ndarray, np.ndarray], tuple[float, float]]:
-    k, vmax, vmin = float(world.demonstrator_k), float(world.demonstrator_vmax), float(world.demonstrator_vmin)
-    left_positive = world.demonstrator_theta == "left-positive"
-
-    def policy(pose: np.ndarray, cylinders: np.ndarray) -> tuple[float, float]:
-        (rx, ry), (bx, by) = cylinders
-        return positioning.demonstrator_speeds(float(pose[0]), float(pose[1]), float(pose[2]), float(rx), float(ry),
-                                               float(bx), float(by), k, vmax, vmin, left_positive)
-
-    return policy
-
-
-DEMONSTRATORS: dict[str, DemonstratorTask] = {
-    "exploration": DemonstratorTask(exploration.ExplorationConfig, _exploration_policy),
-    "positioning": DemonstratorTask(positioning.PositioningConfig, _positioning_policy, state=True),
-}
 
 _MAX_PENDING = 64  # observations of the exact-state demonstrator waiting for their other half
 
@@ -102,7 +59,7 @@ def cylinders_from_markers(msg: MarkerArray) -> np.ndarray | None:
 
 
 PARAMETERS: dict[str, tuple[Any, str]] = {
-    "task": ("exploration", "the task whose demonstrator runs: " + ", ".join(DEMONSTRATORS)),
+    "task": ("exploration", "the task whose demonstrator runs: " + ", ".join(TASK_NAMES)),
     "drive": (False, "bool: also publish the action on cmd_vel (the demonstrator drives)"),
 }
 
@@ -119,8 +76,8 @@ class DemonstratorNode(Node):
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         declare_parameters(self, PARAMETERS, refuse_unknown=refuse_unknown_parameters)
         task = self.get_parameter("task").value
-        if task not in DEMONSTRATORS:
-            raise UsageError(f"unknown task {task!r}; valid tasks: {', '.join(DEMONSTRATORS)}")
+        if task not in TASK_NAMES:
+            raise UsageError(f"unknown task {task!r}; valid tasks: {', '.join(TASK_NAMES)}")
         self._configure(task)
         self._drive = bool(self.get_parameter("drive").value)
         self.add_on_set_parameters_callback(self.parameters_callback)
@@ -137,10 +94,11 @@ class DemonstratorNode(Node):
         self._subscribe_state()
 
     def _configure(self, task: str) -> None:
-        world = DEMONSTRATORS[task].world()
+        definition = get_task(task)
+        world = definition.world()
         self._n, self._axle = world.n_sensors, float(world.axle)
-        self._policy = DEMONSTRATORS[task].make_policy(world)
-        self._state = DEMONSTRATORS[task].state
+        self._policy = definition.demonstrator_policy(world)
+        self._state = definition.demonstrator_reads_state
         self._dt_ns = m.dt_ns(world.dt)
         # Exact-state demonstrator: markers by episode start (ns), the last step of ended episodes,
         # and observations waiting for their ir or odom: stamp ns -> [ir seen, pose or None, stamp].
@@ -162,9 +120,9 @@ class DemonstratorNode(Node):
 
     def parameters_callback(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:
-            if p.name == "task" and p.value not in DEMONSTRATORS:
+            if p.name == "task" and p.value not in TASK_NAMES:
                 return SetParametersResult(successful=False, reason=f"unknown task {p.value!r}; valid tasks: "
-                                           + ", ".join(DEMONSTRATORS))
+                                           + ", ".join(TASK_NAMES))
         for p in params:
             if p.name == "task":
                 self._configure(p.value)

@@ -10,7 +10,7 @@ in this process or another), exactly as any ROS controller would:
 3. it answers each observation of that episode once with a ``cmd_vel`` command from the network
    (lockstep: every command is one step).  An observation is the scans of one stamp: ``ir`` for
    exploration; ``ir``, ``camera/red`` and ``camera/blue`` for positioning, answered once all
-   three have arrived (``led_ros.bags.rollouts.observation_scans``);
+   three have arrived (the task's ``ros_layout``);
 4. the episode is over when the sim publishes its ``episode/result`` (same ``start_stamp``).
 
 Observations of other episodes (older stamps, the sim's autostarted episode) are never answered,
@@ -385,11 +385,11 @@ class EpisodeClient:
         ``params``), which it updates.  Raises SimUnavailable if the sim or the teacher
         stops answering for ``timeout`` s, RuntimeError if the episode is ended by someone else.
         """
-        from led_ros.bags.rollouts import observation_scans
+        from led_ros.tasks import get_task
 
         wanted = {"task": task, "trial_seed": int(trial_seed), "trial_index": int(trial_index),
                   "trial_steps": int(world.trial_steps)}
-        scans = observation_scans(task, world)
+        scans = get_task(task).ros_layout(world).scan_sizes()
         self._subscribe_scans([topic for topic, _ in scans])
         policy = NetworkPolicy(shape, params)
         if learning is not None:

@@ -176,9 +176,9 @@ def settings_from_values(values: dict[str, Any]) -> LearnerSettings:
 
 def world_differences(config: Any) -> list[str]:
     """The world keys in which ``config`` differs from the sim's world (trial length and count aside)."""
-    from led_ros.nodes.sim import SIM_TASKS
+    from led_ros.tasks import get_task
 
-    default = SIM_TASKS[config.task].world()
+    default = get_task(config.task).world()
     world = dataclasses.replace(config.world, trial_steps=default.trial_steps,
                                 trials_per_evaluation=default.trials_per_evaluation)
     return [f.name for f in dataclasses.fields(world) if getattr(world, f.name) != getattr(default, f.name)]

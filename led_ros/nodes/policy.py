@@ -22,17 +22,15 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import LaserScan
 
-from led_ros.bags.rollouts import observation_scans
 from led_ros.config import RunConfig, from_dict
 from led_ros.core.controller import load_controller
 from led_ros.engines.pymunk_exploration import NetworkPolicy
 from led_ros.errors import UsageError
 from led_ros import messages as m
 from led_ros.nodes._ros import declare_parameters, run
+from led_ros.tasks import TASK_NAMES, get_task
 
 __all__ = ["LoadedPolicy", "PolicyNode", "load_policy", "main"]
-
-TASKS = ("exploration", "positioning")
 
 PARAMETERS: dict[str, tuple[Any, str]] = {
     "controller": ("", "path of a controller .npz written by led-ros train (required)"),
@@ -46,9 +44,9 @@ class LoadedPolicy:
         if not path:
             raise UsageError("parameter 'controller' is required: the path of a .npz from led-ros train")
         loaded = load_controller(Path(path))
-        if loaded.task not in TASKS:
+        if loaded.task not in TASK_NAMES:
             raise UsageError(f"controller file {path} is for task {loaded.task!r}; the policy node runs "
-                             f"{', '.join(TASKS)}")
+                             f"{', '.join(TASK_NAMES)}")
         try:
             run_config = from_dict(RunConfig, loaded.config)
             run_config.validate()
@@ -60,7 +58,7 @@ class LoadedPolicy:
                              f"needs {world.network_inputs}-H-2")
         self.path, self.task, self.world = path, loaded.task, world
         self.n_inputs = world.network_inputs
-        self.scans = observation_scans(loaded.task, world)  # (topic, size), in input order
+        self.scans = get_task(loaded.task).ros_layout(world).scan_sizes()  # (topic, size), in input order
         self.network = NetworkPolicy(loaded.shape, loaded.params)
 
     def wheel_speeds(self, inputs) -> tuple[float, float]:

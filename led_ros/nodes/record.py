@@ -46,10 +46,19 @@ from typing import Any, Callable, Sequence
 
 from led_ros.nodes._ros import apply_loopback_default, finish, init, non_ros_args, spin_until, tear_down
 
-__all__ = ["DEFAULT_TOPICS", "RecorderNode", "main", "stamp_offset"]
+__all__ = ["RecorderNode", "default_topics", "main", "stamp_offset"]
 
-DEFAULT_TOPICS = ("ir", "camera/red", "camera/blue", "odom", "cmd_vel", "teaching_input", "markers", "/clock",
-                  "episode/result")
+GRAPH_TOPICS = ("odom", "cmd_vel", "teaching_input", "markers", "/clock", "episode/result")
+
+
+def default_topics() -> list[str]:
+    """The graph's topics: every registered task's observation scans, then the rest."""
+    from led_ros.tasks import TASK_NAMES, get_task
+
+    scans = [topic for name in TASK_NAMES
+             for topic, _ in get_task(name).ros_layout(get_task(name).world()).scan_sizes()]
+    return list(dict.fromkeys(scans)) + list(GRAPH_TOPICS)
+
 HIDDEN = ("/rosout", "/parameter_events")
 CLOSING_SECONDS = 1.0  # wall time: the longest wait for the rest of the last episode after its result
 
@@ -311,9 +320,10 @@ def _parser() -> argparse.ArgumentParser:
                     formatter_class=argparse.RawDescriptionHelpFormatter,
                     usage="record [-h] OUTPUT [options] [--ros-args ...]")
     parser.add_argument("output", type=Path, help="bag directory to create (or a path ending in .mcap)")
-    parser.add_argument("--topics", nargs="+", default=list(DEFAULT_TOPICS), metavar="TOPIC",
+    topics = default_topics()
+    parser.add_argument("--topics", nargs="+", default=topics, metavar="TOPIC",
                         help="topics to record (relative names resolve in the node's namespace); "
-                             "default: " + " ".join(DEFAULT_TOPICS))
+                             "default: " + " ".join(topics))
     parser.add_argument("--all", action="store_true", help="record every topic that appears (not /rosout, "
                                                           "/parameter_events)")
     parser.add_argument("--force", action="store_true", help="overwrite an existing recording")

@@ -26,8 +26,8 @@ At the end of an episode (truncated or terminated) the sim publishes the result 
 until the next ``reset``; commands that arrive meanwhile are ignored.  It never resets by itself,
 except once at start-up when ``autostart`` is true.
 
-Tasks plug in through ``SIM_TASKS``: a task name mapped to its pymunk engine class, world config and
-trial generator; its messages are the recordings' (``led_ros.bags.rollouts.ObservationLayout``).
+Any task of the registry runs (``led_ros.tasks``): its definition gives the pymunk engine, the
+world, the trials and the ROS layout, whose messages are the recordings'.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ import json
 import math
 import time
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
@@ -52,39 +52,13 @@ from sensor_msgs.msg import LaserScan
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from led_ros.bags.rollouts import ObservationLayout
-from led_ros.engines.pymunk_exploration import PymunkExplorationEngine
-from led_ros.engines.pymunk_positioning import PymunkPositioningEngine
 from led_ros.config import MAX_COUNT, MAX_SEED
 from led_ros import messages as m
 from led_ros.nodes._ros import declare_parameters, run
-from led_ros.worlds import exploration, positioning
+from led_ros.tasks import TASK_NAMES, get_task
 
-__all__ = ["SIM_TASKS", "SimNode", "SimSettings", "SimTask", "check_parameter", "main", "settings_from_parameters"]
+__all__ = ["SimNode", "SimSettings", "check_parameter", "main", "settings_from_parameters"]
 
-
-@dataclass(frozen=True)
-class SimTask:
-    """What the sim needs of a task.
-
-    engine: the pymunk engine class, ``engine(world)`` with ``reset(trials, index) -> observation``,
-    ``step(wheel_speeds) -> StepResult``, ``pose``, ``observation``, ``fitness``, ``cylinders``;
-    world: the world config class (its defaults are the task's world; it has ``trial_steps``,
-    ``dt``, ``axle``, ``max_wheel_speed``); make_trials: ``(world, seed, n, first) -> Trials``.
-    The messages an observation and the arena become are the recordings' layout
-    (``led_ros.bags.rollouts.ObservationLayout``): its ``scans`` [(topic, ScanLayout, columns)],
-    in publishing order, their ``ranges`` and the ``markers``.
-    """
-
-    engine: type
-    world: Callable[[], Any]
-    make_trials: Callable[..., Any]
-
-
-SIM_TASKS: dict[str, SimTask] = {
-    "exploration": SimTask(PymunkExplorationEngine, exploration.ExplorationConfig, exploration.make_trials),
-    "positioning": SimTask(PymunkPositioningEngine, positioning.PositioningConfig, positioning.make_trials),
-}
 
 MODES = ("lockstep", "realtime")
 REALTIME_PERIOD = 0.05  # s of wall time per step in realtime mode (20 Hz)
@@ -92,7 +66,7 @@ RESEND_CHECK = 0.01  # s: how often lockstep looks whether the waiting observati
 
 # name: (default, description).  Types follow the defaults.
 PARAMETERS: dict[str, tuple[Any, str]] = {
-    "task": ("exploration", "the task to simulate: " + ", ".join(SIM_TASKS)),
+    "task": ("exploration", "the task to simulate: " + ", ".join(TASK_NAMES)),
     "mode": ("lockstep", "lockstep (one step per cmd_vel) or realtime (20 Hz wall-clock timer)"),
     "trial_seed": (0, "int >= 0: the trial set (S,), as led-ros evaluate --seed S"),
     "trial_index": (0, "int >= 0: the trial of that set the next reset starts"),
@@ -128,8 +102,8 @@ class SimSettings:
 
 def check_parameter(name: str, value: Any) -> None:
     """ValueError if ``value`` is not a valid value of the sim's parameter ``name``."""
-    if name == "task" and value not in SIM_TASKS:
-        raise ValueError(f"unknown task {value!r}; valid tasks: {', '.join(SIM_TASKS)}")
+    if name == "task" and value not in TASK_NAMES:
+        raise ValueError(f"unknown task {value!r}; valid tasks: {', '.join(TASK_NAMES)}")
     if name == "mode" and value not in MODES:
         raise ValueError(f"unknown mode {value!r}; valid modes: {', '.join(MODES)}")
     if name in ("trial_seed", "trial_index", "trial_steps") and value < 0:
@@ -144,7 +118,7 @@ def settings_from_parameters(values: dict[str, Any]) -> SimSettings:
     """SimSettings from parameter values; ValueError naming the first invalid one."""
     for name in PARAMETERS:
         check_parameter(name, values[name])
-    world = SIM_TASKS[values["task"]].world()
+    world = get_task(values["task"]).world()
     if values["trial_steps"]:
         world = dataclasses.replace(world, trial_steps=int(values["trial_steps"]))
     world.validate()
@@ -196,7 +170,7 @@ class SimNode(Node):
         self._engine: Any = None
         self._engine_world: Any = None
         self._episode: SimSettings | None = None  # the settings the current episode started with
-        self._layout: ObservationLayout | None = None  # the running episode's messages
+        self._layout: m.ObservationLayout | None = None  # the running episode's messages
         self._running = False
         self._result: str | None = None
         self._start_ns = 0
@@ -257,7 +231,7 @@ class SimNode(Node):
         settings = self._settings
         if settings is None:
             return
-        for topic, _, _ in ObservationLayout(settings.task, settings.world).scans:
+        for topic, _, _ in get_task(settings.task).ros_layout(settings.world).scans:
             if topic not in self._scan_pubs:
                 self._scan_pubs[topic] = self.create_publisher(LaserScan, topic, m.QOS_STREAM,
                                                                event_callbacks=m.fast_publisher_events())
@@ -283,13 +257,13 @@ class SimNode(Node):
         settings = self._settings
         if settings is None:
             return False, self._settings_error
-        task = SIM_TASKS[settings.task]
+        task = get_task(settings.task)
         try:
             trials = task.make_trials(settings.world, settings.trial_seed, 1, settings.trial_index)
             if self._engine is None or self._engine_world != settings.world:
-                self._engine, self._engine_world = task.engine(settings.world), settings.world
+                self._engine, self._engine_world = task.pymunk_engine_class()(settings.world), settings.world
             observation = self._engine.reset(trials, 0)
-            layout = ObservationLayout(settings.task, settings.world)
+            layout = task.ros_layout(settings.world)
         except (ValueError, IndexError, OverflowError) as exc:
             return False, f"cannot start trial {settings.trial_index} of set ({settings.trial_seed},): {exc}"
         if self._layout is None or layout.scans != self._layout.scans:

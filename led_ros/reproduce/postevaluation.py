@@ -18,7 +18,7 @@ from led_ros.analysis import action_difference, lateralisation
 from led_ros.config import RunConfig, from_dict
 from led_ros.core.controller import load_controller
 from led_ros.core.network import NetworkShape
-from led_ros.tasks import TASK_SPECS
+from led_ros.tasks import get_task
 
 __all__ = ["EXPLORATION_TRIALS", "POST_SEED", "post_evaluate"]
 
@@ -34,7 +34,7 @@ def post_evaluate(task: str, controller: Path | None, trials: int | None = None,
     lateralisation index with its turn counts.  ``trials`` overrides the exploration count;
     ``world`` the demonstrator's world (default: the task's default world).
     """
-    spec = TASK_SPECS[task]
+    spec = get_task(task)
     if controller is None:
         world = RunConfig(task=task).world if world is None else world
         params, shape = None, NetworkShape(world.network_inputs, 6, 2)

@@ -25,7 +25,7 @@ from led_ros.core.controller import load_controller
 from led_ros.reproduce import figures
 from led_ros.reproduce.postevaluation import POST_SEED
 from led_ros.reproduce.stats import MannWhitney, mann_whitney
-from led_ros.tasks import TASK_SPECS
+from led_ros.tasks import get_task
 
 __all__ = ["BETTER_D", "PAPER", "claims", "demonstrator_blocks", "write_report"]
 
@@ -104,7 +104,7 @@ def _trajectory_figure(task: str, results: list[dict[str, Any]], demo: dict[str,
     trial whose performance is closest to that robot's mean.  Positioning (Figure 7): every robot on
     the same trial, the one where the demonstrator's performance is closest to its mean.
     """
-    spec = TASK_SPECS[task]
+    spec = get_task(task)
     world = RunConfig(task=task).world
     trial_set = (spec.post_trials(world, POST_SEED) if spec.post_trials
                  else spec.make_trials(world, POST_SEED, len(demo["fitness"])))

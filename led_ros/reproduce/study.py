@@ -53,7 +53,7 @@ from led_ros.reproduce.campaign import FULL, QUICK, Budget, Job, claim_campaign_
 from led_ros.reproduce.postevaluation import POST_SEED, post_evaluate
 from led_ros.reproduce.report import BETTER_D, claims, demonstrator_blocks
 from led_ros.reproduce.stats import mann_whitney
-from led_ros.tasks import TASK_SPECS
+from led_ros.tasks import get_task
 
 __all__ = ["Reading", "StudyPlan", "StudySpec", "chosen_default", "load_study_spec", "plan_study", "study",
            "write_study_report"]
@@ -199,7 +199,7 @@ def _demonstrator(task: str, reading: Reading, budget: Budget, root: Path) -> di
         cached.write_text(json.dumps(post_evaluate(task, None, budget.exploration_post_trials, world=world)))
     result = json.loads(cached.read_text())
     if "random_500" not in result:  # the figure the paper quotes for positioning (0.79): 500 random trials
-        spec = TASK_SPECS[task]
+        spec = get_task(task)
         engine = spec.fast_engine(world, NetworkShape(world.network_inputs, 6, 2))
         trials = spec.make_trials(world, POST_SEED, DEMONSTRATOR_REFERENCE_TRIALS)
         result["random_500"] = float(engine.evaluate_demonstrator(trials).mean())

@@ -1,8 +1,11 @@
-"""The task interface that the learning conditions run on, and the registry of tasks.
+"""The registry of tasks, and the task instance that the learning conditions run on.
 
-A ``Task`` bundles a world configuration, the network shape it needs, its seeded trial generator
-and its fast engine.  Conditions and tools only talk to this interface, so a new task is a world
-module, a fast and a pymunk engine, and one ``TaskSpec`` in ``TASK_SPECS``.
+Each task is a folder, ``led_ros/tasks/<name>/``, whose ``TASK`` is its ``TaskDefinition``
+(``led_ros.tasks.definition``); ``REGISTRY`` lists them, one line each.  ``get_task(name)``
+imports a task's folder on first use.
+
+``make_task(config)`` is what a training runs on: the task's world, the network shape it needs,
+its trials and its fast engine, as a ``Task``.
 """
 
 from __future__ import annotations
@@ -13,46 +16,35 @@ import importlib
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
-from led_ros.config import RunConfig
 from led_ros.core.network import NetworkShape
-from led_ros.engines.fast_exploration import FastExplorationEngine
-from led_ros.engines.fast_positioning import FastPositioningEngine
-from led_ros.worlds import exploration, positioning
+from led_ros.tasks.definition import TaskDefinition
 
-__all__ = ["TASK_SPECS", "Task", "TaskSpec", "make_task", "tasks_wrapped"]
+__all__ = ["REGISTRY", "TASK_NAMES", "Task", "TaskDefinition", "get_task", "make_task", "tasks_wrapped"]
 
-
-@dataclass(frozen=True)
-class TaskSpec:
-    """What a task is made of."""
-
-    make_trials: Callable[..., Any]  # (world, key, n) -> trials; trial k from SeedSequence(key + [k])
-    fast_engine: type
-    pymunk_engine: str  # "module:Class", imported on demand: training never needs pymunk
-    # The paper's post-evaluation protocol: (world, key) -> trials, or None for random trials.
-    post_trials: Callable[..., Any] | None = None
-
-    def pymunk_engine_class(self) -> type:
-        module, name = self.pymunk_engine.split(":")
-        return getattr(importlib.import_module(module), name)
-
-
-TASK_SPECS: dict[str, TaskSpec] = {
-    "exploration": TaskSpec(exploration.make_trials, FastExplorationEngine,
-                            "led_ros.engines.pymunk_exploration:PymunkExplorationEngine"),
-    "positioning": TaskSpec(positioning.make_trials, FastPositioningEngine,
-                            "led_ros.engines.pymunk_positioning:PymunkPositioningEngine",
-                            post_trials=positioning.make_post_trials),
+# name: the package whose TASK defines it.  A new task is a folder and one line here.
+REGISTRY: dict[str, str] = {
+    "exploration": "led_ros.tasks.exploration",
+    "positioning": "led_ros.tasks.positioning",
 }
+TASK_NAMES = tuple(REGISTRY)
+
+
+def get_task(name: str) -> TaskDefinition:
+    """The definition of the task ``name``; KeyError naming the tasks for an unknown one."""
+    if name not in REGISTRY:
+        raise KeyError(f"unknown task {name!r}; valid tasks: {', '.join(TASK_NAMES)}")
+    return importlib.import_module(REGISTRY[name]).TASK
 
 
 @dataclass(frozen=True)
 class Task:
+    """A task set up for one run: its world, network shape and fast engine."""
+
     name: str
     world: Any  # the task's world configuration
     shape: NetworkShape
     engine: Any  # the task's fast engine
-    spec: TaskSpec
+    spec: TaskDefinition
 
     @property
     def trials_per_evaluation(self) -> int:
@@ -82,10 +74,12 @@ def tasks_wrapped(wrap: Callable[[Task], Task]):
         _TASK_WRAPPER.reset(token)
 
 
-def make_task(config: RunConfig) -> Task:
-    """The task a run configuration names, with its fast engine (see ``tasks_wrapped``)."""
-    spec = TASK_SPECS[config.task]
+def make_task(config: Any) -> Task:
+    """The task a run configuration (``led_ros.config.RunConfig``) names, with its fast engine
+    (see ``tasks_wrapped``)."""
+    spec = get_task(config.task)
     shape = NetworkShape(config.world.network_inputs, config.hidden, 2)
-    task = Task(config.task, config.world, shape, spec.fast_engine(config.world, shape, threads=config.threads), spec)
+    engine = spec.fast_engine(config.world, shape, threads=config.threads)
+    task = Task(config.task, config.world, shape, engine, spec)
     wrap = _TASK_WRAPPER.get()
     return task if wrap is None else wrap(task)

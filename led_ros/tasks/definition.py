@@ -1,0 +1,68 @@
+"""What a task is: the one definition that every layer of led_ros reads.
+
+A task is a folder, ``led_ros/tasks/<name>/``, whose ``__init__`` defines ``TASK``, a
+``TaskDefinition``.  Config, training and evaluation take the world, the trials and the fast
+engine from it; the sim and the recordings its pymunk engine and its ROS layout; the demonstrator
+node its policy.  Engines and ROS pieces are named as ``"module:attribute"`` and imported on first
+use, so that training never imports pymunk or a ROS message package, and reading a definition
+imports only the task's world.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Any, Callable
+
+__all__ = ["TaskDefinition", "load"]
+
+
+def load(reference: str) -> Any:
+    """The attribute a ``"package.module:attribute"`` reference names."""
+    module, _, attribute = reference.partition(":")
+    return getattr(importlib.import_module(module), attribute)
+
+
+@dataclass(frozen=True)
+class TaskDefinition:
+    """A task, as every layer sees it.
+
+    ``world``: the world configuration class; ``world()`` is the task's world (a frozen dataclass
+    with ``validate()``, ``network_inputs``, ``trials_per_evaluation``, ``trial_steps``, ``dt``,
+    ``axle``, ``max_wheel_speed``, ``arena_size``).
+    ``make_trials``: ``(world, key, n, first=0) -> Trials``, trial k seeded by SeedSequence(key + [k]).
+    ``fast_engine_ref`` and ``pymunk_engine_ref``: references to the engine classes, built by
+    ``fast_engine(world, shape, threads)`` and ``pymunk_engine_class()(world)``.
+    ``post_trials``: the paper's post-evaluation protocol, ``(world, key) -> Trials``, or None for
+    random trials.
+    ``ros_layout_ref``: a reference to a class whose ``cls(world)`` has the observation's LaserScans
+    (``scans``: [(topic, ScanLayout, columns)] in input order), each scan's true ``ranges`` and the
+    arena ``markers`` (see ``led_ros.bags.rollouts.ObservationLayout``).
+    ``demonstrator_ref``: a reference to ``(world) -> policy`` for the demonstrator node; the policy
+    maps the IR readings to wheel speeds, or, if ``demonstrator_reads_state``, the pose and the
+    cylinders' centres.
+    """
+
+    name: str
+    world: Callable[[], Any]
+    make_trials: Callable[..., Any]
+    fast_engine_ref: str
+    pymunk_engine_ref: str
+    ros_layout_ref: str
+    demonstrator_ref: str
+    demonstrator_reads_state: bool = False
+    post_trials: Callable[..., Any] | None = None
+
+    def fast_engine(self, world: Any, shape: Any, threads: int = 1) -> Any:
+        """The task's fast engine for ``world`` and a network of ``shape``."""
+        return load(self.fast_engine_ref)(world, shape, threads=threads)
+
+    def pymunk_engine_class(self) -> type:
+        return load(self.pymunk_engine_ref)
+
+    def ros_layout(self, world: Any) -> Any:
+        """How an observation of ``world`` and its arena become messages (a ``messages.ObservationLayout``)."""
+        return load(self.ros_layout_ref)(world)
+
+    def demonstrator_policy(self, world: Any) -> Callable[..., tuple[float, float]]:
+        return load(self.demonstrator_ref)(world)

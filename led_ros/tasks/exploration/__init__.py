@@ -1,0 +1,14 @@
+"""Khepera exploration (the paper's first task): visit as many 10 x 10 cm cells as possible."""
+
+from led_ros.tasks.definition import TaskDefinition
+from led_ros.worlds.exploration import ExplorationConfig, make_trials
+
+TASK = TaskDefinition(
+    name="exploration",
+    world=ExplorationConfig,
+    make_trials=make_trials,
+    fast_engine_ref="led_ros.engines.fast_exploration:FastExplorationEngine",
+    pymunk_engine_ref="led_ros.engines.pymunk_exploration:PymunkExplorationEngine",
+    ros_layout_ref="led_ros.tasks.exploration.ros:ExplorationLayout",
+    demonstrator_ref="led_ros.tasks.exploration.ros:demonstrator_policy",
+)

@@ -1,0 +1,16 @@
+"""marXbot positioning with heading (the paper's second task): stop between red and blue, facing red."""
+
+from led_ros.tasks.definition import TaskDefinition
+from led_ros.worlds.positioning import PositioningConfig, make_post_trials, make_trials
+
+TASK = TaskDefinition(
+    name="positioning",
+    world=PositioningConfig,
+    make_trials=make_trials,
+    fast_engine_ref="led_ros.engines.fast_positioning:FastPositioningEngine",
+    pymunk_engine_ref="led_ros.engines.pymunk_positioning:PymunkPositioningEngine",
+    ros_layout_ref="led_ros.tasks.positioning.ros:PositioningLayout",
+    demonstrator_ref="led_ros.tasks.positioning.ros:demonstrator_policy",
+    demonstrator_reads_state=True,
+    post_trials=make_post_trials,
+)
