@@ -10,17 +10,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import platform
 
 import numba
 import numpy as np
 import pytest
+from llvmlite import binding as llvm_binding
 
 from led_ros.bench import trained_population
 from led_ros.core.network import NetworkShape
 from led_ros.engines import fast_exploration, fast_positioning
 from led_ros.engines.fast_exploration import FastExplorationEngine
 from led_ros.engines.fast_positioning import FastPositioningEngine
-from led_ros.engines.netkernels import EXP_MAX, EXP_NEGLIGIBLE, logistic
+from led_ros.engines.netkernels import EXP_MAX, EXP_NEGLIGIBLE, exp, logistic
 from led_ros.worlds import exploration, positioning
 from led_ros.worlds.exploration import ExplorationConfig, IRModel
 from led_ros.worlds.positioning import PositioningConfig, wrap_angle
@@ -167,8 +169,39 @@ def _logistic(a):
     return out
 
 
+@numba.njit
+def _exps(a):
+    out = np.empty((2, a.shape[0]))
+    for i in range(a.shape[0]):
+        out[0, i] = exp(a[i])
+        out[1, i] = math.exp(a[i])
+    return out
+
+
+# The port is glibc's exp as its x86-64 FMA build computes it; elsewhere the C library's own exp
+# may round differently, and only the kernels' agreement with each other is promised.
+glibc_fma = pytest.mark.skipif(
+    platform.machine() not in ("x86_64", "AMD64") or platform.libc_ver()[0] != "glibc"
+    or "+fma" not in llvm_binding.get_host_cpu_features().flatten().split(","),
+    reason="the C library's exp is not glibc's FMA build here")
+
+
+@glibc_fma
+def test_exp_is_the_c_librarys_bit_for_bit():
+    edges = [0.0, -0.0, 2.0**-54, -(2.0**-54), np.nextafter(2.0**-54, 0), 1e-300, -1e-300, 5e-324, 1.0, -1.0,
+             np.nextafter(512.0, 0), 512.0, np.nextafter(512.0, 1e3), np.nextafter(-512.0, 0), EXP_MAX,
+             np.nextafter(EXP_MAX, 0), EXP_NEGLIGIBLE]
+    rng = np.random.default_rng(1)
+    values = np.concatenate([edges, rng.uniform(np.nextafter(-512.0, 0), EXP_MAX, 2_000_000),
+                             rng.standard_normal(1_000_000) * 5, rng.uniform(-1e-12, 1e-12, 100_000),
+                             rng.uniform(500.0, 530.0, 200_000)])
+    mine, libm = _exps(values)
+    np.testing.assert_array_equal(mine.view(np.uint64), libm.view(np.uint64))
+
+
+@glibc_fma
 def test_logistic_is_the_plain_formula_bit_for_bit():
-    # The clamping must change nothing, right up to exp's overflow and the point where 1 + exp(v) is 1.
+    # The clamping must change nothing, right up to exp's overflow and where 1 + exp(v) is 1.
     edges = [0.0, -0.0, 1e-300, -1e-300, 36.0, 37.0, 40.0, 745.2, 800.0, 1e308, -1e308]
     for bound in (EXP_MAX, -EXP_NEGLIGIBLE):
         v = bound

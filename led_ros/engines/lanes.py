@@ -18,7 +18,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from led_ros.engines.netkernels import clamped_exp, logistic, logistic_of_exp
+from led_ros.engines.netkernels import logistic
 
 __all__ = ["BLOCK", "EXPONENT_BITS", "check_exponents", "compact", "hidden_preactivations", "lane_weights",
            "logistic_at", "logistic_rows", "output_preactivations", "power", "table_strengths",
@@ -113,24 +113,19 @@ def output_preactivations(wt: np.ndarray, hidden: np.ndarray, n_in: int, n_hid: 
 
 @numba.njit(cache=True, inline="always")
 def logistic_at(pre: np.ndarray, rows: int, idx: np.ndarray, m: int, out: np.ndarray) -> None:
-    """out[r, j] = logistic(pre[r, j]) for the m lanes j in idx (the scalar exp calls first)."""
+    """out[r, j] = logistic(pre[r, j]) for the m lanes j in idx."""
     for r in range(rows):
         for q in range(m):
             j = idx[q]
-            out[r, j] = clamped_exp(-pre[r, j])
-        for q in range(m):
-            j = idx[q]
-            out[r, j] = logistic_of_exp(-pre[r, j], out[r, j])
+            out[r, j] = logistic(pre[r, j])
 
 
 @numba.njit(cache=True, inline="always")
 def logistic_rows(pre: np.ndarray, rows: int, count: int, out: np.ndarray) -> None:
-    """out[r, j] = logistic(pre[r, j]) for lanes 0 .. count - 1 (the exp calls, then a vector loop)."""
+    """out[r, j] = logistic(pre[r, j]) for lanes 0 .. count - 1."""
     for r in range(rows):
         for j in range(count):
-            out[r, j] = clamped_exp(-pre[r, j])
-        for j in range(count):
-            out[r, j] = logistic_of_exp(-pre[r, j], out[r, j])
+            out[r, j] = logistic(pre[r, j])
 
 
 @numba.njit(cache=True, inline="always")

@@ -7,13 +7,13 @@ step with no Python and no garbage.  Tests hold them to the reference.
 
 from __future__ import annotations
 
-import ctypes
 import math
+import struct
 import sys
+from decimal import Decimal, localcontext
 
 import numba
 import numpy as np
-from llvmlite import binding as llvm_binding
 from llvmlite import ir as llvm_ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
@@ -31,37 +31,90 @@ EXP_NEGLIGIBLE = -50.0
 
 
 
-def _c_exp_address() -> int:
-    """The address of the C library's exp, as the process resolves the name.
 
-    numba's math.exp calls it through numba's helper and, on glibc, the old-ABI exp whose SVID
-    error wrapper costs about a fifth of the call; both end in the same function, and the tests
-    hold ``clamped_exp`` to math.exp bit for bit.  Where the name cannot be resolved (Windows),
-    numba's own helper is used.
-    """
-    try:
-        return ctypes.cast(ctypes.CDLL(None).exp, ctypes.c_void_p).value
-    except (OSError, AttributeError, TypeError):
-        from numba import _helperlib
+# --- exp, computed here --------------------------------------------------------------------------
+# The math library's exp is a call the lane loops cannot vectorise.  This is glibc's exp (Szabolcs
+# Nagy's algorithm, sysdeps/ieee754/dbl-64/e_exp.c) operation for operation as glibc's x86-64 FMA
+# build evaluates it, for x in (-512, EXP_MAX]: the same bits (the tests compare it with math.exp
+# there), in any loop, on any machine (LLVM's fma is exact everywhere).
+_EXP_INV_LN2_N = float.fromhex("0x1.71547652b82fep+7")  # N / ln 2, N = 128 table entries
+_EXP_NEG_LN2_HI_N = float.fromhex("-0x1.62e42fefa0000p-8")
+_EXP_NEG_LN2_LO_N = float.fromhex("-0x1.cf79abc9e3b3ap-47")
+_EXP_C2, _EXP_C3, _EXP_C4, _EXP_C5 = (float.fromhex(h) for h in (
+    "0x1.ffffffffffdbdp-2", "0x1.555555555543cp-3", "0x1.55555cf172b91p-5", "0x1.1111167a4d017p-7"))
+_EXP_SHIFT = float.fromhex("0x1.8p52")
+_EXP_TINY = float.fromhex("0x1p-54")  # below it, exp(x) is 1 + x
+_EXP_LARGE = 512.0  # from it, the scale is built 2**1009 small and multiplied back
+_EXP_2_1009 = float.fromhex("0x1p1009")
 
-        return _helperlib.c_helpers["exp"]
+
+def _exp_table() -> np.ndarray:
+    """glibc's table: for k < 128, 2 ** (k / 128) = H (1 + T) with H its double and T the
+    correction; entry 2k holds T's bits, 2k + 1 H's bits less k << 45 (``e_exp_data.c``)."""
+    bits = lambda d: struct.unpack("<Q", struct.pack("<d", d))[0]  # noqa: E731
+    table = np.empty(256, dtype=np.uint64)
+    with localcontext() as ctx:
+        ctx.prec = 60
+        for k in range(128):
+            exact = Decimal(2) ** (Decimal(k) / 128)
+            high = float(exact)
+            table[2 * k] = bits(float((exact - Decimal(high)) / Decimal(high)))
+            table[2 * k + 1] = (bits(high) - (k << 45)) % (1 << 64)
+    return table
 
 
-# A symbol of our own: compiled (and cached) kernels call it by name, resolved at load.
-llvm_binding.add_symbol("led_ros_c_exp", _c_exp_address())
+_EXP_TABLE = _exp_table()
 
 
 @intrinsic
-def _c_exp(typingctx, v):  # noqa: ARG001 (numba's intrinsic signature)
-    if not isinstance(v, types.Float):
-        return None
-
+def _fma(typingctx, a, b, c):  # noqa: ARG001 (numba's intrinsic signature)
+    """a * b + c rounded once (LLVM's fma: the instruction, or an exact library call)."""
     def codegen(context, builder, signature, args):
         double = llvm_ir.DoubleType()
-        fn = cgutils.get_or_insert_function(builder.module, llvm_ir.FunctionType(double, [double]), "led_ros_c_exp")
-        return builder.call(fn, [context.cast(builder, args[0], signature.args[0], types.float64)])
+        fn = cgutils.get_or_insert_function(builder.module, llvm_ir.FunctionType(double, [double] * 3), "llvm.fma.f64")
+        return builder.call(fn, args)
 
-    return types.float64(v), codegen
+    return types.float64(types.float64, types.float64, types.float64), codegen
+
+
+@intrinsic
+def _bits(typingctx, x):  # noqa: ARG001
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvm_ir.IntType(64))
+
+    return types.uint64(types.float64), codegen
+
+
+@intrinsic
+def _from_bits(typingctx, u):  # noqa: ARG001
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvm_ir.DoubleType())
+
+    return types.float64(types.uint64), codegen
+
+
+@numba.njit(cache=True, inline="always")
+def exp(x: float) -> float:
+    """exp(x) for x in (-512, EXP_MAX], with no branch (see above)."""
+    z = _fma(x, _EXP_INV_LN2_N, _EXP_SHIFT)
+    ki = _bits(z)
+    kd = z - _EXP_SHIFT
+    r = _fma(kd, _EXP_NEG_LN2_HI_N, x)
+    r = _fma(kd, _EXP_NEG_LN2_LO_N, r)
+    idx = (ki & np.uint64(127)) << np.uint64(1)
+    tail = _from_bits(_EXP_TABLE[idx])
+    large = x >= _EXP_LARGE
+    sbits = _EXP_TABLE[idx + np.uint64(1)] + (ki << np.uint64(45)) - (np.uint64(1009 << 52) if large else np.uint64(0))
+    p1 = _fma(r, _EXP_C3, _EXP_C2)
+    t0 = r + tail
+    r2 = r * r
+    p2 = _fma(r, _EXP_C5, _EXP_C4)
+    q = _fma(p1, r2, t0)
+    tmp = _fma(r2 * r2, p2, q)
+    scale = _from_bits(sbits)
+    y = _fma(scale, tmp, scale)
+    y = y * _EXP_2_1009 if large else y
+    return 1.0 + x if abs(x) < _EXP_TINY else y
 
 
 @numba.njit(cache=True, inline="always")
@@ -70,7 +123,7 @@ def clamped_exp(v: float) -> float:
 
     Never on exp's overflow or underflow paths (past EXP_MAX the value is not used).
     """
-    return _c_exp(0.0 if v > EXP_MAX else max(v, EXP_NEGLIGIBLE))
+    return exp(0.0 if v > EXP_MAX else max(v, EXP_NEGLIGIBLE))
 
 
 @numba.njit(cache=True, inline="always")
