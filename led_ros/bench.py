@@ -55,15 +55,14 @@ import numpy as np
 
 from led_ros.config import RunConfig
 from led_ros.core.network import NetworkShape
-from led_ros.core.xnes import XNES, XNESParams
+from led_ros.core.xnes import XNES, XNESParams, default_popsize
 from led_ros.engines.pymunk_exploration import NetworkPolicy
-from led_ros.tasks import get_task
+from led_ros.tasks import TASK_NAMES, get_task
 
 __all__ = ["compare_bench", "cpu_model", "fast_populations", "run_bench", "trained_population"]
 
 REPEATS = 5  # timings per fast-engine figure: the median is reported, with the range
 TRAINED_GENERATIONS = 30
-POPULATION_SIZES = {"exploration": 16, "positioning": 20}  # xNES's lambda for 56 and 212 parameters
 
 GRAPH_TARGETS = {"one_process": 1500.0, "across_processes": 1000.0}  # steps/s (the issue's targets)
 SIM_START_TIMEOUT = 60.0  # s: the sim subprocess's start-up (imports, numba cache) and discovery
@@ -120,7 +119,7 @@ def trained_population(task: str, generations: int = TRAINED_GENERATIONS, seed: 
 def fast_populations(task: str) -> dict[str, np.ndarray]:
     """The bench's two populations of a task: "n01" and "trained" (module docstring)."""
     shape = _task_setup(task)[2]
-    n01 = np.random.default_rng(0).standard_normal((POPULATION_SIZES[task], shape.n_params))
+    n01 = np.random.default_rng(0).standard_normal((default_popsize(shape.n_params), shape.n_params))
     return {"n01": n01, "trained": trained_population(task)}
 
 
@@ -153,7 +152,7 @@ def _task_figures(task: str, seconds: float) -> dict:
     policy = NetworkPolicy(shape, populations["n01"][0])
     slow_rate, _ = _rate(lambda: len(slow.run_episode(policy, trials, 0).speeds), seconds)
     n01 = fast["n01"]
-    return {"shape": str(shape), "population": POPULATION_SIZES[task], "trials": len(trials),
+    return {"shape": str(shape), "population": default_popsize(shape.n_params), "trials": len(trials),
             "fast_steps_per_s": n01["median"], "fast_generation_seconds": n01["generation_seconds"],
             "fast": fast, "pymunk_steps_per_s": slow_rate, "fast_over_pymunk": n01["median"] / slow_rate}
 
@@ -263,8 +262,8 @@ def _range(figure: dict, scale: float) -> str:
 
 def run_bench(seconds: float = 2.0) -> dict:
     """Measure both engines of both tasks; return figures and the printable lines."""
-    exploration = _task_figures("exploration", seconds)
-    positioning = _task_figures("positioning", seconds)
+    per_task = {task: _task_figures(task, seconds) for task in TASK_NAMES}
+    exploration = per_task["exploration"]  # the paper's E-run estimate below is exploration's
     world = RunConfig(task="exploration").world
     e_run_steps = (100 + 500 * 16) * world.trials_per_evaluation * world.trial_steps
     cpu = cpu_model()
@@ -273,15 +272,14 @@ def run_bench(seconds: float = 2.0) -> dict:
         "cpu": cpu,
         "repeats": REPEATS,
         "trained_generations": TRAINED_GENERATIONS,
-        "exploration": exploration,
-        "positioning": positioning,
+        **per_task,
         "paper_e_run_steps": e_run_steps,
         "paper_e_run_seconds_estimate": e_run_steps / exploration["fast_steps_per_s"],
         "graph": _graph_figures(seconds),
     }
     lines = []
-    for task, f in (("exploration", exploration), ("positioning", positioning)):
-        where = f"1 core of {cpu}" if task == "exploration" else "1 core"
+    for k, (task, f) in enumerate(per_task.items()):
+        where = f"1 core of {cpu}" if k == 0 else "1 core"
         lines += [
             f"{task}, fast engine, {f['shape']} network, {where}: M robot-steps/s, median [range] of "
             f"{REPEATS}: N(0, 1) {_range(f['fast']['n01'], 1e6)}, trained {_range(f['fast']['trained'], 1e6)} "
@@ -319,14 +317,18 @@ except ImportError:
     get_task = TASK_SPECS.__getitem__
 pops = np.load(data)
 setups = {}
-for task in ("exploration", "positioning"):
-    spec, world = get_task(task), RunConfig(task=task).world
+for task in sorted({key.split("/")[0] for key in pops.files}):
+    try:
+        spec = get_task(task)
+    except KeyError:  # a task this tree does not have
+        continue
+    world = RunConfig(task=task).world
     engine = spec.fast_engine(world, NetworkShape(world.network_inputs, 6, 2), threads=1)
     trials = spec.make_trials(world, 0, world.trials_per_evaluation)
     for name in ("n01", "trained"):
         engine.evaluate_with_steps(pops[f"{task}/{name}"], trials)  # compile, or load the cache
     setups[task] = (engine, trials)
-print("ready", flush=True)
+print("ready", *setups, flush=True)
 for line in sys.stdin:
     task, name, seconds = line.split()
     engine, trials = setups[task]
@@ -351,9 +353,12 @@ class _Worker:
         self.proc = subprocess.Popen([sys.executable, "-c", _WORKER, str(tree), str(data)], cwd=cwd, env=env,
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
 
-    def wait_ready(self) -> None:
-        if self.proc.stdout.readline().strip() != "ready":
+    def wait_ready(self) -> list[str]:
+        """The tasks the tree has, once the worker has compiled their engines."""
+        words = self.proc.stdout.readline().split()
+        if not words or words[0] != "ready":
             raise RuntimeError(f"the bench worker exited with status {self.proc.wait()}")
+        return words[1:]
 
     def rate(self, task: str, name: str, seconds: float) -> float:
         self.proc.stdin.write(f"{task} {name} {seconds}\n")
@@ -389,14 +394,14 @@ def compare_bench(rev: str, seconds: float = 2.0) -> dict:
         subprocess.run(["git", "-C", str(here), "worktree", "add", "--detach", str(base), sha],
                        check=True, capture_output=True)
         data = tmp / "populations.npz"
-        np.savez(data, **{f"{task}/{name}": pop for task in POPULATION_SIZES
+        np.savez(data, **{f"{task}/{name}": pop for task in TASK_NAMES
                           for name, pop in fast_populations(task).items()})
         workers = [_Worker(base, data, tmp), _Worker(here, data, tmp)]
-        for worker in workers:
-            worker.wait_ready()
+        known = [set(worker.wait_ready()) for worker in workers]
+        tasks = [task for task in TASK_NAMES if all(task in k for k in known)]  # tasks both trees have
         figures, lines = {}, [f"fast engines, 1 core of {cpu_model()}: {rev} ({sha[:10]}) against this tree "
                               f"({here}), median [range] of {REPEATS} interleaved repeats"]
-        for task in POPULATION_SIZES:
+        for task in tasks:
             for name in ("n01", "trained"):
                 rates: list[list[float]] = [[], []]
                 for repeat in range(REPEATS):

@@ -15,6 +15,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
 from led_ros.config import CONDITIONS  # noqa: E402
+from led_ros.tasks import get_task  # noqa: E402
 
 __all__ = ["action_difference_bars", "boxplots", "labelled_boxplots", "learning_curves", "trajectories"]
 
@@ -38,7 +39,7 @@ def boxplots(task: str, post_means: dict[str, list[float]], demonstrator: float,
     ax.boxplot([post_means[c] for c in conditions], whis=1.5)
     ax.set_xticks(range(1, len(conditions) + 1), [LABELS[c] for c in conditions])
     ax.axhline(demonstrator, color=COLOURS["demonstrator"], linestyle="--", label="demonstrator")
-    ax.set_ylabel("cells visited" if task == "exploration" else "fitness (1 - dP)(1 - dO)")
+    ax.set_ylabel(get_task(task).report.fitness_label)
     ax.set_title(f"{task}: post-evaluated best robot of each replication")
     ax.legend(loc="lower right")
     return _save(fig, path)
@@ -56,7 +57,7 @@ def labelled_boxplots(task: str, groups: list[tuple[str, str, list[float]]], dem
     if demonstrator is not None:
         ax.axhline(demonstrator, color=COLOURS["demonstrator"], linestyle="--", label="demonstrator")
         ax.legend(loc="lower right")
-    ax.set_ylabel("cells visited" if task == "exploration" else "fitness (1 - dP)(1 - dO)")
+    ax.set_ylabel(get_task(task).report.fitness_label)
     ax.set_title(f"{task}: post-evaluated best robot of each replication, per reading")
     return _save(fig, path)
 
@@ -102,12 +103,8 @@ def action_difference_bars(values: dict[str, dict[str, list[float]]], path: Path
 def _draw_world(ax: plt.Axes, task: str, world: Any, cylinders: np.ndarray) -> None:
     size = world.arena_size
     ax.add_patch(Rectangle((0, 0), size, size, fill=False, color="black"))
-    if task == "exploration":
-        for c in cylinders:
-            ax.add_patch(Circle(c, world.cylinder_radius, color="tab:red"))
-    else:
-        ax.add_patch(Circle(cylinders[0], world.red_radius, color="tab:red"))
-        ax.add_patch(Circle(cylinders[1], world.blue_radius, color="tab:blue"))
+    for centre, (colour, radius) in zip(cylinders, get_task(task).report.cylinder_styles(world, len(cylinders))):
+        ax.add_patch(Circle(centre, radius, color=colour))
     ax.set_aspect("equal")
     ax.axis("off")  # the arena's own walls are the frame
 
@@ -122,7 +119,7 @@ def trajectories(task: str, world: Any, panels: list[tuple[str, np.ndarray, np.n
         ax.plot(xy[:, 0], xy[:, 1], color="black", linewidth=0.8)
         ax.add_patch(Circle(xy[-1], world.robot_radius, color="tab:cyan", alpha=0.8))
         ax.set_title(f"{label}: {fitness:.3g}")
-        if task == "positioning":  # zoom on the scene, not the empty arena
+        if get_task(task).report.zoom_on_scene:  # the scene, not the empty arena
             box = np.vstack([xy, cylinders])
             lo, hi = box.min(axis=0) - 0.3, box.max(axis=0) + 0.3
             ax.set_xlim(lo[0], hi[0])

@@ -52,7 +52,7 @@ def post_evaluate(task: str, controller: Path | None, trials: int | None = None,
         "mean": float(np.mean(rollout.fitness)),
         "action_difference": action_difference(rollout.speeds, rollout.teaching, world.max_wheel_speed),
     }
-    if task == "exploration":
+    if spec.report.lateralisation:
         lat = lateralisation(rollout.poses, rollout.ir)
         result.update(lateralisation=lat.index, turns_left=lat.left, turns_right=lat.right)
     return result

@@ -118,7 +118,7 @@ def _trajectory_figure(task: str, results: list[dict[str, Any]], demo: dict[str,
         (figures.LABELS[c], root / "runs" / f"{task}-{c}-seed{r['job']['seed']}" / "best.npz", r["post"])
         for c, r in sorted(_best_runs(results, task).items(), key=lambda kv: CONDITIONS.index(kv[0]))]
     for label, controller, post in entries:
-        k = common if task == "positioning" else typical(post["fitness"])
+        k = common if spec.report.same_trial_for_all else typical(post["fitness"])
         if controller is None:
             params, shape, run_world = None, None, world
         else:

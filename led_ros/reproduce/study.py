@@ -291,7 +291,8 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
         lines += ["", f"**The default by the spec's rule** (`choose_default`, fixed before the results): "
                   f"**{decision[0]}**: {decision[1]}."]
     for task in TASKS:
-        digits = 2 if task == "exploration" else 3
+        report = get_task(task).report
+        digits = report.digits
         present = [r for r in spec.readings if task in r.tasks]
         if not present:
             continue
@@ -313,10 +314,10 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
                     tests.append("–")
             demo = demonstrators[(r.label, task)]
             turns = (_mean(_values(study_plan, by_job, r.label, task, "ed", "lateralisation"), 1)
-                     if task == "exploration" else "–")
+                     if report.lateralisation else "–")
             lines.append(f"| {r.label} | " + " | ".join(cells)
                          + f" | {demo['mean']:.{digits}f} / {demo['random_500']:.{digits}f} | {turns} | {' | '.join(tests)} |")
-        if task == "exploration":
+        if report.lateralisation:
             lines += ["", "E turns (lateralisation) per reading: " + ", ".join(
                 f"{r.label} {_mean(_values(study_plan, by_job, r.label, task, 'e', 'lateralisation'), 1)}"
                 for r in present if "e" in r.conditions) + "."]

@@ -14,13 +14,39 @@ import importlib
 from dataclasses import dataclass
 from typing import Any, Callable
 
-__all__ = ["TaskDefinition", "load"]
+__all__ = ["TaskDefinition", "TaskReport", "load"]
 
 
 def load(reference: str) -> Any:
     """The attribute a ``"package.module:attribute"`` reference names."""
     module, _, attribute = reference.partition(":")
     return getattr(importlib.import_module(module), attribute)
+
+
+@dataclass(frozen=True)
+class TaskReport:
+    """What the reports and figures show of a task.
+
+    ``fitness_label``: the axis label of its fitness; ``digits``: the decimals it is printed with.
+    ``cylinders``: (colour, world attribute of its radius) for cylinder 0, 1, ...; the last entry
+    repeats for the rest.  ``zoom_on_scene``: trajectory panels zoom on the robot's path and the
+    cylinders instead of showing the whole arena.  ``same_trial_for_all``: the typical-trial
+    figure shows every robot on the trial where the demonstrator is closest to its mean (the
+    paper's Figure 7), else each robot on its own typical trial (Figure 3).
+    ``lateralisation``: post-evaluation also measures the turn bias of the paper's Table 1.
+    """
+
+    fitness_label: str
+    digits: int
+    cylinders: tuple[tuple[str, str], ...]
+    zoom_on_scene: bool = False
+    same_trial_for_all: bool = False
+    lateralisation: bool = False
+
+    def cylinder_styles(self, world: Any, n: int) -> list[tuple[str, float]]:
+        """(colour, radius) of each of ``n`` cylinders of ``world``."""
+        styles = [self.cylinders[min(k, len(self.cylinders) - 1)] for k in range(n)]
+        return [(colour, float(getattr(world, radius))) for colour, radius in styles]
 
 
 @dataclass(frozen=True)
@@ -41,6 +67,7 @@ class TaskDefinition:
     ``demonstrator_ref``: a reference to ``(world) -> policy`` for the demonstrator node; the policy
     maps the IR readings to wheel speeds, or, if ``demonstrator_reads_state``, the pose and the
     cylinders' centres.
+    ``report``: what reports and figures show of it (``TaskReport``).
     """
 
     name: str
@@ -50,6 +77,7 @@ class TaskDefinition:
     pymunk_engine_ref: str
     ros_layout_ref: str
     demonstrator_ref: str
+    report: TaskReport
     demonstrator_reads_state: bool = False
     post_trials: Callable[..., Any] | None = None
 

@@ -1,6 +1,6 @@
 """Khepera exploration (the paper's first task): visit as many 10 x 10 cm cells as possible."""
 
-from led_ros.tasks.definition import TaskDefinition
+from led_ros.tasks.definition import TaskDefinition, TaskReport
 from led_ros.worlds.exploration import ExplorationConfig, make_trials
 
 TASK = TaskDefinition(
@@ -11,4 +11,6 @@ TASK = TaskDefinition(
     pymunk_engine_ref="led_ros.engines.pymunk_exploration:PymunkExplorationEngine",
     ros_layout_ref="led_ros.tasks.exploration.ros:ExplorationLayout",
     demonstrator_ref="led_ros.tasks.exploration.ros:demonstrator_policy",
+    report=TaskReport(fitness_label="cells visited", digits=2, cylinders=(("tab:red", "cylinder_radius"),),
+                      lateralisation=True),
 )
