@@ -284,7 +284,10 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
     v_l, v_r = np.empty(count), np.empty(count)
     vz_l, vz_r = np.empty(count), np.empty(count)
     flag = np.empty(count, dtype=np.int64)
-    near = np.empty(count, dtype=np.int64)  # the lanes with something in IR range
+    # Lane numbers are unsigned where they index: numba then checks no negative index.
+    near = np.empty(count, dtype=np.uint64)  # the lanes with something in IR range
+    in_range = np.empty((4 + n_cyl, count), dtype=np.bool_)  # each object's lanes in range
+    any_in_range = np.empty(4 + n_cyl, dtype=np.bool_)
     cx, cy = np.empty((n_cyl, count)), np.empty((n_cyl, count))
     key = np.empty(count, dtype=np.uint64)
     ir = np.zeros((n_sens, count))
@@ -292,12 +295,13 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
     hid = np.empty((n_hidden, count))
     acc = np.empty((2, count))
     out = np.empty((2, count))
+    packed = np.empty(count)
     # Per in-range (object, lane) pair: the lane, the object, the geometry, the table strength and
     # one sensor's term.
     # A lane is within range of at most two walls unless the arena is narrower than two ranges.
     walls_in_range = 2 if w.arena >= 2.0 * (w.robot_r + w.wall_range) else 4
     n_pairs = count * (walls_in_range + n_cyl)
-    lanes, objs = np.empty(n_pairs, dtype=np.int64), np.empty(n_pairs, dtype=np.int64)
+    lanes, objs = np.empty(n_pairs, dtype=np.uint64), np.empty(n_pairs, dtype=np.int64)
     gap, dist, ex, ey = np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)
     pc, ps, strength = np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)
     in_table = np.empty(n_pairs, dtype=np.bool_)
@@ -335,20 +339,30 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
         for j in range(count):  # one loop: LLVM makes the pair one sincos call (the same bits)
             c[j] = math.cos(th[j])
             s[j] = math.sin(th[j])
-        # Which lanes have a wall or a cylinder within IR range (the scalar kernel's culling tests).
+        # Which lanes have a wall or a cylinder within IR range (the scalar kernel's culling tests),
+        # and whether any lane has each object in range.
         for j in range(count):
             gaps[0, j] = x[j] - r
             gaps[1, j] = w.arena - x[j] - r
             gaps[2, j] = y[j] - r
             gaps[3, j] = w.arena - y[j] - r
-            flag[j] = ((gaps[0, j] < w.wall_range) | (gaps[1, j] < w.wall_range)
-                       | (gaps[2, j] < w.wall_range) | (gaps[3, j] < w.wall_range) | noisy)
-        for k in range(n_cyl):
+            flag[j] = noisy
+        for obj in range(4 + n_cyl):
+            hit = False
+            if obj < 4:
+                for j in range(count):
+                    in_range[obj, j] = gaps[obj, j] < w.wall_range
+                    hit |= in_range[obj, j]
+            else:
+                for j in range(count):
+                    dx = cx[obj - 4, j] - x[j]
+                    dy = cy[obj - 4, j] - y[j]
+                    dist2[obj - 4, j] = dx * dx + dy * dy
+                    in_range[obj, j] = dist2[obj - 4, j] < reach2
+                    hit |= in_range[obj, j]
+            any_in_range[obj] = hit
             for j in range(count):
-                dx = cx[k, j] - x[j]
-                dy = cy[k, j] - y[j]
-                dist2[k, j] = dx * dx + dy * dy
-                flag[j] |= dist2[k, j] < reach2
+                flag[j] |= in_range[obj, j]
         m = compact(flag, count, near)
         for i in range(n_sens):
             for j in range(count):
@@ -358,11 +372,12 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
         k = 0
         k_walls = 0
         for obj in range(4 + n_cyl):
-            for q in range(m):
-                j = near[q]
-                lanes[k] = j
-                objs[k] = obj
-                k += (gaps[obj, j] < w.wall_range) if obj < 4 else (dist2[obj - 4, j] < reach2)
+            if any_in_range[obj]:
+                for q in range(m):
+                    j = near[q]
+                    lanes[k] = j
+                    objs[k] = obj
+                    k += in_range[obj, j]
             if obj == 3:
                 k_walls = k
         for u in range(k_walls):  # a wall as its normal at distance 1: (ux nx + uy ny) / 1.0 is exact
@@ -404,9 +419,9 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
         for h in range(n_hidden):
             for j in range(count):
                 hid[h, j] = hz[h, j]
-        logistic_at(pre, n_hidden, near, m, hid)
+        logistic_at(pre, n_hidden, near, m, hid, packed)
         output_preactivations(wt, hid, n_sens, n_hidden, 2, count, acc)
-        logistic_at(acc, 2, near, m, out)
+        logistic_at(acc, 2, near, m, out, packed)
         for j in range(count):
             v_l[j] = vz_l[j]
             v_r[j] = vz_r[j]

@@ -112,12 +112,16 @@ def output_preactivations(wt: np.ndarray, hidden: np.ndarray, n_in: int, n_hid: 
 
 
 @numba.njit(cache=True, inline="always")
-def logistic_at(pre: np.ndarray, rows: int, idx: np.ndarray, m: int, out: np.ndarray) -> None:
-    """out[r, j] = logistic(pre[r, j]) for the m lanes j in idx."""
+def logistic_at(pre: np.ndarray, rows: int, idx: np.ndarray, m: int, out: np.ndarray,
+                packed: np.ndarray) -> None:
+    """out[r, j] = logistic(pre[r, j]) for the m lanes j in idx, computed packed in ``packed`` (m,)."""
     for r in range(rows):
         for q in range(m):
-            j = idx[q]
-            out[r, j] = logistic(pre[r, j])
+            packed[q] = pre[r, idx[q]]
+        for q in range(m):  # contiguous: this loop vectorises
+            packed[q] = logistic(packed[q])
+        for q in range(m):
+            out[r, idx[q]] = packed[q]
 
 
 @numba.njit(cache=True, inline="always")
