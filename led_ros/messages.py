@@ -34,8 +34,6 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Quaternion, Twist, TwistStamped
 from nav_msgs.msg import Odometry
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import ColorRGBA
@@ -61,12 +59,11 @@ __all__ = [
     "TOPIC_ODOM",
     "TOPIC_RESULT",
     "TOPIC_TEACHING",
+    "TopicQos",
     "ScanLayout",
     "arena_markers",
     "clock_msg",
     "dt_ns",
-    "fast_publisher_events",
-    "fast_subscription_events",
     "ir_from_scan",
     "ir_scan",
     "ns_from_time",
@@ -538,28 +535,20 @@ SERVICE_RESET = "reset"
 SERVICE_END = "end_episode"
 SERVICE_STATUS = "episode_status"
 
+@dataclass(frozen=True)
+class TopicQos:
+    """A topic's QoS, keep-last ``depth``: what nodes build their rclpy profiles from
+    (``led_ros.nodes.qos``) and recordings store as the publishers' offered QoS."""
+
+    reliable: bool
+    transient_local: bool
+    depth: int
+
+
 # Sensors, odometry, commands, teaching inputs and results: reliable, volatile, keep-last 10.
-QOS_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+QOS_STREAM = TopicQos(reliable=True, transient_local=False, depth=10)
 # Markers: reliable, transient-local, keep-last 1, so a late subscriber still gets the arena.
-QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+QOS_LATCHED = TopicQos(reliable=True, transient_local=True, depth=1)
 # /clock: the profile rclpy's TimeSource subscribes with (best-effort, keep-last 1).
-QOS_CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
-                       durability=DurabilityPolicy.VOLATILE)
+QOS_CLOCK = TopicQos(reliable=False, transient_local=False, depth=1)
 
-
-def fast_publisher_events() -> PublisherEventCallbacks:
-    """No QoS event handlers, for the per-step publishers (ir, odom, /clock, cmd_vel, teaching_input).
-
-    By default rclpy gives every publisher and subscription handlers that log an incompatible QoS
-    or type, and the executor rebuilds its wait set with each of them before every callback; on the
-    per-step topics that costs a large share of a lockstep step.  ``ros2 topic info -v`` still shows
-    every endpoint's QoS.  The low-rate topics (markers, episode/result) keep the handlers.
-    """
-    return PublisherEventCallbacks(use_default_callbacks=False)
-
-
-def fast_subscription_events() -> SubscriptionEventCallbacks:
-    """No QoS event handlers, for the per-step subscriptions (see ``fast_publisher_events``)."""
-    return SubscriptionEventCallbacks(use_default_callbacks=False)

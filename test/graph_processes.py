@@ -114,13 +114,13 @@ class Probe:
             self.executor.spin_once(timeout_sec=0.02)
         return True
 
-    def record(self, msg_type: type, topic: str, qos: Any = None) -> list:
+    def record(self, msg_type: type, topic: str, profile: Any = None) -> list:
         """Every message received on ``topic`` from now on (default QoS: the graph's streams)."""
-        from led_ros import messages as m
+        from led_ros.nodes import qos
 
         out: list = []
         self.subscriptions.append(self.node.create_subscription(msg_type, topic, out.append,
-                                                                qos if qos is not None else m.QOS_STREAM))
+                                                                profile if profile is not None else qos.STREAM))
         return out
 
     def forget(self) -> None:

@@ -20,6 +20,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from std_srvs.srv import Trigger
 
 from led_ros import messages as m
+from led_ros.nodes import qos  # noqa: E402
 from led_ros.nodes.sim import SimNode
 
 _namespaces = itertools.count()
@@ -38,7 +39,7 @@ class Graph:
         self.executor.add_node(self.probe)
         self.results: list[dict] = []
         self.probe.create_subscription(DiagnosticArray, m.TOPIC_RESULT, lambda msg: self.results.append(m.result_from_msg(msg)),
-                                       m.QOS_STREAM)
+                                       qos.STREAM)
         self.clients = {name: self.probe.create_client(Trigger, name)
                         for name in (m.SERVICE_RESET, m.SERVICE_END, m.SERVICE_STATUS)}
 
@@ -49,9 +50,9 @@ class Graph:
         self.executor.add_node(node)
         return node
 
-    def record(self, msg_type, topic: str, qos=m.QOS_STREAM) -> list:
+    def record(self, msg_type, topic: str, profile=qos.STREAM) -> list:
         out: list = []
-        self.probe.create_subscription(msg_type, topic, out.append, qos)
+        self.probe.create_subscription(msg_type, topic, out.append, profile)
         return out
 
     def spin_until(self, done: Callable[[], bool], timeout: float = 10.0) -> bool:

@@ -36,6 +36,7 @@ from geometry_msgs.msg import Twist  # noqa: E402
 import graph_processes  # noqa: E402
 from domains import domain_id  # noqa: E402
 from led_ros import messages as m  # noqa: E402
+from led_ros.nodes import qos  # noqa: E402
 
 DOCS = Path(__file__).resolve().parents[1] / "msg_docs"
 DOMAIN_ID = domain_id("docs-examples")
@@ -86,7 +87,7 @@ class Shell:
             assert argv[4] == "std_srvs/srv/Trigger", argv
             self.answers.setdefault(argv[3], []).append(self.probe.trigger(argv[3], timeout=30))
         elif argv[:2] == ["ros2", "run"] and argv[2] == "teleop_twist_keyboard":
-            publisher = self.probe.node.create_publisher(Twist, "/cmd_vel", m.QOS_STREAM)
+            publisher = self.probe.node.create_publisher(Twist, "/cmd_vel", qos.STREAM)
             # A person starts teleop, then drives: the sim and a recorder have found the publisher.
             assert self.probe.spin_until(lambda: publisher.get_subscription_count() >= 1
                                          + ("record" in self.background), 30)

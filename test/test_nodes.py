@@ -33,6 +33,7 @@ from led_ros.core.controller import Controller, save_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.engines.pymunk_exploration import NetworkPolicy, PymunkExplorationEngine  # noqa: E402
 from led_ros import messages as m  # noqa: E402
+from led_ros.nodes import qos  # noqa: E402
 from led_ros.tasks.exploration.ros import ir_scan_layout  # noqa: E402
 from ros_graph import Graph  # noqa: E402
 from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
@@ -355,8 +356,8 @@ def test_bad_messages_are_dropped_and_nodes_keep_running(graph, capfd):
     sim = graph.add(SimNode, trial_steps=50, autostart=False, resend_period=0.0)
     demo = graph.add(DemonstratorNode, drive=False)
     teaching = graph.record(TwistStamped, m.TOPIC_TEACHING)
-    scan_pub = graph.probe.create_publisher(LaserScan, m.TOPIC_IR, m.QOS_STREAM)
-    cmd_pub = graph.probe.create_publisher(Twist, m.TOPIC_CMD_VEL, m.QOS_STREAM)
+    scan_pub = graph.probe.create_publisher(LaserScan, m.TOPIC_IR, qos.STREAM)
+    cmd_pub = graph.probe.create_publisher(Twist, m.TOPIC_CMD_VEL, qos.STREAM)
     assert graph.spin_until(lambda: demo.count_publishers(m.TOPIC_IR) >= 2
                             and sim.count_publishers(m.TOPIC_CMD_VEL) >= 1)
     assert graph.call(m.SERVICE_RESET).success
@@ -391,7 +392,7 @@ def test_policy_drops_bad_scans_and_answers_good_ones(graph, tmp_path, capfd):
     params = random_controller(tmp_path / "net.npz", seed=4)
     policy = graph.add(PolicyNode, controller=str(tmp_path / "net.npz"))
     commands = graph.record(Twist, m.TOPIC_CMD_VEL)
-    scan_pub = graph.probe.create_publisher(LaserScan, m.TOPIC_IR, m.QOS_STREAM)
+    scan_pub = graph.probe.create_publisher(LaserScan, m.TOPIC_IR, qos.STREAM)
     assert graph.spin_until(lambda: policy.count_publishers(m.TOPIC_IR) >= 1
                             and policy.count_subscribers(m.TOPIC_CMD_VEL) >= 1)
     layout = ir_scan_layout(WORLD)
@@ -418,7 +419,7 @@ def test_realtime_mode_steps_on_a_timer_and_markers_are_latched(graph):
     steps = 12
     # A timeout longer than the episode: the one command holds to the end.
     sim = graph.add(SimNode, mode="realtime", trial_steps=steps, trial_seed=2, autostart=False, cmd_vel_timeout=60.0)
-    cmd_pub = graph.probe.create_publisher(Twist, m.TOPIC_CMD_VEL, m.QOS_STREAM)
+    cmd_pub = graph.probe.create_publisher(Twist, m.TOPIC_CMD_VEL, qos.STREAM)
     odom = graph.record(Odometry, m.TOPIC_ODOM)
     assert graph.spin_until(lambda: sim.count_publishers(m.TOPIC_CMD_VEL) >= 1
                             and graph.probe.count_publishers(m.TOPIC_RESULT) >= 1)
@@ -432,7 +433,7 @@ def test_realtime_mode_steps_on_a_timer_and_markers_are_latched(graph):
     assert odom[0].twist.twist.linear.x == 0.0  # step 0: not moving yet
     assert odom[-1].twist.twist.linear.x == pytest.approx(0.05)
     # A subscriber that joins after the reset still gets the arena (transient-local).
-    markers = graph.record(MarkerArray, m.TOPIC_MARKERS, m.QOS_LATCHED)
+    markers = graph.record(MarkerArray, m.TOPIC_MARKERS, qos.LATCHED)
     assert graph.spin_until(lambda: len(markers) == 1)
     cylinders = [[mk.pose.position.x, mk.pose.position.y] for mk in markers[0].markers if mk.ns == "cylinders"]
     assert cylinders == state["cylinders"]
@@ -448,7 +449,7 @@ def test_realtime_wheels_stop_when_commands_stop(graph):
     """cmd_vel_timeout: one reverse command, then silence; the robot backs off, then stands still."""
     steps = 24  # 1.2 s at 20 Hz, against a 0.3 s timeout
     sim = graph.add(SimNode, mode="realtime", trial_steps=steps, trial_seed=2, autostart=False, cmd_vel_timeout=0.3)
-    cmd_pub = graph.probe.create_publisher(Twist, m.TOPIC_CMD_VEL, m.QOS_STREAM)
+    cmd_pub = graph.probe.create_publisher(Twist, m.TOPIC_CMD_VEL, qos.STREAM)
     odom = graph.record(Odometry, m.TOPIC_ODOM)
     assert graph.spin_until(lambda: sim.count_publishers(m.TOPIC_CMD_VEL) >= 1)
     before = len(graph.results)
@@ -480,7 +481,7 @@ def test_lockstep_resends_at_its_period(graph):
 
     arrivals: list[float] = []
     graph.probe.create_subscription(LaserScan, m.TOPIC_IR, lambda _msg: arrivals.append(time.monotonic()),
-                                    m.QOS_STREAM)
+                                    qos.STREAM)
     graph.add(SimNode, trial_steps=20, resend_period=0.25)  # autostart; nobody answers: step 0 waits
     assert graph.spin_until(lambda: len(arrivals) >= 8, timeout=10.0)
     intervals = np.diff(arrivals[1:])  # the first may come before the probe matched

@@ -41,6 +41,7 @@ from led_ros.core.controller import Controller, save_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.engines.pymunk_exploration import PymunkExplorationEngine  # noqa: E402
 from led_ros import messages as m  # noqa: E402
+from led_ros.nodes import qos  # noqa: E402
 from led_ros.worlds.exploration import ExplorationConfig, make_trials  # noqa: E402
 import graph_processes  # noqa: E402
 from domains import domain_id
@@ -232,8 +233,8 @@ def test_data_flows_in_both_graphs_without_cross_talk(graph):
     results = {r: probe.record(DiagnosticArray, f"/robot{r}/episode/result") for r in (1, 2)}
     deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
     scans = {r: probe.record(LaserScan, f"/robot{r}/ir", deep) for r in (1, 2)}
-    clocks = {"/clock": probe.record(Clock, "/clock", m.QOS_CLOCK),
-              "/robot2/clock": probe.record(Clock, "/robot2/clock", m.QOS_CLOCK)}
+    clocks = {"/clock": probe.record(Clock, "/clock", qos.CLOCK),
+              "/robot2/clock": probe.record(Clock, "/robot2/clock", qos.CLOCK)}
     assert probe.spin_until(lambda: all(probe.node.count_publishers(f"/robot{r}/episode/result") == 1
                                         and probe.node.count_publishers(f"/robot{r}/ir") == 1 for r in (1, 2)), 20)
     states = {r: json.loads(probe.trigger(f"/robot{r}/reset").message) for r in (1, 2)}

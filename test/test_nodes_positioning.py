@@ -29,6 +29,7 @@ from led_ros.core.controller import Controller, save_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.engines.pymunk_positioning import NetworkPolicy, PymunkPositioningEngine  # noqa: E402
 from led_ros import messages as m  # noqa: E402
+from led_ros.nodes import qos  # noqa: E402
 from led_ros.tasks import get_task  # noqa: E402
 from led_ros.tasks.positioning.ros import TOPIC_CAMERA_BLUE, TOPIC_CAMERA_RED  # noqa: E402
 from ros_graph import Graph  # noqa: E402
@@ -94,7 +95,7 @@ def test_positioning_demonstration_matches_the_engine(graph):
     scans = {t: graph.record(LaserScan, t) for t in (m.TOPIC_IR, TOPIC_CAMERA_RED, TOPIC_CAMERA_BLUE)}
     odom = graph.record(Odometry, m.TOPIC_ODOM)
     teaching = graph.record(TwistStamped, m.TOPIC_TEACHING)
-    markers = graph.record(MarkerArray, m.TOPIC_MARKERS, m.QOS_LATCHED)
+    markers = graph.record(MarkerArray, m.TOPIC_MARKERS, qos.LATCHED)
     graph.connected(sim, topics=(m.TOPIC_IR, m.TOPIC_ODOM))
     state, result, _ = graph.episode()
 

@@ -102,23 +102,18 @@ def qos_from_rclpy(profile: Any) -> QosSpec:
                    avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
 
 
-def graph_offered_qos(profile: Any) -> QosSpec:
-    """What the graph reports for a publisher created with the rclpy ``QoSProfile`` ``profile``.
+def graph_offered_qos(qos: Any) -> QosSpec:
+    """What the graph reports for a publisher created with ``qos`` (a ``led_ros.messages.TopicQos``).
 
     Fast DDS reports neither history nor depth (``unknown``, 0), and unspecified durations and
     liveliness come back as infinite and ``automatic``; reliability and durability are the
     publisher's.  This is what ``ros2 bag record`` stores for the led_ros graph's topics
     (checked against a live graph in ``test/test_bags_nodes.py``).
     """
-    def duration(d: Any) -> int:
-        return INFINITE_NS if int(d.nanoseconds) == 0 else int(d.nanoseconds)
-
-    liveliness = profile.liveliness.name.lower()
-    return QosSpec(reliability=profile.reliability.name.lower(), durability=profile.durability.name.lower(),
-                   deadline_ns=duration(profile.deadline), lifespan_ns=duration(profile.lifespan),
-                   liveliness="automatic" if liveliness == "system_default" else liveliness,
-                   liveliness_lease_duration_ns=duration(profile.liveliness_lease_duration),
-                   avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+    return QosSpec(reliability="reliable" if qos.reliable else "best_effort",
+                   durability="transient_local" if qos.transient_local else "volatile",
+                   deadline_ns=INFINITE_NS, lifespan_ns=INFINITE_NS, liveliness="automatic",
+                   liveliness_lease_duration_ns=INFINITE_NS, avoid_ros_namespace_conventions=False)
 
 
 # --- YAML as yaml-cpp emits it (rosbag2's YAML::Dump) ------------------------------------------

@@ -38,6 +38,7 @@ from sensor_msgs.msg import LaserScan
 from visualization_msgs.msg import Marker, MarkerArray
 
 from led_ros import messages as m
+from led_ros.nodes import qos
 from led_ros.errors import UsageError
 from led_ros.nodes._ros import declare_parameters, run
 from led_ros.tasks import TASK_NAMES, get_task
@@ -84,12 +85,12 @@ class DemonstratorNode(Node):
         self._taught: tuple[int, int] | None = None  # stamp of the last teaching input
         self._commanded: tuple[int, int] | None = None  # stamp of the last command
 
-        self._teaching_pub = self.create_publisher(TwistStamped, m.TOPIC_TEACHING, m.QOS_STREAM,
-                                                  event_callbacks=m.fast_publisher_events())
-        self._cmd_pub = self.create_publisher(Twist, m.TOPIC_CMD_VEL, m.QOS_STREAM,
-                                             event_callbacks=m.fast_publisher_events())
-        self.create_subscription(LaserScan, m.TOPIC_IR, self.ir_callback, m.QOS_STREAM,
-                                 event_callbacks=m.fast_subscription_events())
+        self._teaching_pub = self.create_publisher(TwistStamped, m.TOPIC_TEACHING, qos.STREAM,
+                                                  event_callbacks=qos.fast_publisher_events())
+        self._cmd_pub = self.create_publisher(Twist, m.TOPIC_CMD_VEL, qos.STREAM,
+                                             event_callbacks=qos.fast_publisher_events())
+        self.create_subscription(LaserScan, m.TOPIC_IR, self.ir_callback, qos.STREAM,
+                                 event_callbacks=qos.fast_subscription_events())
         self._state_subscribed = False
         self._subscribe_state()
 
@@ -113,10 +114,10 @@ class DemonstratorNode(Node):
         if not self._state or self._state_subscribed:
             return
         self._state_subscribed = True
-        self.create_subscription(Odometry, m.TOPIC_ODOM, self.odom_callback, m.QOS_STREAM,
-                                 event_callbacks=m.fast_subscription_events())
-        self.create_subscription(MarkerArray, m.TOPIC_MARKERS, self.markers_callback, m.QOS_LATCHED)
-        self.create_subscription(DiagnosticArray, m.TOPIC_RESULT, self.result_callback, m.QOS_STREAM)
+        self.create_subscription(Odometry, m.TOPIC_ODOM, self.odom_callback, qos.STREAM,
+                                 event_callbacks=qos.fast_subscription_events())
+        self.create_subscription(MarkerArray, m.TOPIC_MARKERS, self.markers_callback, qos.LATCHED)
+        self.create_subscription(DiagnosticArray, m.TOPIC_RESULT, self.result_callback, qos.STREAM)
 
     def parameters_callback(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:

@@ -68,6 +68,7 @@ from led_ros.core.network import NetworkShape, forward, gradient
 from led_ros.engines.fast_exploration import Driver, LearnResult
 from led_ros.engines.pymunk_common import NetworkPolicy
 from led_ros import messages as m
+from led_ros.nodes import qos
 from led_ros.worlds.drive import speed_to_target
 
 __all__ = ["EpisodeClient", "EpisodeResult", "GraphEngine", "Learning", "SimUnavailable", "graph_task", "graph_trial_seed",
@@ -181,14 +182,14 @@ class EpisodeClient:
         self._early: list[tuple[str, LaserScan]] = []  # scans that came before the reset response
         self._sim_parameters: dict[str, Any] | None = None  # what the sim was last seen to run
         self._group = {"callback_group": callback_group}
-        self._cmd_pub = node.create_publisher(Twist, m.TOPIC_CMD_VEL, m.QOS_STREAM,
-                                              event_callbacks=m.fast_publisher_events(), **self._group)
+        self._cmd_pub = node.create_publisher(Twist, m.TOPIC_CMD_VEL, qos.STREAM,
+                                              event_callbacks=qos.fast_publisher_events(), **self._group)
         self._scan_subs: dict[str, Any] = {}
         self._subscribe_scans([m.TOPIC_IR])
-        self._result_sub = node.create_subscription(DiagnosticArray, m.TOPIC_RESULT, self._result_callback, m.QOS_STREAM,
+        self._result_sub = node.create_subscription(DiagnosticArray, m.TOPIC_RESULT, self._result_callback, qos.STREAM,
                                                     **self._group)
-        self._teacher_sub = node.create_subscription(TwistStamped, teacher, self._teaching_callback, m.QOS_STREAM,
-                                                     event_callbacks=m.fast_subscription_events(), **self._group)
+        self._teacher_sub = node.create_subscription(TwistStamped, teacher, self._teaching_callback, qos.STREAM,
+                                                     event_callbacks=qos.fast_subscription_events(), **self._group)
         self._reset = node.create_client(Trigger, m.SERVICE_RESET, **self._group)
         self._set_parameters = node.create_client(SetParametersAtomically, f"{sim_node}/set_parameters_atomically",
                                                   **self._group)
@@ -202,8 +203,8 @@ class EpisodeClient:
         for topic in topics:
             if topic not in self._scan_subs:
                 self._scan_subs[topic] = self.node.create_subscription(
-                    LaserScan, topic, lambda msg, topic=topic: self._scan_callback(topic, msg), m.QOS_STREAM,
-                    event_callbacks=m.fast_subscription_events(), **self._group)
+                    LaserScan, topic, lambda msg, topic=topic: self._scan_callback(topic, msg), qos.STREAM,
+                    event_callbacks=qos.fast_subscription_events(), **self._group)
 
     def destroy(self) -> None:
         for entity, destroy in ((self._cmd_pub, self.node.destroy_publisher),

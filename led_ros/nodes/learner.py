@@ -67,6 +67,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from led_ros.config import MAX_COUNT, MAX_SEED
 from led_ros.errors import UsageError
 from led_ros import messages as m
+from led_ros.nodes import qos
 from led_ros.nodes._ros import (
     apply_loopback_default,
     declare_parameters,
@@ -232,7 +233,7 @@ class LearnerNode(Node):
                  "threads": UNSET_NUMBER}
         values.update({name: None for name, marker in unset.items() if values[name] == marker})
         self.settings = settings_from_values(values)
-        self.progress_pub = self.create_publisher(Float64MultiArray, TOPIC_PROGRESS, m.QOS_LATCHED)
+        self.progress_pub = self.create_publisher(Float64MultiArray, TOPIC_PROGRESS, qos.LATCHED)
         self.client = EpisodeClient(self, teacher=self.settings.teacher, timeout=self.settings.sim_timeout)
         self.wake = self.create_guard_condition(lambda: None)
 

@@ -27,6 +27,7 @@ from led_ros.core.controller import load_controller
 from led_ros.engines.pymunk_exploration import NetworkPolicy
 from led_ros.errors import UsageError
 from led_ros import messages as m
+from led_ros.nodes import qos
 from led_ros.nodes._ros import declare_parameters, run
 from led_ros.tasks import TASK_NAMES, get_task
 
@@ -81,8 +82,8 @@ class PolicyNode(Node):
                                f"task {self._policy.task}")
         self.add_on_set_parameters_callback(self.parameters_callback)
         self._commanded = -1  # stamp (ns) of the last command
-        self._cmd_pub = self.create_publisher(Twist, m.TOPIC_CMD_VEL, m.QOS_STREAM,
-                                             event_callbacks=m.fast_publisher_events())
+        self._cmd_pub = self.create_publisher(Twist, m.TOPIC_CMD_VEL, qos.STREAM,
+                                             event_callbacks=qos.fast_publisher_events())
         self._observations = m.ObservationAssembler(self._policy.scans)
         self._subscribed: set[str] = set()
         self._subscribe()
@@ -93,7 +94,7 @@ class PolicyNode(Node):
             if topic not in self._subscribed:
                 self._subscribed.add(topic)
                 self.create_subscription(LaserScan, topic, lambda msg, topic=topic: self.scan_callback(topic, msg),
-                                         m.QOS_STREAM, event_callbacks=m.fast_subscription_events())
+                                         qos.STREAM, event_callbacks=qos.fast_subscription_events())
 
     def parameters_callback(self, params: list[Parameter]) -> SetParametersResult:
         """A new ``controller`` is loaded and checked before it replaces the running one."""

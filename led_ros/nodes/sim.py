@@ -54,6 +54,7 @@ from visualization_msgs.msg import MarkerArray
 
 from led_ros.config import MAX_COUNT, MAX_SEED
 from led_ros import messages as m
+from led_ros.nodes import qos
 from led_ros.nodes._ros import declare_parameters, run
 from led_ros.tasks import TASK_NAMES, get_task
 
@@ -147,16 +148,16 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self.parameters_callback)
         self.add_post_set_parameters_callback(self.parameters_set_callback)
 
-        qos = m.QOS_STREAM
-        fast = {"event_callbacks": m.fast_publisher_events()}
+        stream = qos.STREAM
+        fast = {"event_callbacks": qos.fast_publisher_events()}
         # One publisher per scan topic; ir at once, the others (camera/*) once a task needs them.
-        self._scan_pubs: dict[str, Any] = {m.TOPIC_IR: self.create_publisher(LaserScan, m.TOPIC_IR, qos, **fast)}
-        self._odom_pub = self.create_publisher(Odometry, m.TOPIC_ODOM, qos, **fast)
-        self._clock_pub = self.create_publisher(ClockMsg, m.TOPIC_CLOCK, m.QOS_CLOCK, **fast)
-        self._markers_pub = self.create_publisher(MarkerArray, m.TOPIC_MARKERS, m.QOS_LATCHED)
-        self._result_pub = self.create_publisher(DiagnosticArray, m.TOPIC_RESULT, qos)
-        self.create_subscription(Twist, m.TOPIC_CMD_VEL, self.cmd_vel_callback, qos,
-                                 event_callbacks=m.fast_subscription_events())
+        self._scan_pubs: dict[str, Any] = {m.TOPIC_IR: self.create_publisher(LaserScan, m.TOPIC_IR, stream, **fast)}
+        self._odom_pub = self.create_publisher(Odometry, m.TOPIC_ODOM, stream, **fast)
+        self._clock_pub = self.create_publisher(ClockMsg, m.TOPIC_CLOCK, qos.CLOCK, **fast)
+        self._markers_pub = self.create_publisher(MarkerArray, m.TOPIC_MARKERS, qos.LATCHED)
+        self._result_pub = self.create_publisher(DiagnosticArray, m.TOPIC_RESULT, stream)
+        self.create_subscription(Twist, m.TOPIC_CMD_VEL, self.cmd_vel_callback, stream,
+                                 event_callbacks=qos.fast_subscription_events())
         self.create_service(Trigger, m.SERVICE_RESET, self.reset_callback)
         self.create_service(Trigger, m.SERVICE_END, self.end_episode_callback)
         self.create_service(Trigger, m.SERVICE_STATUS, self.episode_status_callback)
@@ -233,8 +234,8 @@ class SimNode(Node):
             return
         for topic, _, _ in get_task(settings.task).ros_layout(settings.world).scans:
             if topic not in self._scan_pubs:
-                self._scan_pubs[topic] = self.create_publisher(LaserScan, topic, m.QOS_STREAM,
-                                                               event_callbacks=m.fast_publisher_events())
+                self._scan_pubs[topic] = self.create_publisher(LaserScan, topic, qos.STREAM,
+                                                               event_callbacks=qos.fast_publisher_events())
         self._mode, self._resend_period = settings.mode, settings.resend_period
         if self._mode == "realtime":
             self._resend_timer.cancel()
