@@ -551,4 +551,3 @@ QOS_STREAM = TopicQos(reliable=True, transient_local=False, depth=10)
 QOS_LATCHED = TopicQos(reliable=True, transient_local=True, depth=1)
 # /clock: the profile rclpy's TimeSource subscribes with (best-effort, keep-last 1).
 QOS_CLOCK = TopicQos(reliable=False, transient_local=False, depth=1)
-
