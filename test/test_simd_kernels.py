@@ -251,3 +251,9 @@ def test_ir_exponents_the_batched_kernel_cannot_take_are_refused(exponents):
         FastExplorationEngine(ExplorationConfig(ir=ir), X_SHAPE)
     with pytest.raises(ValueError, match="IR exponents"):
         FastPositioningEngine(dataclasses.replace(PositioningConfig(), ir=ir), P_SHAPE)
+
+
+def test_a_camera_the_batched_kernel_cannot_take_is_refused():
+    with pytest.raises(ValueError, match="12 camera sectors"):
+        FastPositioningEngine(PositioningConfig(camera_first_sector_centre_deg=400.0), P_SHAPE)
+    FastPositioningEngine(PositioningConfig(camera_first_sector_centre_deg=-345.0), P_SHAPE)

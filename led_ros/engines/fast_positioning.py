@@ -306,6 +306,12 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
 
 # Lanes per block: at 212 parameters a network is 1.7 kB, and a block's weights should stay in L1.
 BLOCK = 96
+# The camera's sectors (the world has 12), a constant so that the lane loops over them unroll, and
+# how often ``add_interval``'s normalisation adds or subtracts them: the pieces' ends lie within
+# 2.5 pi of 0 (bearings in [-pi, pi], blue unwrapped within pi of red, half-widths up to pi / 2),
+# 1.25 n + |shift| sectors, so three suffice while the shift is at most n (``_check_camera``).
+_SECTORS = 12
+_WRAPS = 3
 # Rows of the lane state in ``_run_lanes``.
 _X, _Y, _TH, _X0, _Y0, _RX, _RY, _BX, _BY = range(9)
 _FIELDS = 9
@@ -378,7 +384,7 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
     red_front = np.empty(count, dtype=np.int64)
     piece_lo, piece_hi = np.empty((3, count)), np.empty((3, count))
     a, b = np.empty(count), np.empty(count)
-    sectors = np.empty((3, n_sec, count))
+    sectors = np.empty((3, _SECTORS, count))
     pre = np.empty((n_hidden, count))
     hid = np.empty((n_hidden, count))
     acc = np.empty((2, count))
@@ -392,9 +398,6 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
     noisy = w.sensor_noise > 0.0
     width = 2.0 * math.pi / n_sec
     shift = 0.5 - w.first_sector_centre / width
-    # Piece ends lie within 2.5 pi of 0 (bearings in [-pi, pi], blue unwrapped within pi of red,
-    # half-widths up to pi / 2): 1.25 n_sec + |shift| sectors, so this many wraps each way suffice.
-    wraps = 2 + int(math.ceil(abs(shift) / n_sec))
     live = count
     for t in range(w.steps):
         if live == 0:
@@ -524,27 +527,18 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
             piece_hi[2, j] = (k_hi if both else 0.0) / width + shift
         for p in range(3):
             for j in range(n):
-                a[j] = piece_lo[p, j]
-            for _ in range(wraps):
-                for j in range(n):
-                    a[j] = a[j] + n_sec if a[j] < 0.0 else a[j]
-            for _ in range(wraps):
-                for j in range(n):
-                    a[j] = a[j] - n_sec if a[j] >= n_sec else a[j]
-            top = 0.0
-            for j in range(n):
-                b[j] = a[j] + (piece_hi[p, j] - piece_lo[p, j])
-                top = max(top, b[j])
-            # Sector q's share of [a, b) at q, then at q + n_sec (b < 2 n_sec; at most one is > 0):
-            # past the step's largest b the second is never positive, so it is added only below.
-            for q in range(n_sec):
-                for j in range(n):
-                    part = min(b[j], q + 1.0) - max(a[j], float(q))
-                    sectors[p, q, j] = part if part > 0.0 else 0.0
-            for q in range(min(max(int(top) - n_sec + 1, 0), n_sec)):
-                for j in range(n):
-                    wrapped = min(b[j], q + n_sec + 1.0) - max(a[j], float(q + n_sec))
-                    sectors[p, q, j] += wrapped if wrapped > 0.0 else 0.0
+                lo, hi = piece_lo[p, j], piece_hi[p, j]
+                start = lo
+                for _ in range(_WRAPS):  # add_interval's normalisation of the start into [0, n)
+                    start = start + _SECTORS if start < 0.0 else start
+                for _ in range(_WRAPS):
+                    start = start - _SECTORS if start >= _SECTORS else start
+                end = start + (hi - lo)
+                # Sector q's share of [start, end) at q and at q + n (end < 2 n; one at most is > 0).
+                for q in range(_SECTORS):
+                    part = min(end, q + 1.0) - max(start, float(q))
+                    wrapped = min(end, q + _SECTORS + 1.0) - max(start, float(q + _SECTORS))
+                    sectors[p, q, j] = (part if part > 0.0 else 0.0) + (wrapped if wrapped > 0.0 else 0.0)
         for q in range(n_sec):
             for j in range(n):
                 whole = sectors[0, q, j]
@@ -688,6 +682,14 @@ def _demo_batch(w, poses, cylinders, out):
             w.demo_left_positive)
 
 
+def _check_camera(config: PositioningConfig) -> None:
+    """Raise ValueError for a camera the batched kernel's constants do not cover (see _SECTORS)."""
+    shift = 0.5 - config.camera_first_sector_centre_deg / (360.0 / config.camera_sectors)
+    if config.camera_sectors != _SECTORS or abs(shift) > _SECTORS:
+        raise ValueError(f"the fast engine takes {_SECTORS} camera sectors whose first centre lies in "
+                         f"[-345, 375] deg, got {config.camera_sectors} and {config.camera_first_sector_centre_deg}")
+
+
 class FastPositioningEngine:
     """Batched, compiled evaluation and demonstration learning for the positioning task.
 
@@ -702,6 +704,7 @@ class FastPositioningEngine:
         if threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads}")
         check_exponents(config.ir.wall_exponent, config.ir.cylinder_exponent)
+        _check_camera(config)
         self.config = config
         self.shape = shape
         self.threads = threads
