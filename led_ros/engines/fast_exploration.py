@@ -297,9 +297,9 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
     out = np.empty((2, count))
     packed = np.empty(count)
     # Per in-range (object, lane) pair: the lane, the object, the geometry, the table strength and
-    # one sensor's term.
-    # A lane is within range of at most two walls unless the arena is narrower than two ranges.
-    walls_in_range = 2 if w.arena >= 2.0 * (w.robot_r + w.wall_range) else 4
+    # one sensor's term.  A lane has each cylinder in range once at most, and two walls at most
+    # unless the arena is about as narrow as two ranges.
+    walls_in_range = 2 if w.arena > 2.5 * (w.robot_r + w.wall_range) else 4
     n_pairs = count * (walls_in_range + n_cyl)
     lanes, objs = np.empty(n_pairs, dtype=np.uint64), np.empty(n_pairs, dtype=np.int64)
     gap, dist, ex, ey = np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)

@@ -365,8 +365,9 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
     rx, ry, bx, by = st[_RX], st[_RY], st[_BX], st[_BY]
     c, s = np.empty(count), np.empty(count)
     flag = np.empty(count, dtype=np.int64)
-    near = np.empty(count, dtype=np.int64)
-    lanes = np.empty(6 * count, dtype=np.int64)  # also the lanes whose camera intervals overlap
+    # Lane numbers that index are unsigned: numba then emits no negative-index fix-up.
+    near = np.empty(count, dtype=np.uint64)
+    lanes = np.empty(6 * count, dtype=np.uint64)  # also the lanes whose camera intervals overlap
     gaps = np.empty((6, count))  # body distance to each wall, then squared centre distance to red, blue
     inp = np.empty((n_in, count))
     ir = np.empty((count, n_ir))  # lane by lane: a pair's terms go to one row
