@@ -52,6 +52,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from led_ros.config import RunConfig
 from led_ros.core.network import NetworkShape
@@ -120,7 +121,11 @@ def fast_populations(task: str) -> dict[str, np.ndarray]:
     """The bench's two populations of a task: "n01" and "trained" (module docstring)."""
     shape = _task_setup(task)[2]
     n01 = np.random.default_rng(0).standard_normal((default_popsize(shape.n_params), shape.n_params))
-    return {"n01": n01, "trained": trained_population(task)}
+    # One BLAS thread for xNES's linear algebra, as training has it: idle BLAS threads spin after
+    # each call and, on two cores, took the core from the timings that follow (N(0, 1) figures of
+    # 0.3 instead of 6 M/s on a loaded machine).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return {"n01": n01, "trained": trained_population(task)}
 
 
 def _summary(rates: list[float]) -> dict:
