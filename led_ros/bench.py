@@ -375,12 +375,12 @@ class _Worker:
         self.proc.wait()
 
 
-def compare_bench(rev: str, seconds: float = 2.0) -> dict:
+def compare_bench(rev: str, seconds: float = 2.0, repeats: int = REPEATS) -> dict:
     """The fast-engine figures of git revision ``rev`` and of this tree, measured side by side.
 
     ``rev`` is checked out in a temporary worktree; each tree runs in its own worker process on the
     same populations (``fast_populations``, made here); for each figure the two workers take
-    REPEATS turns of ``seconds / REPEATS``, in alternating order, and each turn's ratio (this tree
+    ``repeats`` turns of ``seconds / repeats``, in alternating order, and each turn's ratio (this tree
     over ``rev``) is kept.  Returns figures and the printable lines.
     """
     here = Path(__file__).resolve().parents[1]
@@ -405,21 +405,21 @@ def compare_bench(rev: str, seconds: float = 2.0) -> dict:
         known = [set(worker.wait_ready()) for worker in workers]
         tasks = [task for task in TASK_NAMES if all(task in k for k in known)]  # tasks both trees have
         figures, lines = {}, [f"fast engines, 1 core of {cpu_model()}: {rev} ({sha[:10]}) against this tree "
-                              f"({here}), median [range] of {REPEATS} interleaved repeats"]
+                              f"({here}), median [range] of {repeats} interleaved repeats"]
         for task in tasks:
             for name in ("n01", "trained"):
                 rates: list[list[float]] = [[], []]
-                for repeat in range(REPEATS):
+                for repeat in range(repeats):
                     order = (0, 1) if repeat % 2 == 0 else (1, 0)
                     for k in order:
-                        rates[k].append(workers[k].rate(task, name, seconds / REPEATS))
+                        rates[k].append(workers[k].rate(task, name, seconds / repeats))
                 ratios = [new / old for old, new in zip(*rates)]
                 figure = {"base": _summary(rates[0]), "this": _summary(rates[1]), "ratio": _summary(ratios)}
                 figures[f"{task}/{name}"] = figure
                 label = "N(0, 1)" if name == "n01" else "trained"
                 lines.append(f"{task}, {label}: {rev} {_range(figure['base'], 1e6)} M/s, this tree "
                              f"{_range(figure['this'], 1e6)} M/s, ratio {_range(figure['ratio'], 1.0)}")
-        return {"cpu": cpu_model(), "rev": rev, "commit": sha, "repeats": REPEATS, "figures": figures,
+        return {"cpu": cpu_model(), "rev": rev, "commit": sha, "repeats": repeats, "figures": figures,
                 "lines": lines}
     finally:
         for worker in workers:
@@ -433,12 +433,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m led_ros.bench", description=__doc__.split("\n")[0])
     parser.add_argument("--compare", metavar="REV", help="measure git revision REV's fast engines beside this tree's")
     parser.add_argument("--seconds", type=float, default=2.0, help="timing per figure and version")
+    parser.add_argument("--repeats", type=int, default=REPEATS,
+                        help="--compare's turns per figure (more, shorter turns ride out bursts of load)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if not 0 < args.seconds < 3600:
         parser.error(f"--seconds must be a number of seconds in (0, 3600), got {args.seconds}")
+    if not 1 <= args.repeats <= 1000:
+        parser.error(f"--repeats must be in [1, 1000], got {args.repeats}")
     try:
-        report = compare_bench(args.compare, args.seconds) if args.compare else run_bench(args.seconds)
+        report = compare_bench(args.compare, args.seconds, args.repeats) if args.compare else run_bench(args.seconds)
     except RuntimeError as exc:
         print(f"python -m led_ros.bench: error: {exc}", file=sys.stderr)
         return 2
