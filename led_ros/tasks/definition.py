@@ -63,7 +63,7 @@ class TaskDefinition:
     random trials.
     ``ros_layout_ref``: a reference to a class whose ``cls(world)`` has the observation's LaserScans
     (``scans``: [(topic, ScanLayout, columns)] in input order), each scan's true ``ranges`` and the
-    arena ``markers`` (see ``led_ros.bags.rollouts.ObservationLayout``).
+    arena ``markers`` (a ``led_ros.messages.ObservationLayout``).
     ``demonstrator_ref``: a reference to ``(world) -> policy`` for the demonstrator node; the policy
     maps the IR readings to wheel speeds, or, if ``demonstrator_reads_state``, the pose and the
     cylinders' centres.
