@@ -304,7 +304,8 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
     return fitness, sq_error, steps, touched
 
 
-# Lanes per block: at 212 parameters a network is 1.7 kB, and a block's weights should stay in L1.
+# Lanes per block: 96 timed as fast as 192 and faster than 16 to 64 (each lane loop's set-up per
+# step favours large blocks), and splits a generation of 20 x 9 episodes in two for two threads.
 BLOCK = 96
 # The camera's sectors (the world has 12), a constant so that the lane loops over them unroll, and
 # how often ``add_interval``'s normalisation adds or subtracts them: the pieces' ends lie within

@@ -8,9 +8,13 @@ input) is added here as an exact 0.0, and a branch becomes a select.  So a lane'
 depend on its neighbours, on its place in a vector or on how lanes are split into blocks, and the
 batched kernels equal the scalar one bit for bit.
 
-The math library's exp, cos, sin, atan2 and asin have no vector form that rounds as the scalar
-calls do, so they stay scalar calls; the kernels call them only where the value can change (for a
-network whose inputs are all zero the outputs are a per-network constant, computed once).
+exp is computed in the kernels (``netkernels.exp``, the C library's algorithm), so it vectorises;
+the math library's cos, sin, atan2 and asin have no vector form that rounds as the scalar calls
+do, and stay scalar calls in loops of their own.
+
+Timing (``python -m led_ros.bench --compare``) chose the block sizes and four terms per pass of
+the input sums; a block's lane loops cost a fixed set-up each step, so blocks are as large as
+threading allows.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ __all__ = ["BLOCK", "EXPONENT_BITS", "check_exponents", "compact", "hidden_preac
            "logistic_at", "logistic_rows", "output_preactivations", "power", "table_strengths",
            "zero_input_outputs"]
 
-# Lanes per block: a block's weights and state stay in L1, and blocks are the unit of threading.
+# Lanes per block (exploration's; positioning has its own): blocks are the unit of threading.
 BLOCK = 64
 EXPONENT_BITS = 6  # ``power`` takes exponents below 2 ** EXPONENT_BITS
 
