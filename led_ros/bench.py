@@ -38,7 +38,6 @@ reason).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -429,25 +428,10 @@ def compare_bench(rev: str, seconds: float = 2.0, repeats: int = REPEATS) -> dic
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m led_ros.bench``: the bench, or with --compare REV the side-by-side ratios."""
-    parser = argparse.ArgumentParser(prog="python -m led_ros.bench", description=__doc__.split("\n")[0])
-    parser.add_argument("--compare", metavar="REV", help="measure git revision REV's fast engines beside this tree's")
-    parser.add_argument("--seconds", type=float, default=2.0, help="timing per figure and version")
-    parser.add_argument("--repeats", type=int, default=REPEATS,
-                        help="--compare's turns per figure (more, shorter turns ride out bursts of load)")
-    parser.add_argument("--json", action="store_true")
-    args = parser.parse_args(argv)
-    if not 0 < args.seconds < 3600:
-        parser.error(f"--seconds must be a number of seconds in (0, 3600), got {args.seconds}")
-    if not 1 <= args.repeats <= 1000:
-        parser.error(f"--repeats must be in [1, 1000], got {args.repeats}")
-    try:
-        report = compare_bench(args.compare, args.seconds, args.repeats) if args.compare else run_bench(args.seconds)
-    except RuntimeError as exc:
-        print(f"python -m led_ros.bench: error: {exc}", file=sys.stderr)
-        return 2
-    print(json.dumps(report) if args.json else "\n".join(report["lines"]))
-    return 0
+    """``python -m led_ros.bench [options]``: ``led-ros bench [options]``."""
+    from led_ros.cli import main as cli_main
+
+    return cli_main(["bench", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

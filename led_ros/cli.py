@@ -107,7 +107,12 @@ def _build_parser() -> _Parser:
     _campaign_options(study, Path("runs/study"))
 
     bench = sub.add_parser("bench", help="robot-steps per second of the engines")
-    bench.add_argument("--seconds", type=float, default=2.0, help="minimum timing per figure")
+    bench.add_argument("--seconds", type=float, default=2.0, help="minimum timing per figure (with --compare: "
+                                                                    "per figure and version)")
+    bench.add_argument("--compare", metavar="REV", help="time git revision REV's fast engines beside this tree's, "
+                                                        "interleaved, and print the ratios")
+    bench.add_argument("--repeats", type=int,
+                       help="--compare's turns per figure (default 5; more, shorter turns ride out bursts of load)")
     bench.add_argument("--json", action="store_true")
 
     plot = sub.add_parser("plot-bag", help="draw a recording's trajectories, arena and objects as a PNG")
@@ -190,9 +195,15 @@ def _study(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     if not 0 < args.seconds < 3600:
         raise UsageError(f"--seconds must be a number of seconds in (0, 3600), got {args.seconds}")
-    from led_ros.bench import run_bench
+    from led_ros.bench import REPEATS, compare_bench, run_bench
 
-    report = run_bench(args.seconds)
+    repeats = REPEATS if args.repeats is None else args.repeats
+    if not 1 <= repeats <= 1000:
+        raise UsageError(f"--repeats must be in [1, 1000], got {repeats}")
+    try:
+        report = compare_bench(args.compare, args.seconds, repeats) if args.compare else run_bench(args.seconds)
+    except RuntimeError as exc:  # a revision that is not one, a worker that failed
+        raise UsageError(str(exc)) from None
     if args.json:
         print(json.dumps(report))
     else:
