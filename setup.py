@@ -1,6 +1,7 @@
 """ament_python package led_ros; also installs with plain pip (see README)."""
 
 import os
+import sys
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -15,10 +16,15 @@ executables = ["sim", "demonstrator", "policy", "learner", "record", "replay"]
 # two-line sh script that execs `<prefix>/bin/led-ros node <exe>`) is installed in lib/led_ros as
 # data (pip keeps the run bit).  colcon-core sets COLCON=1 in its environment, which every build
 # subprocess inherits (colcon_core/command.py), and it puts its colcon_distutils_commands directory
-# on PYTHONPATH for `setup.py` (colcon_core/task/python/build.py).
-_under_colcon = os.environ.get("COLCON") == "1" or any(
+# on PYTHONPATH for `setup.py` (colcon_core/task/python/build.py).  COLCON=1 is in the environment
+# of everything colcon starts, `colcon test` and its tests' subprocesses too, so a pip install run
+# from there (scripts/env.sh, pip wheel) would take the colcon layout: no lib/led_ros wrappers and
+# every node on PATH.  pip (and `python -m build`) run setup.py through the PEP 517 backend,
+# setuptools.build_meta, which colcon never does (it runs setup.py itself, or distutils' run_setup
+# to read its options), so a build through that backend is pip's whatever the environment says.
+_under_colcon = "setuptools.build_meta" not in sys.modules and (os.environ.get("COLCON") == "1" or any(
     part.rstrip("/").endswith("colcon_distutils_commands")
-    for part in os.environ.get("PYTHONPATH", "").split(os.pathsep))
+    for part in os.environ.get("PYTHONPATH", "").split(os.pathsep)))
 _wrappers = [] if _under_colcon else [
     ("lib/" + package_name, ["lib_wrappers/" + exe for exe in ["led-ros"] + executables])]
 _node_scripts = [f"{exe} = led_ros.nodes.{exe}:main" for exe in executables] if _under_colcon else []

@@ -46,6 +46,14 @@ def _package_prefix() -> Path:
 PREFIX = _package_prefix()
 LIB = PREFIX / "lib" / "led_ros"
 
+# led_ros installed into this interpreter's own prefix (pip, as scripts/env.sh does), as opposed to
+# a sourced colcon workspace (install/led_ros).  scripts/*.sh are that layout's commands: env.sh
+# (re)installs led_ros into LED_ROS_VENV, which the tests set to this interpreter's prefix, so under
+# colcon test they would pip-install led_ros into the environment colcon runs in.
+PIP_LAYOUT = (Path(sys.prefix) / "share" / "ament_index" / "resource_index" / "packages" / "led_ros").is_file()
+SCRIPTS_NEED_PIP_LAYOUT = ("scripts/*.sh run the pip layout (env.sh installs led_ros into LED_ROS_VENV, "
+                           "this interpreter's prefix); led_ros here is a colcon workspace's")
+
 
 def executable(name: str) -> Path:
     """``<prefix>/lib/led_ros/<name>``, what ``ros2 run led_ros <name>`` runs."""

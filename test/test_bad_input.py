@@ -32,7 +32,7 @@ import yaml
 
 from conftest import cli_command, snapshot, tiny
 from domains import domain_id
-from graph_processes import AMENT_PREFIX_PATH, executable
+from graph_processes import AMENT_PREFIX_PATH, PIP_LAYOUT, SCRIPTS_NEED_PIP_LAYOUT, executable
 
 ROOT = Path(__file__).resolve().parents[1]
 LEARNER = executable("learner")  # what ros2 run led_ros learner runs, in either install layout
@@ -400,6 +400,8 @@ def tree(root: Path) -> tuple[dict[str, tuple[bytes, int]], list[str]]:
 
 @pytest.mark.parametrize("entry", list(CASES.values()), ids=list(CASES))
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(entry: Case, tmp_path, request):
+    if entry.family == "scripts" and not PIP_LAYOUT:
+        pytest.skip(SCRIPTS_NEED_PIP_LAYOUT)
     w = Where(tmp_path, request)
     argv = entry.build(w)
     before = tree(tmp_path)

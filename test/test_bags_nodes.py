@@ -14,6 +14,7 @@ this process alone, test/domains.py).  All waits are bounded polls.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -22,7 +23,7 @@ import signal
 import subprocess
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 import pytest
@@ -46,29 +47,29 @@ WORLD = dataclasses.replace(ExplorationConfig(), trial_steps=TRIAL["steps"])
 TOPICS = ("/markers", "/ir", "/clock", "/odom", "/cmd_vel", "/teaching_input", "/episode/result")
 
 
-def start(name: str, args: list[str], logs: Path) -> subprocess.Popen:
-    return graph_processes.start(name, args, logs, DOMAIN_ID)
+def start(name: str, args: list[str], logs: Path, domain: int = DOMAIN_ID) -> subprocess.Popen:
+    return graph_processes.start(name, args, logs, domain)
 
 
 class Probe(graph_processes.Probe):
-    def __init__(self) -> None:
-        super().__init__(DOMAIN_ID, "bags_probe")
+    def __init__(self, domain: int = DOMAIN_ID) -> None:
+        super().__init__(domain, "bags_probe")
+        self.domain = domain
 
 
-@pytest.fixture(scope="module")
-def graph(tmp_path_factory):
+@contextlib.contextmanager
+def sim_graph(logs: Path, domain: int = DOMAIN_ID) -> Iterator[tuple[dict[str, subprocess.Popen], Probe, Path]]:
     """A lockstep sim (autostart off, no resend) driven by the demonstrator, and the test's probe."""
-    logs = tmp_path_factory.mktemp("graph")
     procs = {
         "sim": start("sim", ["sim", "--ros-args", "-p", f"trial_seed:={TRIAL['seed']}", "-p",
                              f"trial_index:={TRIAL['index']}", "-p", f"trial_steps:={TRIAL['steps']}",
                              "-p", "autostart:=false",
                              # This module counts messages: no lockstep resend of a waiting step
                              # (a slow demonstrator under load would have it recorded twice).
-                             "-p", "resend_period:=0.0"], logs),
-        "demonstrator": start("demonstrator", ["demonstrator", "--ros-args", "-p", "drive:=true"], logs),
+                             "-p", "resend_period:=0.0"], logs, domain),
+        "demonstrator": start("demonstrator", ["demonstrator", "--ros-args", "-p", "drive:=true"], logs, domain),
     }
-    probe = Probe()
+    probe = Probe(domain)
     try:
         assert probe.spin_until(lambda: probe.subscribers_by("/ir", "demonstrator") == 1
                                 and probe.subscribers_by("/cmd_vel", "sim") == 1, 60), \
@@ -80,9 +81,26 @@ def graph(tmp_path_factory):
             graph_processes.stop(proc)
 
 
+@pytest.fixture(scope="module")
+def graph(tmp_path_factory):
+    """The module's graph (sim_graph), shared by the tests that do not need its sim clock at 0."""
+    with sim_graph(tmp_path_factory.mktemp("graph")) as g:
+        yield g
+
+
+@pytest.fixture
+def fresh_graph(tmp_path):
+    """A graph of its own, in a ROS domain of its own: its sim clock starts at 0, whatever episodes
+    the module's graph has run before (test order is not fixed)."""
+    logs = tmp_path / "graph"
+    logs.mkdir()
+    with sim_graph(logs, domain_id("bags-nodes-fresh")) as g:
+        yield g
+
+
 def run_recorded_episode(probe: Probe, logs: Path, target: Path, extra: list[str] = ()) -> subprocess.Popen:
     """Start the record node, wait until it listens to every graph topic, then reset the sim."""
-    recorder = start("record", ["record", str(target), *extra], logs)
+    recorder = start("record", ["record", str(target), *extra], logs, probe.domain)
     assert probe.spin_until(lambda: all(probe.subscribers_by(t, "record") == 1 for t in TOPICS), 60), \
         (logs / "record.err").read_text()[-2000:] + (logs / "record.out").read_text()[-2000:]
     state = json.loads(probe.trigger("/reset").message)
@@ -120,11 +138,12 @@ def test_record_and_replay_executables_resolve_like_ros2_run():
         assert done.returncode == 0 and "usage" in done.stdout.lower(), done.stderr
 
 
-def test_record_node_writes_what_the_serializer_writes(graph, tmp_path):
-    """A graph recording and the pymunk serializer's file of the same trial are the same recording."""
+def test_record_node_writes_what_the_serializer_writes(fresh_graph, tmp_path):
+    """A graph recording and the pymunk serializer's file of the same trial are the same recording
+    (log times and stamps too: the serializer's clock starts at 0, so the sim is a fresh one)."""
     from test_bags import read_mcap_ros2, read_rosbags
 
-    procs, probe, logs = graph
+    procs, probe, logs = fresh_graph
     recorder = run_recorded_episode(probe, logs, tmp_path / "live", ["--episodes", "1"])
     assert recorder.wait(timeout=60) == 0, (logs / "record.err").read_text()[-3000:]
     live = open_bag(tmp_path / "live")

@@ -464,10 +464,17 @@ def test_evaluate_trained_controller(capsys, trained_controller):
 
 
 def test_console_script(trained_controller, cli_env, tmp_path):
+    """The installed led-ros command: <venv>/bin/led-ros from pip, else the console script colcon
+    installs in <prefix>/lib/led_ros (setup.cfg's install_scripts; colcon puts none in bin)."""
+    import subprocess
+
+    from graph_processes import executable
+
     script = Path(sys.executable).with_name("led-ros")
     if not script.exists():
-        pytest.skip("led-ros console script not installed in this interpreter's bin")
-    import subprocess
+        script = executable("led-ros")
+    if not script.exists():
+        pytest.skip("no led-ros console script: neither in this interpreter's bin nor in <prefix>/lib/led_ros")
 
     result = subprocess.run([str(script), "evaluate", "--controller", str(trained_controller), "--trials", "3",
                              "--json"], capture_output=True, text=True, env=cli_env, cwd=tmp_path, timeout=120)

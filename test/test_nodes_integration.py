@@ -63,8 +63,8 @@ executable = graph_processes.executable
 
 
 class Process(graph_processes.NodeProcess):
-    def __init__(self, name: str, args: list[str], logs: Path) -> None:
-        super().__init__(name, args, logs, DOMAIN_ID)
+    def __init__(self, name: str, args: list[str], logs: Path, domain: int = DOMAIN_ID) -> None:
+        super().__init__(name, args, logs, domain)
 
 
 def random_controller(path: Path, seed: int = 3) -> np.ndarray:
@@ -75,14 +75,12 @@ def random_controller(path: Path, seed: int = 3) -> np.ndarray:
 
 
 class Probe(graph_processes.Probe):
-    def __init__(self) -> None:
-        super().__init__(DOMAIN_ID, "integration_probe")
+    def __init__(self, domain: int = DOMAIN_ID) -> None:
+        super().__init__(domain, "integration_probe")
 
 
-@pytest.fixture(scope="module")
-def graph(tmp_path_factory):
-    """The two namespaced graphs, started at once; yields (processes, probe, controller params)."""
-    root = tmp_path_factory.mktemp("graph")
+def start_graph(root: Path, domain: int = DOMAIN_ID) -> tuple[dict[str, Process], np.ndarray]:
+    """The two namespaced graphs' processes in ``domain``, started at once; and the policy's params."""
     params = random_controller(root / "net.npz")
     clock2 = ["-r", "/clock:=/robot2/clock"]
     specs = {
@@ -94,7 +92,13 @@ def graph(tmp_path_factory):
         "policy2": ["policy", "--ros-args", "-r", "__ns:=/robot2", *clock2, "-p", f"controller:={root / 'net.npz'}"],
         "demo2": ["demonstrator", "--ros-args", "-r", "__ns:=/robot2", *clock2],
     }
-    procs = {name: Process(name, args, root) for name, args in specs.items()}
+    return {name: Process(name, args, root, domain) for name, args in specs.items()}, params
+
+
+@pytest.fixture(scope="module")
+def graph(tmp_path_factory):
+    """The two namespaced graphs, started at once; yields (processes, probe, controller params)."""
+    procs, params = start_graph(tmp_path_factory.mktemp("graph"))
     probe = Probe()
     try:
         yield procs, probe, params
@@ -325,17 +329,28 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path):
             assert len(err.strip().splitlines()) == 1, (key, err)
 
 
-def test_sigint_stops_every_node_cleanly_within_2s(graph):
-    procs, _, _ = graph
-    assert all(p.popen.poll() is None for p in procs.values()), {n: p.stderr()[-1500:] for n, p in procs.items()}
-    for proc in procs.values():
-        proc.popen.send_signal(signal.SIGINT)
-    sent = time.monotonic()
-    for name, proc in procs.items():
-        remaining = max(0.0, sent + 2.0 - time.monotonic())
-        try:
-            code = proc.popen.wait(timeout=remaining)
-        except subprocess.TimeoutExpired:
-            pytest.fail(f"{name} still running 2 s after SIGINT")
-        assert code == 0, (name, code, proc.stderr()[-2000:])
-        assert "Traceback" not in proc.stderr(), (name, proc.stderr()[-2000:])
+def test_sigint_stops_every_node_cleanly_within_2s(tmp_path):
+    """The same two graphs, up, then SIGINT to every node.  A graph of its own, in a ROS domain of its
+    own: the module's graph stays up for the tests that use it, in whatever order they run."""
+    domain = domain_id("nodes-integration-sigint")
+    procs, _ = start_graph(tmp_path, domain)
+    probe = Probe(domain)
+    try:
+        assert probe.spin_until(lambda: GRAPH_NODES <= expected_nodes(probe), 60), \
+            (expected_nodes(probe), {n: p.stderr()[-2000:] for n, p in procs.items()})
+        assert all(p.popen.poll() is None for p in procs.values()), {n: p.stderr()[-1500:] for n, p in procs.items()}
+        for proc in procs.values():
+            proc.popen.send_signal(signal.SIGINT)
+        sent = time.monotonic()
+        for name, proc in procs.items():
+            remaining = max(0.0, sent + 2.0 - time.monotonic())
+            try:
+                code = proc.popen.wait(timeout=remaining)
+            except subprocess.TimeoutExpired:
+                pytest.fail(f"{name} still running 2 s after SIGINT")
+            assert code == 0, (name, code, proc.stderr()[-2000:])
+            assert "Traceback" not in proc.stderr(), (name, proc.stderr()[-2000:])
+    finally:
+        probe.close()
+        for proc in procs.values():
+            proc.stop()

@@ -14,10 +14,14 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import yaml
 
 from domains import domain_id
+from graph_processes import PIP_LAYOUT, SCRIPTS_NEED_PIP_LAYOUT
 from led_ros.config import load_run_config
+
+pytestmark = pytest.mark.skipif(not PIP_LAYOUT, reason=SCRIPTS_NEED_PIP_LAYOUT)
 
 ROOT = Path(__file__).resolve().parents[1]
 TRAIN_SH = ROOT / "scripts" / "train.sh"
