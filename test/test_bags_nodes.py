@@ -193,6 +193,10 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
                          logs)
         assert probe.spin_until(lambda: all(probe.subscribers_by(t, "record") == 1 for t in TOPICS), 60), \
             (logs / "record.err").read_text()[-2000:]
+        # The old arena reaches a late subscriber on its own schedule: reset only once it has, or
+        # the new arena would replace it in the sim's keep-last-1 history first.
+        assert probe.spin_until(lambda: "first message on /markers" in (logs / "record.err").read_text(), 30), \
+            (logs / "record.err").read_text()[-2000:]
         first = run_unrecorded_episode(probe)
         run_unrecorded_episode(probe)
         assert recorder.wait(timeout=30) == 0, (logs / "record.err").read_text()[-3000:]

@@ -12,7 +12,8 @@ say).
   ``markers``, ``/clock``, ``episode/result`` (and ``camera/red``, ``camera/blue`` if published).
   Relative names resolve in the node's namespace.  A topic is subscribed once a publisher of it
   appears, with its type from the graph; until then it is waited for.  ``--all`` records every
-  topic that appears.
+  topic that appears.  Each topic's first message is logged (``first message on /markers``), so a
+  script can wait until a latched message has arrived.
 * **QoS.**  Like rosbag2: reliable if every publisher is, transient-local if every publisher is (so
   the latched ``markers`` arena is recorded even when the recording starts later), keep-last with
   a deep queue so a burst of lockstep steps is not lost.
@@ -122,6 +123,7 @@ class RecorderNode:
         self.latched_waiting: list[tuple[str, bytes, int, bool]] = []  # latched ones awaiting the first sim time
         self.published: list[tuple[int, int]] = []  # (source time, sim stamp) of recent stamped messages
         self.last_source: dict[str, int] = {}  # stamped topic -> source time of its newest message
+        self.heard: set[str] = set()  # topics a message has arrived on (each is logged once)
         self.results = 0
         self.closing: int | None = None  # source time of the last episode's result
         self.closing_stamp = 0  # the latest step of the last episode (its stamp)
@@ -185,6 +187,9 @@ class RecorderNode:
         def callback(data: bytes, info: dict) -> None:
             if self.done:
                 return
+            if topic not in self.heard:
+                self.heard.add(topic)
+                self.log(f"first message on {topic}")
             source = int(info.get("source_timestamp") or time.time_ns())
             stamp = _stamp_of(data, offset)
             if self.closing is not None:
