@@ -72,20 +72,25 @@ def declare_parameters(node: Any, parameters: Mapping[str, tuple[Any, str]], *, 
     read_only, ranges = set(read_only), ranges or {}
     unknown = sorted(name for name in node._parameter_overrides if refuse_unknown
                      and name not in parameters and name not in ROS_PARAMETERS and not name.startswith("qos_overrides."))
-    if unknown:
-        raise UsageError(f"unknown parameter {unknown[0]!r}; the {node.get_name()} node's parameters: "
-                         f"{', '.join(parameters)}")
-    try:
-        for name, (default, text) in parameters.items():
-            descriptor = ParameterDescriptor(description=text, read_only=name in read_only)
-            bound = ranges.get(name)
-            if isinstance(bound, IntegerRange):
-                descriptor.integer_range = [bound]
-            elif isinstance(bound, FloatingPointRange):
-                descriptor.floating_point_range = [bound]
-            node.declare_parameter(name, default, descriptor)
-    except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
-        raise UsageError(" ".join(str(exc).split())) from None
+    problem = (f"unknown parameter {unknown[0]!r}; the {node.get_name()} node's parameters: "
+               f"{', '.join(parameters)}") if unknown else None
+    if problem is None:
+        try:
+            for name, (default, text) in parameters.items():
+                descriptor = ParameterDescriptor(description=text, read_only=name in read_only)
+                bound = ranges.get(name)
+                if isinstance(bound, IntegerRange):
+                    descriptor.integer_range = [bound]
+                elif isinstance(bound, FloatingPointRange):
+                    descriptor.floating_point_range = [bound]
+                node.declare_parameter(name, default, descriptor)
+        except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+            problem = " ".join(str(exc).split())
+    if problem is not None:
+        # The caller never gets this half-built node to destroy, and a context torn down under a
+        # live node can block: it goes now.
+        node.destroy_node()
+        raise UsageError(problem)
 
 
 def non_ros_args(argv: Sequence[str], prog: str) -> list[str]:
