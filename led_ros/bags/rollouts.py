@@ -116,11 +116,12 @@ def _layout(task: str, world: Any) -> Any:
     return get_task(task).ros_layout(world)
 
 
-def topic_names(task: str, world: Any, namespace: str = "/", teaching: bool = True) -> dict[str, str]:
-    """{graph name: recorded topic} of a task's recording (``ir`` -> ``/ir``, ``/clock`` stays)."""
+def topic_names(scans: Sequence[str], namespace: str = "/", teaching: bool = True) -> dict[str, str]:
+    """{graph name: recorded topic} of a recording whose observation is the LaserScans ``scans``
+    (``ir`` -> ``/ir``, ``/clock`` stays)."""
     from led_ros import messages as m
 
-    names = [m.TOPIC_MARKERS] + [topic for topic, _ in _layout(task, world).scan_sizes()]
+    names = [m.TOPIC_MARKERS, *scans]
     names += [m.TOPIC_CLOCK, m.TOPIC_ODOM, m.TOPIC_CMD_VEL]
     if teaching:
         names.append(m.TOPIC_TEACHING)
@@ -157,8 +158,9 @@ def write_episodes(target: Path | str, task: str, world: Any, episodes: Sequence
 
     check_target(target, force)
     layout = _layout(task, world)
-    names = topic_names(task, world, namespace, teaching)
-    types = _topic_types([topic for topic, _ in layout.scan_sizes()])
+    scan_topics = [topic for topic, _ in layout.scan_sizes()]
+    names = topic_names(scan_topics, namespace, teaching)
+    types = _topic_types(scan_topics)
     dt = m.dt_ns(world.dt)
     axle = float(world.axle)
     with BagWriter(target, force=force) as bag:
