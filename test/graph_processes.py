@@ -68,6 +68,16 @@ def node_env(domain: int, **extra: str) -> dict[str, str]:
     return env
 
 
+def spin_until(executor: Any, done: Callable[[], bool], timeout: float, period: float) -> bool:
+    """Spin ``executor`` until ``done()`` (True) or ``timeout`` s have passed (False)."""
+    deadline = time.monotonic() + timeout
+    while not done():
+        if time.monotonic() > deadline:
+            return False
+        executor.spin_once(timeout_sec=period)
+    return True
+
+
 class NodeProcess:
     """One executable of the package (``argv[0]``, as ``ros2 run`` names it), its output in files."""
 
@@ -115,12 +125,7 @@ class Probe:
         self.subscriptions: list = []
 
     def spin_until(self, done: Callable[[], bool], timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while not done():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.02)
-        return True
+        return spin_until(self.executor, done, timeout, period=0.02)
 
     def record(self, msg_type: type, topic: str, profile: Any = None) -> list:
         """Every message received on ``topic`` from now on (default QoS: the graph's streams)."""

@@ -19,6 +19,7 @@ from rclpy.parameter import Parameter
 from diagnostic_msgs.msg import DiagnosticArray
 from std_srvs.srv import Trigger
 
+import graph_processes
 from led_ros import messages as m
 from led_ros.nodes import qos  # noqa: E402
 from led_ros.nodes.sim import SimNode
@@ -56,12 +57,7 @@ class Graph:
         return out
 
     def spin_until(self, done: Callable[[], bool], timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while not done():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.05)
-        return True
+        return graph_processes.spin_until(self.executor, done, timeout, period=0.05)
 
     def call(self, service: str, timeout: float = 10.0) -> Trigger.Response:
         client = self.clients[service]
