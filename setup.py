@@ -79,7 +79,7 @@ setup(
         # led-ros reproduce --executor ray.
         "ray": ["ray>=2.9"],
         # rosbags: the second, independent reader the recording tests check led_ros's files with.
-        "test": ["pytest>=8.0", "pytest-timeout>=2.3", "ray>=2.9", "rosbags>=0.11"],
+        "test": ["pytest>=8.0", "pytest-timeout>=2.3", "pytest-xdist>=3.5", "ray>=2.9", "rosbags>=0.11"],
         # scripts/mutate.sh (mutation testing) and the random-order check of the suite.
         "dev": ["mutmut>=3.8", "pytest-randomly>=5.1"],
     },

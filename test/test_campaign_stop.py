@@ -72,8 +72,10 @@ def alive(pid: int) -> bool:
     return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
 
 
-EXECUTORS = ["local", pytest.param("ray", marks=pytest.mark.skipif(importlib.util.find_spec("ray") is None,
-                                                                   reason="Ray is not installed"))]
+# Every test that starts a local Ray instance runs on one xdist worker (the "ray" group), one at a time.
+EXECUTORS = ["local", pytest.param("ray", marks=[pytest.mark.skipif(importlib.util.find_spec("ray") is None,
+                                                                    reason="Ray is not installed"),
+                                                 pytest.mark.xdist_group("ray")])]
 
 
 @pytest.mark.parametrize("executor", EXECUTORS)

@@ -500,16 +500,3 @@ def test_policy_refuses_a_bad_controller(context, tmp_path):
         with pytest.raises(UsageError, match=needle):
             PolicyNode(context=context, namespace="/bad_policy",
                        parameter_overrides=[Parameter("controller", value=value)])
-
-
-def test_lockstep_speed_in_one_process(graph):
-    """Steps per second of a whole lockstep episode, sim + demonstrator driving, one executor.
-    Reported, not asserted (the machine's load decides it)."""
-    sim = graph.add(SimNode, trial_seed=1, autostart=False)
-    graph.add(DemonstratorNode, drive=True, use_sim_time=False)
-    graph.connected(sim)
-    rates = []
-    for _ in range(3):
-        _, result, seconds = graph.episode()
-        rates.append(result["steps"] / seconds)
-    print(f"\nlockstep in one process: {', '.join(f'{r:.0f}' for r in rates)} steps/s")

@@ -273,24 +273,6 @@ def test_data_flows_in_both_graphs_without_cross_talk(graph):
     assert r2["start_stamp"]["sec"] > 0
 
 
-def test_lockstep_speed_across_processes(graph):
-    """Steps per second of a 1500-step lockstep episode, sim and demonstrator in two processes.
-    Reported, not asserted."""
-    procs, probe, _ = graph
-    probe.forget()
-    results = probe.record(DiagnosticArray, "/robot1/episode/result")
-    assert probe.spin_until(lambda: probe.node.count_publishers("/robot1/episode/result") == 1, 10)
-    rates = []
-    for _ in range(3):
-        before = len(results)
-        start = time.perf_counter()
-        assert probe.trigger("/robot1/reset").success
-        assert probe.spin_until(lambda: len(results) > before, 60)
-        rates.append(m.result_from_msg(results[-1])["steps"] / (time.perf_counter() - start))
-    probe.forget()
-    print(f"\nlockstep across processes: {', '.join(f'{r:.0f}' for r in rates)} steps/s")
-
-
 def test_service_round_trip_and_parameters_over_the_graph(graph):
     _, probe, _ = graph
     assert not probe.set_parameter("/robot1/sim", "mode", "warp")

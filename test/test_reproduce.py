@@ -133,6 +133,7 @@ def test_killed_campaign_resumes_and_skips_finished_runs(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # one local Ray instance at a time (see test_campaign_stop.EXECUTORS)
 def test_ray_executor_on_a_local_instance(tmp_path):
     ray = pytest.importorskip("ray")
     jobs = [Job("exploration", "d-online", 1), Job("positioning", "e", 1)]
