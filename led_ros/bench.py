@@ -23,7 +23,8 @@ The graph figures are lockstep exploration episodes (1500 steps) of the first of
 through the ROS graph, driven by ``led_ros.nodes.graph_episodes.EpisodeClient`` (each episode: a
 ``reset`` call, then one ``cmd_vel`` per ``ir`` observation until ``episode/result``):
 
-* one process: a ``SimNode`` and the client node on one ``SingleThreadedExecutor``;
+* one process: a ``SimNode`` and the client node on one executor (``led_ros.nodes._ros.make_executor``,
+  the one every led_ros process spins; its kind is reported);
 * across processes: the sim started as a subprocess through its installed entry point
   (``python -m led_ros.nodes.sim``), the client in this process.
 
@@ -64,7 +65,7 @@ __all__ = ["compare_bench", "cpu_model", "fast_populations", "run_bench", "train
 REPEATS = 5  # timings per fast-engine figure: the median is reported, with the range
 TRAINED_GENERATIONS = 30
 
-GRAPH_TARGETS = {"one_process": 1500.0, "across_processes": 1000.0}  # steps/s (the issue's targets)
+GRAPH_TARGETS = {"one_process": 3000.0, "across_processes": 2000.0}  # steps/s (issue 13's targets)
 SIM_START_TIMEOUT = 60.0  # s: the sim subprocess's start-up (imports, numba cache) and discovery
 SIM_STOP_TIMEOUT = 5.0  # s after SIGINT before the subprocess is killed
 
@@ -167,18 +168,19 @@ def _graph_figures(seconds: float) -> dict:
                      "target_one_process_steps_per_s": GRAPH_TARGETS["one_process"],
                      "target_across_processes_steps_per_s": GRAPH_TARGETS["across_processes"],
                      "episode_steps": None, "one_process_error": None, "across_processes_error": None}
-    from led_ros.nodes._ros import apply_loopback_default
+    from led_ros.nodes._ros import EXECUTORS, apply_loopback_default
 
+    figures["executor"] = os.environ.get("LED_ROS_EXECUTOR") or EXECUTORS[0]
     apply_loopback_default()  # before rclpy.init: rcl reads it there
     # The project's own domain (as scripts/env.sh), not the ROS default 0 that other graphs use.
     os.environ.setdefault("ROS_DOMAIN_ID", "42")
     try:
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.logging import LoggingSeverity
         from rclpy.parameter import Parameter
 
+        from led_ros.nodes._ros import make_executor
         from led_ros.nodes.graph_episodes import EpisodeClient, SimUnavailable
         from led_ros.nodes.sim import SimNode
     except ImportError as exc:
@@ -202,7 +204,7 @@ def _graph_figures(seconds: float) -> dict:
     rclpy.init(context=context, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
     try:
         # (a) sim + client in this process, on one executor.
-        executor = SingleThreadedExecutor(context=context)
+        executor = make_executor(context=context)
         sim = SimNode(namespace=f"{namespace}/one", context=context,
                       parameter_overrides=[Parameter("autostart", value=False)])
         sim.get_logger().set_level(LoggingSeverity.WARN)  # not a line per episode on stderr
@@ -224,7 +226,7 @@ def _graph_figures(seconds: float) -> dict:
         proc = subprocess.Popen([sys.executable, "-m", "led_ros.nodes.sim", "--ros-args", "-r", f"__ns:={namespace}/across",
                                  "-p", "autostart:=false", "--log-level", "warn"], env=dict(os.environ),
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=log)
-        executor = SingleThreadedExecutor(context=context)
+        executor = make_executor(context=context)
         node = rclpy.create_node("bench_client", namespace=f"{namespace}/across", context=context,
                                  start_parameter_services=False)
         executor.add_node(node)
@@ -253,8 +255,8 @@ def _graph_figures(seconds: float) -> dict:
     return figures
 
 
-def _graph_line(where: str, rate: float | None, target: float, error: str | None) -> str:
-    head = f"graph lockstep, {where}:"
+def _graph_line(where: str, executor: str, rate: float | None, target: float, error: str | None) -> str:
+    head = f"graph lockstep, {where} ({executor} executor):"
     if rate is None:
         return f"{head} unavailable ({error})"
     return f"{head} {rate:,.0f} steps/s (target {target:,.0f})"
@@ -305,7 +307,7 @@ def run_bench(seconds: float = 2.0) -> dict:
                      f"{report['paper_e_run_seconds_estimate'][task]:.0f} s of fast-engine time")
     graph = report["graph"]
     for where, key in (("one process", "one_process"), ("across processes", "across_processes")):
-        lines.append(_graph_line(where, graph[f"{key}_steps_per_s"], graph[f"target_{key}_steps_per_s"],
+        lines.append(_graph_line(where, graph["executor"], graph[f"{key}_steps_per_s"], graph[f"target_{key}_steps_per_s"],
                                  graph[f"{key}_error"]))
     report["lines"] = lines
     return report

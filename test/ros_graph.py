@@ -14,12 +14,12 @@ from typing import Callable
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from diagnostic_msgs.msg import DiagnosticArray
 from std_srvs.srv import Trigger
 
 import graph_processes
+from led_ros.nodes._ros import make_executor
 from led_ros import messages as m
 from led_ros.nodes import qos  # noqa: E402
 from led_ros.nodes.sim import SimNode
@@ -33,7 +33,7 @@ class Graph:
     def __init__(self, context: Context, prefix: str) -> None:
         self.context = context
         self.namespace = f"/{prefix}_{os.getpid()}_{next(_namespaces)}"
-        self.executor = SingleThreadedExecutor(context=context)
+        self.executor = make_executor(context=context)
         self.nodes: list = []
         self.probe = rclpy.create_node("probe", namespace=self.namespace, context=context,
                                        start_parameter_services=False)

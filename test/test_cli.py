@@ -529,8 +529,9 @@ def test_bench_json(run_cli):
         steps = report["paper_e_run_steps"][task]
         assert report["paper_e_run_seconds_estimate"][task] == pytest.approx(steps / report[task]["fast_steps_per_s"])
     assert report["paper_e_run_steps"]["exploration"] == (100 + 500 * 16) * 25 * 1500
-    assert report["lines"][-2].startswith("graph lockstep, one process: ")
-    assert report["lines"][-1].startswith("graph lockstep, across processes: ")
+    assert graph["executor"] == "events"  # make_executor's default
+    assert report["lines"][-2].startswith("graph lockstep, one process (events executor): ")
+    assert report["lines"][-1].startswith("graph lockstep, across processes (events executor): ")
 
 
 @pytest.mark.parametrize("seconds", ["0", "-1", "nan", "abc", "inf", "1e9"])

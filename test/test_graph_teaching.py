@@ -23,11 +23,11 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 import rclpy  # noqa: E402
 from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from deadlines import deadline
 from domains import domain_id  # noqa: E402
+from led_ros.nodes._ros import make_executor  # noqa: E402
 from led_ros.config import load_run_config  # noqa: E402
 from led_ros.core.controller import load_controller  # noqa: E402
 from led_ros.core.network import NetworkShape, forward  # noqa: E402
@@ -59,7 +59,7 @@ class InProcessGraph:
                 Parameter("task", value=task), Parameter("use_sim_time", value=False)]))
         self.node = rclpy.create_node("learner", **overrides)
         self.nodes.append(self.node)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = make_executor(context=self.context)
         for n in self.nodes:
             self.executor.add_node(n)
         self.client = EpisodeClient(self.node, teacher=teacher, executor=self.executor, timeout=timeout)

@@ -33,6 +33,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+from led_ros.nodes._ros import make_executor  # noqa: E402
 from led_ros.cli import main as cli_main  # noqa: E402
 from led_ros.config import load_run_config  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
@@ -174,7 +175,7 @@ class Probe:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain)
         self.node = rclpy.create_node("learner_probe", context=self.context, start_parameter_services=False)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)  # a probe: rclpy's plain executor
         self.executor.add_node(self.node)
 
     def spin(self) -> None:
@@ -490,7 +491,7 @@ def test_backend_graph_fitness_is_the_pymunk_engines(tmp_path):
     sim.get_logger().set_level(rclpy.logging.LoggingSeverity.WARN)  # two lines per episode otherwise
     demo = DemonstratorNode(**overrides, parameter_overrides=[Parameter("use_sim_time", value=False)])
     node = rclpy.create_node("learner", **overrides)
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(context=context)
     for n in (sim, demo, node):
         executor.add_node(n)
     try:

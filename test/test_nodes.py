@@ -1,6 +1,6 @@
 """The node graph in one process: message conversions, lockstep parity with the engine, bad input.
 
-Every node here runs in this process on one SingleThreadedExecutor, in an rclpy Context of its own
+Every node here runs in this process on one executor (``_ros.make_executor``), in an rclpy Context of its own
 on a ROS_DOMAIN_ID this process holds alone (test/domains.py), with discovery kept on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
 Each test puts its nodes in a namespace of its own, so tests never hear each other's topics.
 Waits are bounded polls of the executor, never fixed sleeps.
@@ -500,3 +500,18 @@ def test_policy_refuses_a_bad_controller(context, tmp_path):
         with pytest.raises(UsageError, match=needle):
             PolicyNode(context=context, namespace="/bad_policy",
                        parameter_overrides=[Parameter("controller", value=value)])
+
+
+def test_every_node_spins_the_executor_led_ros_executor_names(context, monkeypatch):
+    from rclpy.executors import SingleThreadedExecutor
+
+    from led_ros.errors import UsageError
+    from led_ros.nodes._ros import make_executor
+
+    monkeypatch.delenv("LED_ROS_EXECUTOR", raising=False)
+    assert type(make_executor(context=context)).__name__ == "EventsExecutor"
+    monkeypatch.setenv("LED_ROS_EXECUTOR", "single-threaded")
+    assert type(make_executor(context=context)) is SingleThreadedExecutor
+    monkeypatch.setenv("LED_ROS_EXECUTOR", "multi")
+    with pytest.raises(UsageError, match="LED_ROS_EXECUTOR='multi' is not an executor; valid: events, single-threaded"):
+        make_executor(context=context)

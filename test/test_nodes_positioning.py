@@ -1,7 +1,7 @@
 """The positioning task through the node graph, in one process: sim (task:=positioning) with the
 exact-state demonstrator and with a policy, against the pymunk positioning engine.
 
-As in test/test_nodes.py: one SingleThreadedExecutor, an rclpy Context of its own on a ROS_DOMAIN_ID
+As in test/test_nodes.py: one executor (``_ros.make_executor``), an rclpy Context of its own on a ROS_DOMAIN_ID
 of its own (test/domains.py) with discovery kept on this machine, a namespace per test, bounded polls instead of sleeps.
 """
 

@@ -23,10 +23,10 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 import rclpy  # noqa: E402
 from rcl_interfaces.msg import ParameterType  # noqa: E402
 from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
 
 from domains import domain_id  # noqa: E402
+from led_ros.nodes._ros import make_executor  # noqa: E402
 from led_ros.config import MAX_COUNT, MAX_SEED, RunConfig  # noqa: E402
 from led_ros.core.controller import Controller, save_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
@@ -56,7 +56,7 @@ def ask(context: Any, node: Any) -> tuple[dict[str, Any], dict[str, Any]]:
     """({name: value}, {name: descriptor}) of ``node``, through its parameter services, as the CLI asks."""
     probe = rclpy.create_node("param_probe", namespace=node.get_namespace(), context=context,
                               start_parameter_services=False)
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(context=context)
     executor.add_node(node)
     executor.add_node(probe)
 

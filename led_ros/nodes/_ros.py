@@ -8,6 +8,11 @@ Every executable's ``main(args=None)`` calls ``run``:
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` to reach other hosts.
 * **Arguments.**  ``--ros-args ...`` goes to rclpy; anything else is parsed by argparse, so
   ``--help`` prints the node's parameters and exits 0 and an unknown argument exits 2.
+* **One executor** (``make_executor``): rclpy's ``EventsExecutor``, which runs each callback as
+  its middleware event arrives instead of rebuilding a wait set of every entity before each one
+  (the SingleThreadedExecutor spends about half of a lockstep step there).  It is still
+  ``rclpy.experimental`` in Jazzy: ``LED_ROS_EXECUTOR=single-threaded`` selects the
+  SingleThreadedExecutor instead, for every led_ros process.
 * **Spin and stop.**  ``rclpy.init`` without rclpy's own signal handlers: SIGINT (Ctrl-C) and
   SIGTERM only set a flag (``StopRequest``), which the main loop checks between callbacks
   (``spin_until``), so no exception lands inside a callback and the context stays valid until the
@@ -38,8 +43,8 @@ import sys
 import threading
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-__all__ = ["ROS_PARAMETERS", "TEARDOWN_SECONDS", "StopRequest", "apply_loopback_default", "declare_parameters",
-           "finish", "init", "non_ros_args", "run", "spin_until", "tear_down"]
+__all__ = ["EXECUTORS", "ROS_PARAMETERS", "TEARDOWN_SECONDS", "StopRequest", "apply_loopback_default",
+           "declare_parameters", "finish", "init", "make_executor", "non_ros_args", "run", "spin_until", "tear_down"]
 
 ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")  # every rclpy node's own
 
@@ -49,6 +54,28 @@ def apply_loopback_default(environ: dict | None = None) -> None:
     env = os.environ if environ is None else environ
     if "ROS_AUTOMATIC_DISCOVERY_RANGE" not in env and "ROS_LOCALHOST_ONLY" not in env:
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+EXECUTORS = ("events", "single-threaded")  # LED_ROS_EXECUTOR's values; the first is the default
+
+
+def make_executor(context: Any = None) -> Any:
+    """The executor a led_ros process spins its nodes on (see One executor above).
+
+    UsageError for an unknown ``LED_ROS_EXECUTOR``.
+    """
+    from led_ros.errors import UsageError
+
+    kind = os.environ.get("LED_ROS_EXECUTOR") or EXECUTORS[0]
+    if kind == "events":
+        from rclpy.experimental.events_executor import EventsExecutor
+
+        return EventsExecutor(context=context)
+    if kind == "single-threaded":
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor(context=context)
+    raise UsageError(f"LED_ROS_EXECUTOR={kind!r} is not an executor; valid: {', '.join(EXECUTORS)}")
 
 
 def declare_parameters(node: Any, parameters: Mapping[str, tuple[Any, str]], *, read_only: Iterable[str] = (),
@@ -178,7 +205,6 @@ def run(make_node: Callable[[], object], args: Sequence[str] | None, *, prog: st
     argv = list(sys.argv if args is None else args)
     apply_loopback_default()
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
 
     parser = argparse.ArgumentParser(
         prog=prog, description=description, epilog=parameters,
@@ -192,8 +218,8 @@ def run(make_node: Callable[[], object], args: Sequence[str] | None, *, prog: st
     node = None
     status = 0
     try:
+        executor = make_executor()  # first: a bad LED_ROS_EXECUTOR is the one line, before the node says anything
         node = make_node()
-        executor = SingleThreadedExecutor()
         executor.add_node(node)
         spin_until(executor, stop)
     except UsageError as exc:

@@ -32,9 +32,10 @@ moment resumes from its checkpoint.  Around the training it keeps the node graph
   the PROGRESS_FIELDS, the row progress.csv gets, in that order; ``progress_msg``) and logged as the
   line ``led-ros train`` prints.
 
-The training runs in a thread of its own; the main thread spins one SingleThreadedExecutor with the
-learner, sim and demonstrator nodes (a MultiThreadedExecutor makes a lockstep step 2.7 times
-slower), so while an episode runs the whole lockstep loop turns in that one thread and the training
+The training runs in a thread of its own; the main thread spins one executor
+(``_ros.make_executor``) with the learner, sim and demonstrator nodes (a MultiThreadedExecutor
+makes a lockstep step 2.7 times slower than a SingleThreadedExecutor), so while an episode runs
+the whole lockstep loop turns in that one thread and the training
 thread sleeps until the sim's result arrives.
 
 Exit status, as ``led-ros train``'s: 0 when the training is done (with ``exit_when_done``; and
@@ -73,6 +74,7 @@ from led_ros.nodes._ros import (
     declare_parameters,
     finish,
     init,
+    make_executor,
     non_ros_args,
     spin_until,
     tear_down,
@@ -235,14 +237,18 @@ class LearnerNode(Node):
         self.settings = settings_from_values(values)
         self.progress_pub = self.create_publisher(Float64MultiArray, TOPIC_PROGRESS, qos.LATCHED)
         self.client = EpisodeClient(self, teacher=self.settings.teacher, timeout=self.settings.sim_timeout)
-        self.wake = self.create_guard_condition(lambda: None)
 
 
 class _Training:
-    """The training thread: waits for the sim, trains, shows episodes; keeps what to report at exit."""
+    """The training thread: waits for the sim, trains, shows episodes; keeps what to report at exit.
 
-    def __init__(self, node: Any) -> None:
+    ``wake``: called when the thread ends, so the main thread's spin returns at once (the
+    executor's ``wake``).
+    """
+
+    def __init__(self, node: Any, wake: Callable[[], None]) -> None:
         self.node = node
+        self.wake = wake
         self.settings: LearnerSettings = node.settings
         self.log = node.get_logger()
         self.status: int | None = None  # set when the thread ends
@@ -290,7 +296,7 @@ class _Training:
             self.status = 1
         finally:
             if self.node.context.ok():
-                self.node.wake.trigger()
+                self.wake()
 
     def _kept(self) -> str:
         s = self.settings
@@ -360,7 +366,6 @@ def main(args: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if args is None else args)
     apply_loopback_default()
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.logging import LoggingSeverity
 
     parser = argparse.ArgumentParser(
@@ -377,6 +382,7 @@ def main(args: Sequence[str] | None = None) -> int:
     status = 0
     training: _Training | None = None
     try:
+        executor = make_executor()
         learner = LearnerNode()
         nodes.append(learner)
         settings = learner.settings
@@ -399,10 +405,9 @@ def main(args: Sequence[str] | None = None) -> int:
             if differs and settings.show_every:
                 learner.get_logger().warn(f"visible episodes run in the sim's default world; the config's differs "
                                           f"in world.{', world.'.join(differs)}")
-        executor = SingleThreadedExecutor()
         for node in nodes:
             executor.add_node(node)
-        training = _Training(learner)
+        training = _Training(learner, executor.wake)
         training.thread.start()
         spin_until(executor, stop, lambda: training.status is not None
                    and (training.status != 0 or settings.exit_when_done))

@@ -379,6 +379,8 @@ def main(args: Sequence[str] | None = None) -> int:
         recorder = RecorderNode(node, writer, options.topics, options.all, options.time,
                                 {"duration": options.duration, "messages": options.messages,
                                  "episodes": options.episodes}, options.flush_period, log)
+        # Not make_executor's EventsExecutor: Jazzy's (rclpy 7.1) cannot take the raw (serialized)
+        # messages recorded here ("SystemError: null argument to internal routine").
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         spin_until(executor, stop, lambda: recorder.done, period=0.05)

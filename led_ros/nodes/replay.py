@@ -44,6 +44,7 @@ from led_ros.nodes._ros import (
     declare_parameters,
     finish,
     init,
+    make_executor,
     non_ros_args,
     spin_until,
     tear_down,
@@ -296,13 +297,13 @@ def main(args: Sequence[str] | None = None) -> int:
     own_clock = not options.no_clock and not any(t == "/clock" or t.endswith("/clock") for t in topics)
 
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
 
     stop = init(argv)
     node = rclpy.create_node("replay")
     player = None
     status = 0
     try:
+        executor = make_executor()
         player = Player(node, bag, topics, options.rate, options.loop, options.start_paused, own_clock,
                         options.delay)
         player.declare_parameters(str(bag.path), topics)
@@ -310,7 +311,6 @@ def main(args: Sequence[str] | None = None) -> int:
         node.get_logger().info(f"replaying {count} messages on {len(topics)} topics from {bag.path}"
                                + (" (paused: call ~/resume)" if options.start_paused else ""))
         player.thread.start()
-        executor = SingleThreadedExecutor()
         executor.add_node(node)
         spin_until(executor, stop, player.finished.is_set, period=0.05)
         if player.finished.is_set() and not stop.requested:
