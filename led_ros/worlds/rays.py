@@ -2,14 +2,45 @@
 
 The sensors' LaserScan ranges (``led_ros.bags.rollouts``' layout, the sim node) are the true
 distance from the robot's centre along each beam to the first surface: a wall of the arena
-[0, arena_size]^2, or a cylinder.  The network inputs do not depend on them.
+[0, arena_size]^2, or a cylinder.  The network inputs do not depend on them.  The sim computes them
+on every lockstep step, between a command and the observation it answers, so the loop is compiled:
+numpy's per-call overhead on arrays of a few beams was most of the time.
 """
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 __all__ = ["ray_distances"]
+
+
+@numba.njit(cache=True)
+def _ray_distances(x: float, y: float, directions: np.ndarray, arena_size: float, centres: np.ndarray,
+                   radii: np.ndarray, out: np.ndarray) -> None:
+    for k in range(directions.shape[0]):
+        dx, dy = math.cos(directions[k]), math.sin(directions[k])
+        best = math.inf
+        if dx > 0:
+            best = (arena_size - x) / dx
+        elif dx < 0:
+            best = -x / dx
+        if dy > 0:
+            best = min(best, (arena_size - y) / dy)
+        elif dy < 0:
+            best = min(best, -y / dy)
+        for c in range(centres.shape[0]):
+            # The ray meets the circle at t = b - sqrt(b^2 - q), b the distance along the ray to the
+            # point nearest the centre, q > 0 when (x, y) is outside the circle.
+            ox, oy = centres[c, 0] - x, centres[c, 1] - y
+            outside = ox * ox + oy * oy - radii[c] * radii[c]
+            along = dx * ox + dy * oy
+            disc = along * along - outside
+            if disc >= 0 and along > 0 and outside > 0:
+                best = min(best, along - math.sqrt(disc))
+        out[k] = best
 
 
 def ray_distances(x: float, y: float, directions: np.ndarray, arena_size: float, centres: np.ndarray,
@@ -18,19 +49,9 @@ def ray_distances(x: float, y: float, directions: np.ndarray, arena_size: float,
 
     ``centres`` (C, 2) and ``radii`` (C,) are the cylinders; one the point lies inside is ignored.
     """
-    dx, dy = np.cos(directions), np.sin(directions)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        to_x = np.where(dx > 0, (arena_size - x) / dx, np.where(dx < 0, -x / dx, np.inf))
-        to_y = np.where(dy > 0, (arena_size - y) / dy, np.where(dy < 0, -y / dy, np.inf))
-    best = np.minimum(to_x, to_y)
-    centres = np.asarray(centres, dtype=float).reshape(-1, 2)
-    if len(centres) == 0:
-        return best
-    # All beams against all cylinders at once, (D, C): the ray meets a circle at t = b - sqrt(b^2 - q).
-    ox, oy = centres[:, 0] - x, centres[:, 1] - y
-    outside = ox * ox + oy * oy - np.asarray(radii, dtype=float) ** 2  # > 0: the point is outside
-    along = dx[:, None] * ox + dy[:, None] * oy  # distance to the point of the ray nearest the centre
-    disc = along * along - outside
-    hit = (disc >= 0) & (along > 0) & (outside > 0)
-    t = np.where(hit, along - np.sqrt(np.where(hit, disc, 0.0)), np.inf)
-    return np.minimum(best, t.min(axis=1))
+    directions = np.asarray(directions, dtype=np.float64).reshape(-1)
+    out = np.empty(directions.shape[0])
+    _ray_distances(float(x), float(y), directions, float(arena_size),
+                   np.asarray(centres, dtype=np.float64).reshape(-1, 2), np.asarray(radii, dtype=np.float64).reshape(-1),
+                   out)
+    return out
