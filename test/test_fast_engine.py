@@ -142,13 +142,44 @@ def test_batch_updates_are_the_reference_batch_gradient(engine, trials, populati
             np.testing.assert_allclose(result.params[t], expected, rtol=1e-10, atol=1e-12)
 
 
+def online_reference(shape: NetworkShape, params: np.ndarray, inputs: np.ndarray, targets: np.ndarray,
+                     lr: float) -> tuple[np.ndarray, float]:
+    """Pattern by pattern with the numpy reference: (new params, summed squared error before each
+    pattern's update, over the number of target values)."""
+    squared = 0.0
+    for x, t in zip(inputs, targets):
+        squared += float(np.sum((t - network.forward(shape, params, x[None])[0]) ** 2))
+        params = network.backprop_online(shape, params, x[None], t[None], lr)
+    return params, squared / targets.size
+
+
 def test_train_patterns_matches_reference():
     rng = np.random.default_rng(3)
     params = rng.standard_normal(SHAPE.n_params)
     inputs, targets = rng.uniform(0, 1, (200, 6)), rng.uniform(0, 1, (200, 2))
     new, mse = train_patterns(params, inputs, targets, 0.2, SHAPE)
-    np.testing.assert_allclose(new, network.backprop_online(SHAPE, params, inputs, targets, 0.2), atol=1e-12)
-    assert mse > 0
+    want, want_mse = online_reference(SHAPE, params, inputs, targets, 0.2)
+    np.testing.assert_allclose(new, want, atol=1e-12)
+    assert mse == pytest.approx(want_mse, rel=1e-12)
+    # One pattern of a one-output network: the error is over that single value.
+    one = NetworkShape(6, 6, 1)
+    single = rng.standard_normal(one.n_params)
+    _, mse = train_patterns(single, inputs[:1], targets[:1, :1], 0.2, one)
+    assert mse == pytest.approx(online_reference(one, single, inputs[:1], targets[:1, :1], 0.2)[1], rel=1e-12)
+
+
+def test_train_patterns_computes_in_float64_whatever_it_is_given():
+    """Integer parameters, float32 patterns: the same result as float64 arrays of the same values."""
+    rng = np.random.default_rng(4)
+    params = rng.integers(-3, 4, SHAPE.n_params)
+    inputs = rng.uniform(0, 1, (50, 6)).astype(np.float32)
+    targets = rng.uniform(0, 1, (50, 2)).astype(np.float32)
+    new, mse = train_patterns(params, inputs, targets, 0.2, SHAPE)
+    want, want_mse = train_patterns(params.astype(np.float64), inputs.astype(np.float64),
+                                    targets.astype(np.float64), 0.2, SHAPE)
+    assert new.dtype == np.float64
+    np.testing.assert_array_equal(new, want)
+    assert mse == want_mse
 
 
 def test_memory_per_step_stays_flat(engine, population):

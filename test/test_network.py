@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -178,12 +179,12 @@ def test_backprop_online_single_pattern_equals_batch_step() -> None:
 
 def test_backprop_online_is_sequential() -> None:
     params, inputs, targets = random_problem(KHEPERA, n_patterns=2, seed=7)
-    online = backprop_online(KHEPERA, params, inputs, targets)
-    first = backprop_online(KHEPERA, params, inputs[:1], targets[:1])
-    two_steps = backprop_online(KHEPERA, first, inputs[1:], targets[1:])
+    online = backprop_online(KHEPERA, params, inputs, targets, 0.2)
+    first = backprop_online(KHEPERA, params, inputs[:1], targets[:1], 0.2)
+    two_steps = backprop_online(KHEPERA, first, inputs[1:], targets[1:], 0.2)
     np.testing.assert_allclose(online, two_steps, rtol=1e-12)
     # Pattern 2 sees pattern 1's update, so the result is not the batch step.
-    batch = params + backprop_batch(KHEPERA, params, inputs, targets)
+    batch = params + backprop_batch(KHEPERA, params, inputs, targets, 0.2)
     assert np.max(np.abs(online - batch)) > 1e-4
 
 
@@ -244,6 +245,8 @@ def test_forward_rejects_bad_shapes(params: np.ndarray, inputs: np.ndarray, mess
 )
 def test_training_functions_reject_bad_data(function) -> None:  # noqa: ANN001
     params, inputs, targets = random_problem(KHEPERA, n_patterns=3, seed=9)
+    if function in (backprop_online, backprop_batch):  # the ones with a learning rate
+        function = functools.partial(function, lr=0.2)
     with pytest.raises(ValueError, match=r"targets must have shape \(N, 2\)"):
         function(KHEPERA, params, inputs, targets[:, :1])
     with pytest.raises(ValueError, match="targets has 2 patterns, inputs has 3"):

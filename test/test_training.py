@@ -411,6 +411,41 @@ def test_a_directory_that_is_not_ours_is_refused_and_left_alone(tmp_path, tiny_c
         assert snapshot(out) == before
 
 
+def test_check_run_dir_says_what_train_would_and_writes_nothing(tmp_path, tiny_config, snapshot):
+    """A campaign checks every run directory first: the run's own (finished or partial) passes, another
+    configuration's run and a directory that is not a run are refused, as train refuses them."""
+    config = tiny_run_config(tiny_config, "e")
+    done = tmp_path / "done"
+    train(config, done, log=lambda _line: None)
+    partial = tmp_path / "partial"
+    with pytest.raises(Interrupt):
+        train(config, partial, log=interrupt_after(1))
+    theirs = tmp_path / "theirs"
+    theirs.mkdir()
+    (theirs / "notes.txt").write_text("mine")
+    before = snapshot(tmp_path)
+    check_run_dir(config, done)
+    check_run_dir(config, partial)
+    check_run_dir(config, tmp_path / "new")
+    for out, refusal in ((done, "holds a run with a different configuration"),
+                         (theirs, "is not empty and is not a led_ros run directory")):
+        with pytest.raises(UsageError, match=refusal):
+            check_run_dir(tiny_run_config(tiny_config, "ed"), out)
+    assert snapshot(tmp_path) == before
+
+
+def test_a_config_file_without_a_checkpoint_is_not_a_run(tmp_path, tiny_config):
+    """Without a marker, a directory is a run of earlier versions only with both its config.yaml and a
+    checkpoint: the run's config.yaml alone (a user's copy, say) is refused."""
+    config = tiny_run_config(tiny_config, "e")
+    train(config, tmp_path / "done", log=lambda _line: None)
+    out = tmp_path / "config-only"
+    out.mkdir()
+    (out / "config.yaml").write_bytes((tmp_path / "done" / "config.yaml").read_bytes())
+    with pytest.raises(UsageError, match="is not empty and is not a led_ros run directory"):
+        check_run_dir(config, out)
+
+
 def test_a_run_killed_in_its_first_write_starts_where_it_was(tmp_path, tiny_config):
     """A kill -9 between a run file's temporary and its rename, before anything else was written,
     leaves only that temporary: the run is not started, and may start there (a campaign's resume

@@ -144,7 +144,7 @@ class Experience(Condition):
 
     def start_from(self, x0: np.ndarray) -> None:
         """Start xNES at ``x0`` instead of the best of the random candidates (d-then-e)."""
-        self.optimizer = XNES(np.asarray(x0, dtype=np.float64), self.params, self._rng())
+        self.optimizer = XNES(x0, self.params, self._rng())  # XNES takes its own float64 copy
 
     def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
         trials = self.trials(iteration)

@@ -217,7 +217,7 @@ def backprop_online(
     params: ArrayLike,
     inputs: ArrayLike,
     targets: ArrayLike,
-    lr: float = 0.2,
+    lr: float,
 ) -> np.ndarray:
     """New params after one online pass: pattern 1 updates, pattern 2 uses them, ...
 
@@ -238,7 +238,7 @@ def backprop_batch(
     params: ArrayLike,
     inputs: ArrayLike,
     targets: ArrayLike,
-    lr: float = 0.2,
+    lr: float,
 ) -> np.ndarray:
     """Weight change ``lr * gradient(...)`` over all patterns, (n_params,), NOT applied.
 
