@@ -477,3 +477,21 @@ def test_from_state_dict_rejects_bad_checkpoint() -> None:
         XNES.from_state_dict({**d, "cov": np.zeros((2, 2))}, params)
     with pytest.raises(ValueError, match="pending_s"):
         XNES.from_state_dict({**d, "pending_s": np.zeros((1, 2))}, params)
+
+
+def test_a_restored_optimizer_knows_whether_an_ask_is_pending() -> None:
+    """Nothing pending: tell is refused after the restore as before it.  One sample pending (ask(1)):
+    the restored optimizer takes its fitness as the original does."""
+    p = 4
+    params = XNESParams.default(p)
+    opt = XNES(np.zeros(p), params, np.random.default_rng(3))
+    restored = XNES.from_state_dict(opt.state_dict(), params)
+    with pytest.raises(RuntimeError, match=r"tell\(\) needs a preceding ask\(\)"):
+        restored.tell(np.zeros(params.popsize))
+    opt.ask(1)
+    restored = XNES.from_state_dict(opt.state_dict(), params)
+    special = SpecialSample(np.full(p, 0.5), fitness=1.0)
+    opt.tell(np.array([2.0]), special=special)
+    restored.tell(np.array([2.0]), special=special)
+    np.testing.assert_array_equal(restored.mean, opt.mean)
+    np.testing.assert_array_equal(restored.cov, opt.cov)
