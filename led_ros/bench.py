@@ -307,8 +307,8 @@ def run_bench(seconds: float = 2.0) -> dict:
                      f"{report['paper_e_run_seconds_estimate'][task]:.0f} s of fast-engine time")
     graph = report["graph"]
     for where, key in (("one process", "one_process"), ("across processes", "across_processes")):
-        lines.append(_graph_line(where, graph["executor"], graph[f"{key}_steps_per_s"], graph[f"target_{key}_steps_per_s"],
-                                 graph[f"{key}_error"]))
+        lines.append(_graph_line(where, graph["executor"], graph[f"{key}_steps_per_s"],
+                                 graph[f"target_{key}_steps_per_s"], graph[f"{key}_error"]))
     report["lines"] = lines
     return report
 

@@ -1,7 +1,7 @@
 """The node graph in one process: message conversions, lockstep parity with the engine, bad input.
 
-Every node here runs in this process on one executor (``_ros.make_executor``), in an rclpy Context of its own
-on a ROS_DOMAIN_ID this process holds alone (test/domains.py), with discovery kept on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
+Every node here runs in this process on one executor (``_ros.make_executor``), in an rclpy Context
+of its own on a ROS_DOMAIN_ID this process holds alone (test/domains.py), with discovery kept on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
 Each test puts its nodes in a namespace of its own, so tests never hear each other's topics.
 Waits are bounded polls of the executor, never fixed sleeps.
 """

@@ -304,7 +304,8 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path):
     }
     procs = {k: subprocess.Popen([str(executable(a[0])), *a[1:]], env=node_env(), stdout=subprocess.PIPE,
                                  stderr=subprocess.PIPE, text=True) for k, (a, _) in runs.items()}
-    procs["unknown executor"] = subprocess.Popen([str(executable("sim"))], env={**node_env(), "LED_ROS_EXECUTOR": "fast"},
+    procs["unknown executor"] = subprocess.Popen([str(executable("sim"))],
+                                                 env={**node_env(), "LED_ROS_EXECUTOR": "fast"},
                                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     runs["unknown executor"] = (None, "LED_ROS_EXECUTOR='fast' is not an executor")
     for key, proc in procs.items():

@@ -218,7 +218,7 @@ def run(make_node: Callable[[], object], args: Sequence[str] | None, *, prog: st
     node = None
     status = 0
     try:
-        executor = make_executor()  # first: a bad LED_ROS_EXECUTOR is the one line, before the node says anything
+        executor = make_executor()  # first: a bad LED_ROS_EXECUTOR is then the only line
         node = make_node()
         executor.add_node(node)
         spin_until(executor, stop)

@@ -35,8 +35,8 @@ moment resumes from its checkpoint.  Around the training it keeps the node graph
 The training runs in a thread of its own; the main thread spins one executor
 (``_ros.make_executor``) with the learner, sim and demonstrator nodes (a MultiThreadedExecutor
 makes a lockstep step 2.7 times slower than a SingleThreadedExecutor), so while an episode runs
-the whole lockstep loop turns in that one thread and the training
-thread sleeps until the sim's result arrives.
+the whole lockstep loop turns in that one thread and the training thread sleeps until the sim's
+result arrives.
 
 Exit status, as ``led-ros train``'s: 0 when the training is done (with ``exit_when_done``; and
 after SIGINT or SIGTERM once it is done and the graph was kept up); 130 after SIGINT or SIGTERM

@@ -51,7 +51,7 @@ def ray_distances(x: float, y: float, directions: np.ndarray, arena_size: float,
     """
     directions = np.asarray(directions, dtype=np.float64).reshape(-1)
     out = np.empty(directions.shape[0])
-    _ray_distances(float(x), float(y), directions, float(arena_size),
-                   np.asarray(centres, dtype=np.float64).reshape(-1, 2), np.asarray(radii, dtype=np.float64).reshape(-1),
-                   out)
+    centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+    _ray_distances(float(x), float(y), directions, float(arena_size), centres, radii, out)
     return out
