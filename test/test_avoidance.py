@@ -217,6 +217,7 @@ def graph_reference(world: AvoidanceConfig, trials, command) -> float:
     return float(engine.fitness)
 
 
+@pytest.mark.graph
 def test_sim_and_demonstrator_nodes_run_the_task(graph):
     from led_ros.nodes.demonstrator import DemonstratorNode
     from led_ros.nodes.sim import SimNode
@@ -237,6 +238,7 @@ def test_sim_and_demonstrator_nodes_run_the_task(graph):
     assert state["task"] == "avoidance" and len(state["observation"]) == 6
 
 
+@pytest.mark.graph
 def test_policy_node_runs_a_controller_of_the_task(graph, tmp_path):
     from led_ros.nodes.policy import PolicyNode
     from led_ros.nodes.sim import SimNode
