@@ -281,8 +281,17 @@ def test_pack_rejects_bad_shapes() -> None:
     W1, b1, W2, b2 = KHEPERA.unpack(np.zeros(56))
     with pytest.raises(ValueError, match=r"W2 must have shape \(\.\.\., 2, 6\)"):
         KHEPERA.pack(W1, b1, W2.T, b2)
-    with pytest.raises(ValueError, match="b1 has batch shape"):
+    with pytest.raises(ValueError, match=r"b1 has batch shape \(3,\), W1 has \(\)"):
         KHEPERA.pack(W1, np.zeros((3, 6)), W2, b2)
+    with pytest.raises(ValueError, match=r"^W1 must have shape \(\.\.\., 6, 6\)"):
+        KHEPERA.pack(W1[:5], b1, W2, b2)
+
+
+def test_pack_makes_float64_params_of_integer_layers() -> None:
+    W1, b1, W2, b2 = (np.rint(a).astype(np.int64) for a in KHEPERA.unpack(np.arange(56.0)))
+    packed = KHEPERA.pack(W1, b1, W2, b2)
+    assert packed.dtype == np.float64
+    np.testing.assert_array_equal(packed, np.arange(56.0))
 
 
 def test_checked_params_names_the_expected_shape():
