@@ -635,10 +635,12 @@ def test_killed_writer_keeps_every_completed_chunk(tmp_path, mode):
     reports = []
     try:
         for line in proc.stdout:
-            if line.strip() == "ready" or (mode == "running" and len(reports) >= 40):
+            if line.strip() == "ready":
                 break
             position, count = map(int, line.split())
-            reports.append((position, count))
+            reports.append((position, count))  # before the check below: a report read is never dropped
+            if mode == "running" and len(reports) >= 40:
+                break
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.wait(timeout=deadline(30))
