@@ -168,9 +168,9 @@ def _graph_figures(seconds: float) -> dict:
                      "target_one_process_steps_per_s": GRAPH_TARGETS["one_process"],
                      "target_across_processes_steps_per_s": GRAPH_TARGETS["across_processes"],
                      "episode_steps": None, "one_process_error": None, "across_processes_error": None}
-    from led_ros.nodes._ros import EXECUTORS, apply_loopback_default
+    from led_ros.nodes._ros import apply_loopback_default, executor_kind
 
-    figures["executor"] = os.environ.get("LED_ROS_EXECUTOR") or EXECUTORS[0]
+    figures["executor"] = executor_kind()
     apply_loopback_default()  # before rclpy.init: rcl reads it there
     # The project's own domain (as scripts/env.sh), not the ROS default 0 that other graphs use.
     os.environ.setdefault("ROS_DOMAIN_ID", "42")

@@ -44,7 +44,8 @@ import threading
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 __all__ = ["EXECUTORS", "ROS_PARAMETERS", "TEARDOWN_SECONDS", "StopRequest", "apply_loopback_default",
-           "declare_parameters", "finish", "init", "make_executor", "non_ros_args", "run", "spin_until", "tear_down"]
+           "declare_parameters", "executor_kind", "finish", "init", "make_executor", "non_ros_args", "run",
+           "spin_until", "tear_down"]
 
 ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")  # every rclpy node's own
 
@@ -59,23 +60,29 @@ def apply_loopback_default(environ: dict | None = None) -> None:
 EXECUTORS = ("events", "single-threaded")  # LED_ROS_EXECUTOR's values; the first is the default
 
 
+def executor_kind() -> str:
+    """The kind of executor ``make_executor`` makes (one of EXECUTORS); UsageError for an unknown
+    ``LED_ROS_EXECUTOR``."""
+    from led_ros.errors import UsageError
+
+    kind = os.environ.get("LED_ROS_EXECUTOR") or EXECUTORS[0]
+    if kind not in EXECUTORS:
+        raise UsageError(f"LED_ROS_EXECUTOR={kind!r} is not an executor; valid: {', '.join(EXECUTORS)}")
+    return kind
+
+
 def make_executor(context: Any = None) -> Any:
     """The executor a led_ros process spins its nodes on (see One executor above).
 
     UsageError for an unknown ``LED_ROS_EXECUTOR``.
     """
-    from led_ros.errors import UsageError
-
-    kind = os.environ.get("LED_ROS_EXECUTOR") or EXECUTORS[0]
-    if kind == "events":
+    if executor_kind() == "events":
         from rclpy.experimental.events_executor import EventsExecutor
 
         return EventsExecutor(context=context)
-    if kind == "single-threaded":
-        from rclpy.executors import SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
 
-        return SingleThreadedExecutor(context=context)
-    raise UsageError(f"LED_ROS_EXECUTOR={kind!r} is not an executor; valid: {', '.join(EXECUTORS)}")
+    return SingleThreadedExecutor(context=context)
 
 
 def declare_parameters(node: Any, parameters: Mapping[str, tuple[Any, str]], *, read_only: Iterable[str] = (),
