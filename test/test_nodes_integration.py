@@ -34,6 +34,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import LaserScan  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import TwistStamped  # noqa: E402
 
 from led_ros import messages as m  # noqa: E402
 from led_ros.config import RunConfig  # noqa: E402
@@ -277,6 +278,8 @@ def test_service_round_trip_and_parameters_over_the_graph(graph):
     _, probe, _ = graph
     assert not probe.set_parameter("/robot1/sim", "mode", "warp")
     assert probe.set_parameter("/robot1/sim", "mode", "realtime")  # 20 Hz: slow enough to catch running
+    taught = probe.record(TwistStamped, "/robot1/teaching_input")
+    assert probe.spin_until(lambda: probe.subscriptions[-1].get_publisher_count() == 1, 20)
     try:
         state = json.loads(probe.trigger("/robot1/reset").message)
         status = json.loads(probe.trigger("/robot1/episode_status").message)
@@ -287,6 +290,11 @@ def test_service_round_trip_and_parameters_over_the_graph(graph):
         assert ended.success and result["reason"] == "ended" and result["steps"] < ROBOT1["steps"]
         assert json.loads(probe.trigger("/robot1/episode_status").message) == result
         assert json.loads(probe.trigger("/robot1/end_episode").message) == result  # already over: same result
+        # Cut short, the episode left its last observation unanswered (msg_docs/topics.md, "Resetting
+        # mid-episode"): until the demonstrator has answered it, its command may still step the next
+        # test's episode (seen under load: a lagging demonstrator turned robot1's 16 into 50).
+        last = m.result_start_ns(result) + result["steps"] * m.dt_ns(WORLD.dt)
+        assert probe.spin_until(lambda: any(m.ns_from_time(t.header.stamp) == last for t in taught), 30)
     finally:
         assert probe.set_parameter("/robot1/sim", "mode", "lockstep")
 
