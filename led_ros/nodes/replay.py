@@ -53,6 +53,8 @@ from led_ros.nodes._ros import (
 __all__ = ["Player", "main"]
 
 MIN_RATE, MAX_RATE = 1e-3, 1e3  # the replay's speed factors
+ANNOUNCE_PERIOD = 0.1  # s between counts of each topic's subscribers (Player.announce_subscribers)
+
 PARAMETERS = {  # name: description; the defaults are the flags' (see Player.declare_parameters)
     "bag": "the recording replayed (read-only)",
     "topics": "the topics replayed (read-only)",
@@ -114,6 +116,8 @@ class Player:
                 cls, topic, qos, event_callbacks=PublisherEventCallbacks(matched=self._matched_callback(topic)))
             if reliable:
                 self.reliable.append(self.publishers[topic])
+        self._announced = dict.fromkeys(topics, 0)
+        node.create_timer(ANNOUNCE_PERIOD, self._announce_all)
         self.clock = None
         if own_clock:
             self.clock = node.create_publisher(Clock, "/clock", QoSProfile(
@@ -133,13 +137,25 @@ class Player:
         self.thread = threading.Thread(target=self._run, name="replay", daemon=True)
 
     def _matched_callback(self, topic: str) -> Any:
+        return lambda _info: self.announce_subscribers(topic)
+
+    def _announce_all(self) -> None:
+        for topic in self.publishers:
+            self.announce_subscribers(topic)
+
+    def announce_subscribers(self, topic: str) -> None:
         """Log each subscriber of ``topic`` as it is matched: who will receive what is played (a
-        message published before a subscriber matched is not delivered to it)."""
-        def matched(info: Any) -> None:
-            if info.current_count_change > 0:
-                self.node.get_logger().info(f"{self.publishers[topic].topic_name}: {info.current_count} "
-                                            f"subscriber{'s' if info.current_count != 1 else ''} matched")
-        return matched
+        message published before a subscriber matched is not delivered to it).
+
+        Called on the publisher's matched event and by a timer that counts the subscribers: the
+        EventsExecutor can miss a match made while the node is being added to it (seen under load:
+        the first subscriber never logged, the second did), and the count is what matters.
+        """
+        count = self.publishers[topic].get_subscription_count()
+        if count > self._announced[topic]:
+            self.node.get_logger().info(f"{self.publishers[topic].topic_name}: {count} "
+                                        f"subscriber{'s' if count != 1 else ''} matched")
+        self._announced[topic] = count
 
     # --- parameters -----------------------------------------------------------------------------
 
