@@ -125,16 +125,19 @@ def make_trials(config: KheperaArenaConfig, seed: int | Sequence[int], n: int, f
     keys = np.zeros(n, dtype=np.uint64)
     for row, k in enumerate(range(first, first + n)):
         rng = np.random.default_rng(np.random.SeedSequence(key + [k]))
-        placed: list[np.ndarray] = []
+        # Python floats and math.hypot: the same comparisons as numpy's in a fraction of the time
+        # (a 2-element array per distance was half of a training iteration's set-up).
+        placed: list[tuple[float, float]] = []
         for _ in range(_MAX_PLACEMENT_DRAWS):
             if len(placed) == config.n_cylinders:
                 break
-            c = rng.uniform(rc, size - rc, 2)
-            if all(np.hypot(*(c - q)) >= 2 * rc for q in placed):
-                placed.append(c)
+            cx, cy = rng.uniform(rc, size - rc, 2).tolist()
+            if all(math.hypot(cx - qx, cy - qy) >= 2 * rc for qx, qy in placed):
+                placed.append((cx, cy))
         for _ in range(_MAX_PLACEMENT_DRAWS):
-            p = rng.uniform(rr, size - rr, 2)
-            if len(placed) == config.n_cylinders and all(np.hypot(*(p - c)) >= rr + rc for c in placed):
+            p = rng.uniform(rr, size - rr, 2).tolist()
+            if len(placed) == config.n_cylinders and all(math.hypot(p[0] - qx, p[1] - qy) >= rr + rc
+                                                         for qx, qy in placed):
                 break
         else:
             raise ValueError(f"cannot place {config.n_cylinders} cylinders and the robot in a "
