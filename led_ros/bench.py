@@ -19,6 +19,12 @@ A speed claim between two versions is a ratio measured side by side: ``python -m
 the fast-engine figures of both trees in two worker processes on the same populations, repeat by
 repeat in alternating order, and prints each ratio with its spread.
 
+The campaign estimate (``campaign_estimate``) is the wall time of ``led-ros reproduce --jobs 2``
+at the full budget, from a short run of each (task, condition) of the paper: the campaign's own job
+(training, then post-evaluation) for ``CAMPAIGN_ITERATIONS`` iterations, whose median iteration
+and fixed rest are scaled to the paper's 500 iterations, and the 80 jobs scheduled on two workers
+as the campaign's pool takes them.
+
 The graph figures are lockstep exploration episodes (1500 steps) of the first of those networks
 through the ROS graph, driven by ``led_ros.nodes.graph_episodes.EpisodeClient`` (each episode: a
 ``reset`` call, then one ``cmd_vel`` per ``ir`` observation until ``episode/result``):
@@ -49,20 +55,22 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from led_ros.config import RunConfig
+from led_ros.config import PAPER_CONDITIONS, RunConfig
 from led_ros.core.network import NetworkShape
 from led_ros.core.xnes import XNES, XNESParams, default_popsize
 from led_ros.engines.pymunk_common import NetworkPolicy
-from led_ros.tasks import DEFAULT_TASK, TASK_NAMES, get_task
+from led_ros.tasks import DEFAULT_TASK, TASK_NAMES, get_task, paper_tasks
 
-__all__ = ["compare_bench", "cpu_model", "fast_populations", "run_bench", "trained_population"]
+__all__ = ["campaign_estimate", "compare_bench", "cpu_model", "fast_populations", "run_bench", "schedule_seconds",
+           "trained_population"]
 
 REPEATS = 5  # timings per fast-engine figure: the median is reported, with the range
+CAMPAIGN_ITERATIONS = 12  # iterations of each short run that the campaign estimate times
 TRAINED_GENERATIONS = 30
 
 GRAPH_TARGETS = {"one_process": 3000.0, "across_processes": 2000.0}  # steps/s (issue 13's targets)
@@ -276,6 +284,65 @@ def paper_e_run_steps(task: str) -> int:
     return samples * config.world.trials_per_evaluation * config.world.trial_steps
 
 
+def _job_timing(job, iterations: int) -> tuple[float, float]:
+    """(seconds per iteration, seconds of the rest) of the campaign's job (``run_job``: training,
+    then post-evaluation) at ``iterations``.  An iteration's cost is the median of the gaps between
+    iterations' ends; the rest is everything else (initial candidates, selection, post-evaluation)."""
+    from led_ros.core.training import train
+    from led_ros.reproduce.campaign import FULL, Budget, job_config
+    from led_ros.reproduce.postevaluation import post_evaluate
+
+    config = job_config(job, Budget(replications=1, iterations=iterations, random_post_trials=FULL.random_post_trials))
+    ends: list[float] = []
+    with tempfile.TemporaryDirectory(prefix="led_ros_bench_") as root:
+        out = Path(root) / job.name
+        start = time.perf_counter()
+        train(config, out, log=lambda _line: None, on_iteration=lambda _record, _best: ends.append(time.perf_counter()))
+        post_evaluate(job.task, out / "best.npz", FULL.random_post_trials)
+        total = time.perf_counter() - start
+    per_iteration = float(np.median(np.diff(ends)))
+    return per_iteration, max(total - iterations * per_iteration, 0.0)
+
+
+def schedule_seconds(durations: list[float], workers: int) -> float:
+    """The end of jobs run in this order by ``workers`` workers, each job to the first one free
+    (as the campaign's process pool takes them)."""
+    free = [0.0] * workers
+    for duration in durations:
+        free[free.index(min(free))] += duration
+    return max(free)
+
+
+def campaign_estimate(workers: int = 2, tasks: Sequence[str] | None = None) -> dict:
+    """The wall time of ``led-ros reproduce --jobs workers`` (the full budget) from measured short runs.
+
+    Each (task, condition) runs the campaign's job (training with its shipped config, then
+    post-evaluation) for ``CAMPAIGN_ITERATIONS`` iterations, after one unmeasured run that loads its
+    kernels (``_job_timing``).  A paper job is that run's fixed rest plus its own iterations at the
+    measured cost of one, and the jobs are scheduled as the pool runs them.  The short runs are early
+    iterations: where trained robots cost more per step (the bench's trained figures), the full run
+    is slower than estimated.  So is a worker beside another, which shares the machine's memory and
+    caches.
+    """
+    from led_ros.reproduce.campaign import FULL, Job, job_config, plan
+
+    tasks = paper_tasks() if tasks is None else tuple(tasks)
+    per_kind = {}
+    for task in tasks:
+        for condition in PAPER_CONDITIONS:
+            job = Job(task, condition, 1)
+            _job_timing(job, 2)  # loads the kernels, as a worker's first job does
+            per_iteration, fixed = _job_timing(job, CAMPAIGN_ITERATIONS)
+            iterations = job_config(job, FULL).iterations
+            per_kind[f"{task}/{condition}"] = {"iteration_seconds": per_iteration, "fixed_seconds": fixed,
+                                               "job_seconds": fixed + iterations * per_iteration}
+    jobs = plan(FULL, tasks)
+    durations = [per_kind[f"{job.task}/{job.condition}"]["job_seconds"] for job in jobs]
+    return {"tasks": list(tasks), "runs": len(jobs), "workers": workers, "iterations_measured": CAMPAIGN_ITERATIONS,
+            "per_kind": per_kind, "process_seconds": float(sum(durations)),
+            "wall_seconds": schedule_seconds(durations, workers)}
+
+
 def run_bench(seconds: float = 2.0) -> dict:
     """Measure both engines of every task; return figures and the printable lines."""
     per_task = {task: _task_figures(task, seconds) for task in TASK_NAMES}
@@ -290,6 +357,7 @@ def run_bench(seconds: float = 2.0) -> dict:
         "paper_e_run_steps": e_runs,
         "paper_e_run_seconds_estimate": {task: steps / per_task[task]["fast_steps_per_s"]
                                          for task, steps in e_runs.items()},
+        "campaign": campaign_estimate(),
         "graph": _graph_figures(seconds),
     }
     lines = []
@@ -305,6 +373,10 @@ def run_bench(seconds: float = 2.0) -> dict:
     for task, steps in e_runs.items():
         lines.append(f"a paper-budget {task} E run ({steps / 1e6:.0f} M steps) needs about "
                      f"{report['paper_e_run_seconds_estimate'][task]:.0f} s of fast-engine time")
+    campaign = report["campaign"]
+    lines.append(f"the paper's campaign ({campaign['runs']} runs, led-ros reproduce --jobs {campaign['workers']}): "
+                 f"about {campaign['wall_seconds'] / 60:.1f} min of wall time, {campaign['process_seconds'] / 60:.1f} "
+                 f"min of process time (from runs of {CAMPAIGN_ITERATIONS} iterations)")
     graph = report["graph"]
     for where, key in (("one process", "one_process"), ("across processes", "across_processes")):
         lines.append(_graph_line(where, graph["executor"], graph[f"{key}_steps_per_s"],

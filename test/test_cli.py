@@ -523,8 +523,18 @@ def test_bench_json(run_cli):
         assert isinstance(rate, float) and np.isfinite(rate) and rate > 0, where
         assert graph[f"target_{where}_steps_per_s"] > 0
     assert graph["episode_steps"] == 1500
-    # Per task: the fast engine's line, the pymunk engine's and the E-run estimate; then the graph's two.
-    assert len(report["lines"]) == 3 * len(TASK_NAMES) + 2
+    # Per task: the fast engine's line, the pymunk engine's and the E-run estimate; then the
+    # campaign's estimate and the graph's two.
+    assert len(report["lines"]) == 3 * len(TASK_NAMES) + 3
+    campaign = report["campaign"]
+    assert campaign["runs"] == 80 and campaign["workers"] == 2 and campaign["tasks"] == ["exploration", "positioning"]
+    for kind, timing in campaign["per_kind"].items():
+        assert timing["iteration_seconds"] > 0 and timing["fixed_seconds"] >= 0, kind
+        assert timing["job_seconds"] == pytest.approx(timing["fixed_seconds"] + 500 * timing["iteration_seconds"])
+    jobs = {kind: timing["job_seconds"] for kind, timing in campaign["per_kind"].items()}
+    assert campaign["process_seconds"] == pytest.approx(10 * sum(jobs.values()))
+    assert campaign["process_seconds"] / 2 <= campaign["wall_seconds"] <= campaign["process_seconds"] / 2 + max(jobs.values())
+    assert report["lines"][-3].startswith("the paper's campaign (80 runs, led-ros reproduce --jobs 2): about ")
     for task in TASK_NAMES:
         steps = report["paper_e_run_steps"][task]
         assert report["paper_e_run_seconds_estimate"][task] == pytest.approx(steps / report[task]["fast_steps_per_s"])
@@ -532,6 +542,16 @@ def test_bench_json(run_cli):
     assert graph["executor"] == "events"  # make_executor's default
     assert report["lines"][-2].startswith("graph lockstep, one process (events executor): ")
     assert report["lines"][-1].startswith("graph lockstep, across processes (events executor): ")
+
+
+def test_campaign_schedule_gives_each_job_to_the_first_free_worker():
+    from led_ros.bench import schedule_seconds
+
+    assert schedule_seconds([5.0, 3.0, 3.0, 1.0], 2) == 6.0  # 5 + 1 and 3 + 3
+    assert schedule_seconds([4.0, 1.0, 1.0, 1.0], 2) == 4.0  # the short ones all go beside the long one
+    assert schedule_seconds([1.0, 3.0], 2) == 3.0
+    assert schedule_seconds([1.0, 1.0, 1.0], 1) == 3.0
+    assert schedule_seconds([], 2) == 0.0
 
 
 @pytest.mark.parametrize("seconds", ["0", "-1", "nan", "abc", "inf", "1e9"])
