@@ -25,6 +25,17 @@ import yaml
 from deadlines import deadline
 from domains import domain_id
 
+@pytest.hookimpl(tryfirst=True)
+def pytest_configure(config: pytest.Config) -> None:
+    """pytest-timeout's limit per test (pytest.ini) is a deadline like any other: scaled where the
+    cores are shared (a Ray campaign test took over 600 s beside 4 busy loops).  A --timeout given on
+    the command line (the mutation runs' 60 s) is kept as it is."""
+    if config.pluginmanager.hasplugin("timeout") and config.getoption("timeout", None) is None:
+        limit = config.getini("timeout")
+        if limit:
+            config.option.timeout = deadline(float(limit))
+
+
 TINY = {
     "iterations": 3,
     "xnes": {"initial_candidates": 8},
