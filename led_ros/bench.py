@@ -288,17 +288,13 @@ def _job_timing(job, iterations: int) -> tuple[float, float]:
     """(seconds per iteration, seconds of the rest) of the campaign's job (``run_job``: training,
     then post-evaluation) at ``iterations``.  An iteration's cost is the median of the gaps between
     iterations' ends; the rest is everything else (initial candidates, selection, post-evaluation)."""
-    from led_ros.core.training import train
-    from led_ros.reproduce.campaign import FULL, Budget, job_config
-    from led_ros.reproduce.postevaluation import post_evaluate
+    from led_ros.reproduce.campaign import FULL, Budget, run_job
 
-    config = job_config(job, Budget(replications=1, iterations=iterations, random_post_trials=FULL.random_post_trials))
+    budget = Budget(replications=1, iterations=iterations, random_post_trials=FULL.random_post_trials)
     ends: list[float] = []
     with tempfile.TemporaryDirectory(prefix="led_ros_bench_") as root:
-        out = Path(root) / job.name
         start = time.perf_counter()
-        train(config, out, log=lambda _line: None, on_iteration=lambda _record, _best: ends.append(time.perf_counter()))
-        post_evaluate(job.task, out / "best.npz", FULL.random_post_trials)
+        run_job(job, budget, root, on_iteration=lambda _record, _best: ends.append(time.perf_counter()))
         total = time.perf_counter() - start
     per_iteration = float(np.median(np.diff(ends)))
     return per_iteration, max(total - iterations * per_iteration, 0.0)

@@ -129,11 +129,20 @@ def _stop_after_checkpoint(_record: Any, _params: Any) -> None:
         raise CampaignStopped
 
 
-def run_job(job: Job, budget: Budget, root: str) -> dict[str, Any]:
-    """Train (or resume, or skip) one run and post-evaluate its best controller; return both."""
+def run_job(job: Job, budget: Budget, root: str,
+            on_iteration: Callable[[Any, Any], None] | None = None) -> dict[str, Any]:
+    """Train (or resume, or skip) one run and post-evaluate its best controller; return both.
+
+    ``on_iteration`` is also called after each iteration's checkpoint (the bench times them)."""
     _stop_after_checkpoint(None, None)  # a run the pool had already queued when the campaign stopped
+
+    def iteration_done(record: Any, params: Any) -> None:
+        _stop_after_checkpoint(record, params)
+        if on_iteration is not None:
+            on_iteration(record, params)
+
     out = Path(root) / "runs" / job.name
-    summary = train(job_config(job, budget), out, log=lambda _line: None, on_iteration=_stop_after_checkpoint)
+    summary = train(job_config(job, budget), out, log=lambda _line: None, on_iteration=iteration_done)
     post_file = out / "post.json"
     if post_file.exists():
         post = json.loads(post_file.read_text())
