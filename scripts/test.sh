@@ -2,7 +2,8 @@
 # The test suite (extra arguments go to pytest), run from the project's root.
 # It runs on one pytest-xdist worker per core, at most 4 (`-n 0` runs it in this process); the tests
 # that start a local Ray instance share one worker (--dist loadgroup, the "ray" group).
-LED_ROS_EXTRAS="ros,test"
+# LED_ROS_EXTRAS adds extras to the two the suite needs (dev: pytest-randomly and mutmut).
+LED_ROS_EXTRAS="ros,test${LED_ROS_EXTRAS:+,$LED_ROS_EXTRAS}"
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 cd "$ROOT"
 exec python -m pytest -n auto --maxprocesses 4 --dist loadgroup "$@"
