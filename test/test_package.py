@@ -46,7 +46,12 @@ def test_the_main_job_installs_the_runtime_only():
     env_sh = (root / "scripts" / "env.sh").read_text()
     assert 'EXTRAS="${LED_ROS_EXTRAS:-ros}"' in env_sh and 'echo "led_ros: installing led_ros[$EXTRAS]' in env_sh
     assert "LED_ROS_EXTRAS" not in (root / "scripts" / "train.sh").read_text()
-    assert 'LED_ROS_EXTRAS="ros,test"' in (root / "scripts" / "test.sh").read_text()
+    # test.sh asks for ros,test, plus whatever extras the caller's LED_ROS_EXTRAS names (dev).
+    line = next(l for l in (root / "scripts" / "test.sh").read_text().splitlines() if l.startswith("LED_ROS_EXTRAS="))
+    for given, wanted in (("", "ros,test"), ("dev", "ros,test,dev")):
+        out = subprocess.run(["bash", "-c", f'LED_ROS_EXTRAS={given}; {line}; echo "$LED_ROS_EXTRAS"'],
+                             capture_output=True, text=True, check=True).stdout.strip()
+        assert out == wanted, (given, out)
 
 
 def test_every_runtime_dependency_has_a_rosdep_key_or_a_pip_line():
