@@ -387,3 +387,60 @@ def test_killed_record_node_leaves_its_completed_chunks(graph, tmp_path):
     stamps = [s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in scans]
     assert stamps == [k * 50_000_000 + stamps[0] for k in range(len(stamps))]  # a gapless prefix
     assert all(len(s.intensities) == 6 for s in scans)
+
+
+class _Writer:
+    """What RecorderNode writes, in order: (topic, log time)."""
+
+    def __init__(self) -> None:
+        self.written: list[tuple[str, int]] = []
+
+    @property
+    def message_count(self) -> int:
+        return len(self.written)
+
+    def write(self, topic: str, data: bytes, log_time: int, publish_time: int) -> None:
+        self.written.append((topic, log_time))
+
+
+class _NoGraph:
+    """A node with no topics: the test hands the recorder's callbacks their messages itself."""
+
+    def resolve_topic_name(self, name: str) -> str:
+        return name
+
+    def get_topic_names_and_types(self) -> list:
+        return []
+
+    def create_timer(self, period: float, callback) -> None:
+        return None
+
+
+def test_a_recorder_that_fell_behind_still_stamps_a_command_with_the_observation_it_answers():
+    """The recorder takes its queued messages late (a loaded machine: their publication was 0.5 s
+    ago), and the second command before the observation it answers: the command waits for its sim
+    time from its own arrival, not its publication, so it is logged at that observation's 50 ms
+    (the CI run of 2026-12-20 logged it at 0 ms)."""
+    from geometry_msgs.msg import Twist
+    from sensor_msgs.msg import LaserScan
+
+    from led_ros.nodes.record import RecorderNode, stamp_offset
+
+    writer = _Writer()
+    recorder = RecorderNode(_NoGraph(), writer, [], False, "sim", {}, 0.0, log=lambda line: None)
+    ir = recorder._callback("/ir", stamp_offset(LaserScan), False, False)
+    cmd = recorder._callback("/cmd_vel", stamp_offset(Twist), False, False)
+
+    def scan(stamp_ns: int) -> bytes:
+        msg = LaserScan()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+        return serialize_message(msg)
+
+    published = time.time_ns() - 500_000_000  # the publisher's clock, half a second before now
+    at = lambda ms: {"source_timestamp": published + ms * 1_000_000}  # noqa: E731
+    ir(scan(0), at(0))
+    cmd(serialize_message(Twist()), at(1))
+    cmd(serialize_message(Twist()), at(3))  # answers the 50 ms scan, published at 2 ms, not yet taken
+    ir(scan(50_000_000), at(2))
+    ir(scan(100_000_000), at(4))
+    assert [t for topic, t in writer.written if topic == "/cmd_vel"] == [0, 50_000_000]

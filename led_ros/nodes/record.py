@@ -62,6 +62,7 @@ def default_topics() -> list[str]:
 
 HIDDEN = ("/rosout", "/parameter_events")
 CLOSING_SECONDS = 1.0  # wall time: the longest wait for the rest of the last episode after its result
+UNSTAMPED_WAIT_NS = 200_000_000  # wall time after its arrival that an unstamped message waits for its sim time
 
 
 def stamp_offset(msg_class: type) -> tuple[int, bool] | None:
@@ -119,10 +120,12 @@ class RecorderNode:
         self.log = log
         self.subscriptions: dict[str, Any] = {}
         self.sim_ns = 0
-        self.pending: list[tuple[int, str, bytes, bool]] = []  # unstamped messages awaiting their sim time
+        # Unstamped messages awaiting their sim time: (source time, arrival time, topic, data, is_result).
+        self.pending: list[tuple[int, int, str, bytes, bool]] = []
         self.latched_waiting: list[tuple[str, bytes, int, bool]] = []  # latched ones awaiting the first sim time
         self.published: list[tuple[int, int]] = []  # (source time, sim stamp) of recent stamped messages
         self.last_source: dict[str, int] = {}  # stamped topic -> source time of its newest message
+        self.last_arrival: dict[str, int] = {}  # stamped topic -> when its newest message arrived
         self.heard: set[str] = set()  # topics a message has arrived on (each is logged once)
         self.results = 0
         self.closing: int | None = None  # source time of the last episode's result
@@ -202,15 +205,15 @@ class RecorderNode:
                 if stamp is not None and not latched:
                     self.sim_ns = max(self.sim_ns, stamp)
                 if not latched:
-                    self.last_source[topic] = max(self.last_source.get(topic, 0), source)
+                    self._heard_stream(topic, source)
                 self._write(topic, data, time.time_ns(), source, is_result, source)
                 return
             if stamp is None:
                 # No stamp: its sim time is that of the latest stamped message published before it,
                 # known once every active stamped topic has delivered a message published after it
-                # (each publisher's messages arrive in order), or after a short wait.  So a lockstep
+                # (each publisher's messages arrive in order), or 0.2 s after it arrived.  So a lockstep
                 # command gets the stamp of the observation it answers, even when it arrives first.
-                self.pending.append((source, topic, data, is_result))
+                self.pending.append((source, time.time_ns(), topic, data, is_result))
                 self._resolve_ready()
                 return
             if latched:
@@ -222,7 +225,7 @@ class RecorderNode:
                     return
                 stamp = max(stamp, self.sim_ns)
             else:  # the per-step streams gate the unstamped messages (not the arena)
-                self.last_source[topic] = max(self.last_source.get(topic, 0), source)
+                self._heard_stream(topic, source)
                 self._write_latched(stamp)
             self.published.append((source, stamp))
             self.sim_ns = max(self.sim_ns, stamp)
@@ -231,6 +234,15 @@ class RecorderNode:
                 self._resolve_ready()
 
         return callback
+
+    def _heard_stream(self, topic: str, source: int) -> None:
+        self.last_source[topic] = max(self.last_source.get(topic, 0), source)
+        self.last_arrival[topic] = time.time_ns()
+
+    def _active_sources(self, now: int) -> list[int]:
+        """The newest source time of each stamped stream heard within the last second (by arrival,
+        so that a recorder which fell behind still counts the streams whose messages it is taking)."""
+        return [self.last_source[t] for t, arrived in self.last_arrival.items() if now - arrived < 1_000_000_000]
 
     def _write_latched(self, now: int | None) -> None:
         """The latched messages that waited for the recording's first sim time ``now`` (None: their own)."""
@@ -259,11 +271,13 @@ class RecorderNode:
     def _resolve_ready(self, everything: bool = False) -> None:
         """Write, in order, the unstamped messages whose sim time is known (all if ``everything``)."""
         now = time.time_ns()
-        active = [t for t in self.last_source.values() if now - t < 1_000_000_000]
+        active = self._active_sources(now)
         while self.pending:
-            source, topic, data, is_result = self.pending[0]
+            source, arrived, topic, data, is_result = self.pending[0]
+            # The wait runs from the arrival, not the publication: a recorder that fell behind (a
+            # loaded machine) first takes the stamped messages queued behind this one.
             if not everything and (not self.published  # no sim time known yet: wait for the first
-                                   or not (now - source > 200_000_000 or all(t > source for t in active))):
+                                   or not (now - arrived > UNSTAMPED_WAIT_NS or all(t > source for t in active))):
                 break
             self.pending.pop(0)
             t = self._sim_time_at(source)
@@ -294,7 +308,7 @@ class RecorderNode:
         limits = self.limits
         if self.closing is not None:
             now = time.time_ns()
-            active = [t for t in self.last_source.values() if now - t < 1_000_000_000]
+            active = self._active_sources(now)
             episodes_done = all(t > self.closing for t in active) or time.monotonic() > self._closing_deadline
         else:
             episodes_done = False
