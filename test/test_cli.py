@@ -533,7 +533,10 @@ def test_bench_json(run_cli):
         assert timing["job_seconds"] == pytest.approx(timing["fixed_seconds"] + 500 * timing["iteration_seconds"])
     jobs = {kind: timing["job_seconds"] for kind, timing in campaign["per_kind"].items()}
     assert campaign["process_seconds"] == pytest.approx(10 * sum(jobs.values()))
-    assert campaign["process_seconds"] / 2 <= campaign["wall_seconds"] <= campaign["process_seconds"] / 2 + max(jobs.values())
+    # Two workers: at best half the process time (to rounding: the sums run in another order), at
+    # worst that plus the longest job.
+    half = campaign["process_seconds"] / 2
+    assert half * (1 - 1e-12) <= campaign["wall_seconds"] <= half + max(jobs.values())
     assert report["lines"][-3].startswith("the paper's campaign (80 runs, led-ros reproduce --jobs 2): about ")
     for task in TASK_NAMES:
         steps = report["paper_e_run_steps"][task]
