@@ -6,4 +6,7 @@
 LED_ROS_EXTRAS="ros,test${LED_ROS_EXTRAS:+,$LED_ROS_EXTRAS}"
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 cd "$ROOT"
+# The numba kernels first, each compiled once with the cores on different tasks (a few minutes on a
+# cold cache, a few seconds on a warm one), instead of by every worker that meets them.
+python scripts/warm_kernels.py
 exec python -m pytest -n auto --maxprocesses 4 --dist loadgroup "$@"

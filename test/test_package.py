@@ -3,9 +3,15 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
+
+import pytest
+
+from deadlines import deadline
 
 
 def cache_dir(env: dict[str, str]) -> str:
@@ -73,3 +79,38 @@ def test_every_runtime_dependency_has_a_rosdep_key_or_a_pip_line():
         name = re.match(r"[A-Za-z0-9_.-]+", requirement).group(0).lower()
         assert rosdep.get(name) in keys or name in pip_line, name
     assert "rosdep install --from-paths src --ignore-src -y" in readme
+
+
+def test_warm_kernels_runs_every_task_and_refuses_bad_jobs():
+    """scripts/warm_kernels.py, which scripts/test.sh runs first: a line per task (warm by now: a
+    few seconds), and --jobs 0 is one line and exit 2."""
+    from led_ros.tasks import TASK_NAMES
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "warm_kernels.py"
+    done = subprocess.run([sys.executable, str(script), "--jobs", "2"], capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert [line.split()[1] for line in done.stderr.splitlines() if line.endswith(" s")][:-1] == list(TASK_NAMES)
+    bad = subprocess.run([sys.executable, str(script), "--jobs", "0"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and bad.stderr == "warm_kernels: error: --jobs must be >= 1, got 0\n", bad.stderr
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_warm_kernels_stops_at_once_on_a_signal(tmp_path, signum):
+    """A signal while the kernels compile (a cold cache of its own, whose first kernel takes a minute
+    on a loaded machine) stops it within seconds, exit 130."""
+    script = Path(__file__).resolve().parents[1] / "scripts" / "warm_kernels.py"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cold"))
+    proc = subprocess.Popen([sys.executable, str(script), "--jobs", "2"], env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + deadline(60)
+        while not (tmp_path / "cold").exists() and time.monotonic() < end:  # the workers are compiling
+            time.sleep(0.05)
+        assert proc.poll() is None
+        proc.send_signal(signum)
+        sent = time.monotonic()
+        assert proc.wait(timeout=deadline(10)) == 130
+        assert time.monotonic() - sent < deadline(5)
+        assert proc.stderr.read().strip().splitlines()[-1] == "warm_kernels: interrupted"
+    finally:
+        proc.kill()
+        proc.wait()
