@@ -1,11 +1,11 @@
-"""Compile led_ros's numba kernels into the on-disk cache, the tasks shared out over processes.
+"""Compile led_ros's numba kernels into the on-disk cache, shared out over processes.
 
     python scripts/warm_kernels.py [--jobs N]      # N processes (default: one per core, at most 4)
 
 On a machine whose cache is cold (a fresh CI machine) compiling every kernel takes a few minutes
 of CPU.  Left to the test suite, each pytest-xdist worker, and each command a test starts, compiles
 whatever it meets first, and two of them often compile the same kernel at once.  Run first, this
-compiles each kernel once, with the cores working on different tasks; a warm cache makes it a few
+compiles each kernel once, with the cores working on different parts of the tasks; a warm cache makes it a few
 seconds of loading.  It calls every compiled entry point of each task's engines on a trial of a
 few steps (a kernel's machine code depends on its argument types, not on the world's numbers).
 """
@@ -23,32 +23,43 @@ import time
 import numpy as np
 
 
-def warm(task_name: str) -> tuple[str, float]:
-    """Compile (or load) every kernel of ``task_name``'s fast and pymunk engines; (task, seconds)."""
+PARTS = ("evaluate", "learn", "record")  # a task's kernels in three shares of about equal compile time
+
+
+def warm(item: tuple[str, str]) -> tuple[str, str, float]:
+    """Compile (or load) one part of a task's kernels, ``item`` = (task, part); (task, part, seconds).
+
+    evaluate: the lanes kernels, serial and threaded; learn: the demonstrator's episodes and the
+    learning kernels, for either driver; record: rollouts, sensor readings and the pymunk engine.
+    """
     from led_ros.core.network import NetworkShape
     from led_ros.core.patterns import Driver
     from led_ros.tasks import get_task
 
     started = time.perf_counter()
+    task_name, part = item
     task = get_task(task_name)
     world = dataclasses.replace(task.world(), trial_steps=3)
     shape = NetworkShape(world.network_inputs, 2, 2)
     trials = task.make_trials(world, 0, 2)
     params = np.random.default_rng(0).standard_normal((2, shape.n_params))
-    for threads in (1, 2):  # the serial kernels and the threaded copies
-        task.fast_engine(world, shape, threads=threads).evaluate_with_steps(params, trials)
     engine = task.fast_engine(world, shape)
-    engine.evaluate_demonstrator(trials)
-    for driver in Driver:
-        engine.train_online(params[0], trials, 0.1, driver)
-        engine.batch_updates(params[0], trials, 0.1, driver)
-    for policy in (None, params[0]):
-        rollout = engine.rollout(policy, trials)
-    engine.ir_readings(rollout.poses[:, 0], trials.cylinders)
-    if hasattr(engine, "demonstrator_actions"):  # the tasks whose demonstrator reads the state
-        engine.demonstrator_actions(rollout.poses[:, 0], trials.cylinders)
-    task.pymunk_engine_class()(world).evaluate(params[0], shape, trials)
-    return task_name, time.perf_counter() - started
+    if part == "evaluate":
+        for threads in (1, 2):  # the serial kernels and the threaded copies
+            task.fast_engine(world, shape, threads=threads).evaluate_with_steps(params, trials)
+    elif part == "learn":
+        engine.evaluate_demonstrator(trials)
+        for driver in Driver:
+            engine.train_online(params[0], trials, 0.1, driver)
+            engine.batch_updates(params[0], trials, 0.1, driver)
+    else:
+        for policy in (None, params[0]):
+            rollout = engine.rollout(policy, trials)
+        engine.ir_readings(rollout.poses[:, 0], trials.cylinders)
+        if hasattr(engine, "demonstrator_actions"):  # the tasks whose demonstrator reads the state
+            engine.demonstrator_actions(rollout.poses[:, 0], trials.cylinders)
+        task.pymunk_engine_class()(world).evaluate(params[0], shape, trials)
+    return task_name, part, time.perf_counter() - started
 
 
 def _interrupt(signum: int, frame: object) -> None:
@@ -78,8 +89,8 @@ def main(argv: list[str] | None = None) -> int:
         from led_ros.tasks import TASK_NAMES
 
         pool = multiprocessing.Pool(args.jobs, initializer=_worker_signals)
-        for name, seconds in pool.imap(warm, TASK_NAMES):
-            print(f"warm_kernels: {name} in {seconds:.1f} s", file=sys.stderr)
+        for name, part, seconds in pool.imap(warm, [(task, part) for task in TASK_NAMES for part in PARTS]):
+            print(f"warm_kernels: {name} {part} in {seconds:.1f} s", file=sys.stderr)
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop the workers now (the cache keeps what is done)
         if pool is not None:
             pool.terminate()

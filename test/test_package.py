@@ -82,14 +82,15 @@ def test_every_runtime_dependency_has_a_rosdep_key_or_a_pip_line():
 
 
 def test_warm_kernels_runs_every_task_and_refuses_bad_jobs():
-    """scripts/warm_kernels.py, which scripts/test.sh runs first: a line per task (warm by now: a
+    """scripts/warm_kernels.py, which scripts/test.sh runs first: a line per part of each task (warm by now: a
     few seconds), and --jobs 0 is one line and exit 2."""
     from led_ros.tasks import TASK_NAMES
 
     script = Path(__file__).resolve().parents[1] / "scripts" / "warm_kernels.py"
     done = subprocess.run([sys.executable, str(script), "--jobs", "2"], capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert [line.split()[1] for line in done.stderr.splitlines() if line.endswith(" s")][:-1] == list(TASK_NAMES)
+    parts = [tuple(line.split()[1:3]) for line in done.stderr.splitlines() if line.endswith(" s")][:-1]
+    assert parts == [(task, part) for task in TASK_NAMES for part in ("evaluate", "learn", "record")]
     bad = subprocess.run([sys.executable, str(script), "--jobs", "0"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr == "warm_kernels: error: --jobs must be >= 1, got 0\n", bad.stderr
 
