@@ -70,6 +70,7 @@ def _worker_signals() -> None:
     """A worker leaves Ctrl-C to the parent, which terminates it (SIGTERM, the default action)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})  # forked while blocked
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,7 +89,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from led_ros.tasks import TASK_NAMES
 
-        pool = multiprocessing.Pool(args.jobs, initializer=_worker_signals)
+        # A signal that came while the pool forks its workers would leave them unowned: it waits
+        # until `pool` holds them.
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            pool = multiprocessing.Pool(args.jobs, initializer=_worker_signals)
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
         for name, part, seconds in pool.imap(warm, [(task, part) for task in TASK_NAMES for part in PARTS]):
             print(f"warm_kernels: {name} {part} in {seconds:.1f} s", file=sys.stderr)
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop the workers now (the cache keeps what is done)

@@ -95,7 +95,19 @@ def test_warm_kernels_runs_every_task_and_refuses_bad_jobs():
     assert bad.returncode == 2 and bad.stderr == "warm_kernels: error: --jobs must be >= 1, got 0\n", bad.stderr
 
 
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` now (from /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            if stat.read_text().rsplit(")", 1)[1].split()[1] == str(pid):
+                found.append(int(stat.parent.name))
+        except OSError:  # it ended meanwhile
+            continue
+    return found
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
 def test_warm_kernels_stops_at_once_on_a_signal(tmp_path, signum):
     """A signal while the kernels compile (a cold cache of its own, whose first kernel takes a minute
     on a loaded machine) stops it within seconds, exit 130."""
@@ -104,8 +116,8 @@ def test_warm_kernels_stops_at_once_on_a_signal(tmp_path, signum):
     proc = subprocess.Popen([sys.executable, str(script), "--jobs", "2"], env=env, stderr=subprocess.PIPE, text=True)
     try:
         end = time.monotonic() + deadline(60)
-        while not (tmp_path / "cold").exists() and time.monotonic() < end:  # the workers are compiling
-            time.sleep(0.05)
+        while not ((tmp_path / "cold").exists() and len(children(proc.pid)) >= 2) and time.monotonic() < end:
+            time.sleep(0.05)  # until the workers compile
         assert proc.poll() is None
         proc.send_signal(signum)
         sent = time.monotonic()
