@@ -161,3 +161,21 @@ def copy_run(tmp_path: Path, trained_run: Path) -> Callable[[str], Path]:
         return Path(shutil.copytree(trained_run, tmp_path / name))
 
     return copy
+
+
+def descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` now (from /proc): Ray's workers, for one, leave its process group."""
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found

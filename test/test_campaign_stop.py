@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from conftest import tiny
+from conftest import descendants, tiny
 from deadlines import deadline
 from domains import domain_id
 
@@ -44,24 +44,6 @@ def group_is_gone(pgid: int) -> bool:
     except ProcessLookupError:
         return True
     return False
-
-
-def descendants(pid: int) -> set[int]:
-    """Every process below ``pid`` now (from /proc): Ray's workers, for one, leave its process group."""
-    children: dict[int, list[int]] = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
-    found, todo = set(), [pid]
-    while todo:
-        for child in children.get(todo.pop(), []):
-            if child not in found:
-                found.add(child)
-                todo.append(child)
-    return found
 
 
 def alive(pid: int) -> bool:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import descendants
 from deadlines import deadline
 
 
@@ -95,18 +96,6 @@ def test_warm_kernels_runs_every_task_and_refuses_bad_jobs():
     assert bad.returncode == 2 and bad.stderr == "warm_kernels: error: --jobs must be >= 1, got 0\n", bad.stderr
 
 
-def children(pid: int) -> list[int]:
-    """The processes whose parent is ``pid`` now (from /proc)."""
-    found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            if stat.read_text().rsplit(")", 1)[1].split()[1] == str(pid):
-                found.append(int(stat.parent.name))
-        except OSError:  # it ended meanwhile
-            continue
-    return found
-
-
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
 def test_warm_kernels_stops_at_once_on_a_signal(tmp_path, signum):
     """A signal while the kernels compile (a cold cache of its own, whose first kernel takes a minute
@@ -116,7 +105,7 @@ def test_warm_kernels_stops_at_once_on_a_signal(tmp_path, signum):
     proc = subprocess.Popen([sys.executable, str(script), "--jobs", "2"], env=env, stderr=subprocess.PIPE, text=True)
     try:
         end = time.monotonic() + deadline(60)
-        while not ((tmp_path / "cold").exists() and len(children(proc.pid)) >= 2) and time.monotonic() < end:
+        while not ((tmp_path / "cold").exists() and len(descendants(proc.pid)) >= 2) and time.monotonic() < end:
             time.sleep(0.05)  # until the workers compile
         assert proc.poll() is None
         proc.send_signal(signum)
