@@ -444,3 +444,41 @@ def test_a_recorder_that_fell_behind_still_stamps_a_command_with_the_observation
     ir(scan(50_000_000), at(2))
     ir(scan(100_000_000), at(4))
     assert [t for topic, t in writer.written if topic == "/cmd_vel"] == [0, 50_000_000]
+
+
+def test_a_late_teaching_input_does_not_hide_the_step_a_command_answers():
+    """A demonstrator that took 2 s to answer step 0 (seen at the start of an episode under load):
+    its teaching input for step 0 arrives after the sim's step-1 and step-2 observations, just
+    before the command answering step 1.  That command is logged at step 1's 50 ms (an arrival-
+    ordered look-back that stopped at the late teaching input gave 0)."""
+    from geometry_msgs.msg import Twist, TwistStamped
+    from nav_msgs.msg import Odometry
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import LaserScan
+
+    from led_ros.nodes.record import RecorderNode, stamp_offset
+
+    def stamped(cls, stamp_ns: int) -> bytes:
+        msg = cls()
+        stamp = msg.clock if cls is Clock else msg.header.stamp
+        stamp.sec, stamp.nanosec = divmod(stamp_ns, 10**9)
+        return serialize_message(msg)
+
+    writer = _Writer()
+    recorder = RecorderNode(_NoGraph(), writer, [], False, "sim", {}, 0.0, log=lambda line: None)
+    types = {"/ir": LaserScan, "/clock": Clock, "/odom": Odometry, "/teaching_input": TwistStamped, "/cmd_vel": Twist}
+    callbacks = {topic: recorder._callback(topic, stamp_offset(cls), False, False) for topic, cls in types.items()}
+    ms = 1_000_000
+    t0 = time.time_ns() - 5000 * ms  # publication times (source), in the order the graph published
+    arrivals = [("/ir", 0, 0), ("/odom", 0, 1), ("/clock", 0, 2),
+                ("/ir", 50, 2001), ("/clock", 50, 2002), ("/odom", 50, 2003),  # after the 2 s answer
+                ("/teaching_input", 0, 2000.5),  # published just after the command of step 0
+                ("/cmd_vel", None, 2000),  # the command of step 0
+                ("/odom", 100, 4003), ("/ir", 100, 4001),
+                ("/cmd_vel", None, 4000),  # the command of step 1
+                ("/teaching_input", 50, 4000.5), ("/clock", 100, 4002)]
+    for topic, stamp_ms, published_ms in arrivals:
+        data = serialize_message(Twist()) if stamp_ms is None else stamped(types[topic], stamp_ms * ms)
+        callbacks[topic](data, {"source_timestamp": t0 + int(published_ms * ms)})
+    recorder.finish()
+    assert [t for topic, t in writer.written if topic == "/cmd_vel"] == [0, 50 * ms]

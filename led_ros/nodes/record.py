@@ -39,6 +39,8 @@ say).
 from __future__ import annotations
 
 import argparse
+import bisect
+import math
 import struct
 import sys
 import time
@@ -123,7 +125,8 @@ class RecorderNode:
         # Unstamped messages awaiting their sim time: (source time, arrival time, topic, data, is_result).
         self.pending: list[tuple[int, int, str, bytes, bool]] = []
         self.latched_waiting: list[tuple[str, bytes, int, bool]] = []  # latched ones awaiting the first sim time
-        self.published: list[tuple[int, int]] = []  # (source time, sim stamp) of recent stamped messages
+        # Per stamped topic, (source time, sim stamp) of its recent messages, in publication order.
+        self.published: dict[str, list[tuple[int, int]]] = {}
         self.last_source: dict[str, int] = {}  # stamped topic -> source time of its newest message
         self.last_arrival: dict[str, int] = {}  # stamped topic -> when its newest message arrived
         self.heard: set[str] = set()  # topics a message has arrived on (each is logged once)
@@ -227,7 +230,7 @@ class RecorderNode:
             else:  # the per-step streams gate the unstamped messages (not the arena)
                 self._heard_stream(topic, source)
                 self._write_latched(stamp)
-            self.published.append((source, stamp))
+            bisect.insort(self.published.setdefault(topic, []), (source, stamp))
             self.sim_ns = max(self.sim_ns, stamp)
             self._write(topic, data, stamp, stamp, is_result, source)
             if self.pending:
@@ -255,18 +258,17 @@ class RecorderNode:
     def _sim_time_at(self, source: int) -> int:
         """The latest sim stamp among stamped messages published at or before ``source``.
 
-        ``published`` is in arrival order, which is nearly publication order: looking back until
-        50 ms before ``source`` is enough.
+        Each topic's list is in publication order and its stamps grow with it, so each topic's
+        latest message published by then is found by bisection.  (Topics arrive in any order
+        among themselves: a slow demonstrator's teaching input can come after the sim's next step.)
         """
-        best = None
-        for published, stamp in reversed(self.published):
-            if best is not None and published < source - 50_000_000:
-                break
-            if published <= source:
-                best = stamp if best is None else max(best, stamp)
-        if best is None:  # published before every stamped message kept: the earliest known time
-            best = self.published[0][1] if self.published else self.sim_ns
-        return best
+        latest = [entries[i - 1][1] for entries in self.published.values()
+                  if (i := bisect.bisect_right(entries, (source, math.inf))) > 0]
+        if latest:
+            return max(latest)
+        firsts = [entries[0][1] for entries in self.published.values() if entries]
+        # Published before every stamped message kept: the earliest known time.
+        return min(firsts) if firsts else self.sim_ns
 
     def _resolve_ready(self, everything: bool = False) -> None:
         """Write, in order, the unstamped messages whose sim time is known (all if ``everything``)."""
@@ -276,14 +278,16 @@ class RecorderNode:
             source, arrived, topic, data, is_result = self.pending[0]
             # The wait runs from the arrival, not the publication: a recorder that fell behind (a
             # loaded machine) first takes the stamped messages queued behind this one.
-            if not everything and (not self.published  # no sim time known yet: wait for the first
-                                   or not (now - arrived > UNSTAMPED_WAIT_NS or all(t > source for t in active))):
+            if not everything and (not any(self.published.values())  # no sim time known yet: wait for one
+                                   or not (now - arrived > UNSTAMPED_WAIT_NS
+                                           or (active and all(t > source for t in active)))):
                 break
             self.pending.pop(0)
             t = self._sim_time_at(source)
             self._write(topic, data, t, t, is_result, source)
-        if len(self.published) > 20000:
-            del self.published[:-10000]
+        for entries in self.published.values():
+            if len(entries) > 20000:
+                del entries[:-10000]
 
     def _write(self, topic: str, data: bytes, log_time: int, publish_time: int, is_result: bool,
                source: int = 0) -> None:
