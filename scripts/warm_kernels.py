@@ -1,6 +1,6 @@
 """Compile led_ros's numba kernels into the on-disk cache, shared out over processes.
 
-    python scripts/warm_kernels.py [--jobs N]      # N processes (default: one per core, at most 4)
+    python scripts/warm_kernels.py [--jobs N]      # N at once (default: one per core, at most 4)
 
 On a machine whose cache is cold (a fresh CI machine) compiling every kernel takes a few minutes
 of CPU.  Left to the test suite, each pytest-xdist worker, and each command a test starts, compiles
@@ -15,9 +15,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import sys
-import multiprocessing
 import signal
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -66,13 +67,6 @@ def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
-def _worker_signals() -> None:
-    """A worker leaves Ctrl-C to the parent, which terminates it (SIGTERM, the default action)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})  # forked while blocked
-
-
 def main(argv: list[str] | None = None) -> int:
     class Parser(argparse.ArgumentParser):
         def error(self, message: str) -> None:  # one line, exit 2
@@ -80,30 +74,44 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = Parser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--jobs", type=int, default=min(os.cpu_count() or 1, 4), help="processes (default: cores, at most 4)")
+    parser.add_argument("--claim", metavar="DIR", help=argparse.SUPPRESS)  # a child: take parts not yet taken
     args = parser.parse_args(argv)
     if args.jobs < 1:
         parser.error(f"--jobs must be >= 1, got {args.jobs}")
+    from led_ros.tasks import TASK_NAMES
+
+    items = [(task, part) for task in TASK_NAMES for part in PARTS]
+    if args.claim:
+        for item in items:
+            try:  # the first child to create the part's file takes it
+                os.close(os.open(os.path.join(args.claim, ":".join(item)), os.O_CREAT | os.O_EXCL))
+            except FileExistsError:
+                continue
+            name, part, seconds = warm(item)
+            print(f"warm_kernels: {name} {part} in {seconds:.1f} s", file=sys.stderr)
+        return 0
     signal.signal(signal.SIGTERM, _interrupt)
     started = time.perf_counter()
-    pool = None
-    try:
-        from led_ros.tasks import TASK_NAMES
-
-        # A signal that came while the pool forks its workers would leave them unowned: it waits
-        # until `pool` holds them.
-        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    # --jobs children that take the parts one by one, each in a session of its own: Ctrl-C
+    # reaches this process alone, which kills them (the cache keeps what is done).
+    children: list[subprocess.Popen] = []
+    with tempfile.TemporaryDirectory(prefix="led_ros_warm_") as claims:
         try:
-            pool = multiprocessing.Pool(args.jobs, initializer=_worker_signals)
+            children = [subprocess.Popen([sys.executable, __file__, "--claim", claims], start_new_session=True)
+                        for _ in range(min(args.jobs, len(items)))]
+            while any(child.poll() is None for child in children):
+                time.sleep(0.05)  # a poll interval
+        except KeyboardInterrupt:
+            print("warm_kernels: interrupted", file=sys.stderr)
+            return 130
         finally:
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
-        for name, part, seconds in pool.imap(warm, [(task, part) for task in TASK_NAMES for part in PARTS]):
-            print(f"warm_kernels: {name} {part} in {seconds:.1f} s", file=sys.stderr)
-    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop the workers now (the cache keeps what is done)
-        if pool is not None:
-            pool.terminate()
-        print("warm_kernels: interrupted", file=sys.stderr)
-        return 130
-    pool.close()
+            for child in children:
+                child.kill()
+                child.wait()
+    failed = [child.returncode for child in children if child.returncode != 0]
+    if failed:
+        print(f"warm_kernels: a compiling process failed (exit {failed[0]})", file=sys.stderr)
+        return 1
     print(f"warm_kernels: every task's kernels in {time.perf_counter() - started:.1f} s", file=sys.stderr)
     return 0
 

@@ -91,7 +91,7 @@ def test_warm_kernels_runs_every_task_and_refuses_bad_jobs():
     done = subprocess.run([sys.executable, str(script), "--jobs", "2"], capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-2000:]
     parts = [tuple(line.split()[1:3]) for line in done.stderr.splitlines() if line.endswith(" s")][:-1]
-    assert parts == [(task, part) for task in TASK_NAMES for part in ("evaluate", "learn", "record")]
+    assert sorted(parts) == sorted((task, part) for task in TASK_NAMES for part in ("evaluate", "learn", "record"))
     bad = subprocess.run([sys.executable, str(script), "--jobs", "0"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr == "warm_kernels: error: --jobs must be >= 1, got 0\n", bad.stderr
 
