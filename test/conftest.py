@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -29,11 +30,17 @@ from domains import domain_id
 def pytest_configure(config: pytest.Config) -> None:
     """pytest-timeout's limit per test (pytest.ini) is a deadline like any other: scaled where the
     cores are shared (a Ray campaign test took over 600 s beside 4 busy loops).  A --timeout given on
-    the command line (the mutation runs' 60 s) is kept as it is."""
+    the command line (the mutation runs' 60 s) is kept as it is.  SIGINT is not left ignored."""
     if config.pluginmanager.hasplugin("timeout") and config.getoption("timeout", None) is None:
         limit = config.getini("timeout")
         if limit:
             config.option.timeout = deadline(float(limit))
+    # The commands the tests start and stop with Ctrl-C get SIGINT as a terminal gives it.  A suite
+    # run as a background job of a script (`bash -c '... &'`) inherits SIGINT ignored and passes it
+    # down to every child, where Ctrl-C then does nothing (both loaded runs of 2026-12-20 failed
+    # every SIGINT test of a Python command this way).
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 TINY = {
