@@ -5,8 +5,8 @@
 On a machine whose cache is cold (a fresh CI machine) compiling every kernel takes a few minutes
 of CPU.  Left to the test suite, each pytest-xdist worker, and each command a test starts, compiles
 whatever it meets first, and two of them often compile the same kernel at once.  Run first, this
-compiles each kernel once, with the cores working on different parts of the tasks; a warm cache makes it a few
-seconds of loading.  It calls every compiled entry point of each task's engines on a trial of a
+compiles each kernel once, with the cores working on different parts of the tasks; a warm cache
+makes it a few seconds of loading.  It calls every compiled entry point of each task's engines on a trial of a
 few steps (a kernel's machine code depends on its argument types, not on the world's numbers).
 """
 
@@ -45,9 +45,9 @@ def warm(item: tuple[str, str]) -> tuple[str, str, float]:
     trials = task.make_trials(world, 0, 2)
     params = np.random.default_rng(0).standard_normal((2, shape.n_params))
     engine = task.fast_engine(world, shape)
-    if part == "evaluate":
-        for threads in (1, 2):  # the serial kernels and the threaded copies
-            task.fast_engine(world, shape, threads=threads).evaluate_with_steps(params, trials)
+    if part == "evaluate":  # the serial kernels, then the threaded copies
+        engine.evaluate_with_steps(params, trials)
+        task.fast_engine(world, shape, threads=2).evaluate_with_steps(params, trials)
     elif part == "learn":
         engine.evaluate_demonstrator(trials)
         for driver in Driver:

@@ -403,6 +403,14 @@ class _Writer:
         self.written.append((topic, log_time))
 
 
+def _stamped(cls: type, stamp_ns: int) -> bytes:
+    """A message of ``cls`` stamped ``stamp_ns`` (its header's stamp, or a Clock's clock), serialized."""
+    msg = cls()
+    stamp = msg.clock if hasattr(msg, "clock") else msg.header.stamp
+    stamp.sec, stamp.nanosec = divmod(stamp_ns, 10**9)
+    return serialize_message(msg)
+
+
 class _NoGraph:
     """A node with no topics: the test hands the recorder's callbacks their messages itself."""
 
@@ -431,18 +439,13 @@ def test_a_recorder_that_fell_behind_still_stamps_a_command_with_the_observation
     ir = recorder._callback("/ir", stamp_offset(LaserScan), False, False)
     cmd = recorder._callback("/cmd_vel", stamp_offset(Twist), False, False)
 
-    def scan(stamp_ns: int) -> bytes:
-        msg = LaserScan()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
-        return serialize_message(msg)
-
     published = time.time_ns() - 500_000_000  # the publisher's clock, half a second before now
     at = lambda ms: {"source_timestamp": published + ms * 1_000_000}  # noqa: E731
-    ir(scan(0), at(0))
+    ir(_stamped(LaserScan, 0), at(0))
     cmd(serialize_message(Twist()), at(1))
     cmd(serialize_message(Twist()), at(3))  # answers the 50 ms scan, published at 2 ms, not yet taken
-    ir(scan(50_000_000), at(2))
-    ir(scan(100_000_000), at(4))
+    ir(_stamped(LaserScan, 50_000_000), at(2))
+    ir(_stamped(LaserScan, 100_000_000), at(4))
     assert [t for topic, t in writer.written if topic == "/cmd_vel"] == [0, 50_000_000]
 
 
@@ -458,12 +461,6 @@ def test_a_late_teaching_input_does_not_hide_the_step_a_command_answers():
 
     from led_ros.nodes.record import RecorderNode, stamp_offset
 
-    def stamped(cls, stamp_ns: int) -> bytes:
-        msg = cls()
-        stamp = msg.clock if cls is Clock else msg.header.stamp
-        stamp.sec, stamp.nanosec = divmod(stamp_ns, 10**9)
-        return serialize_message(msg)
-
     writer = _Writer()
     recorder = RecorderNode(_NoGraph(), writer, [], False, "sim", {}, 0.0, log=lambda line: None)
     types = {"/ir": LaserScan, "/clock": Clock, "/odom": Odometry, "/teaching_input": TwistStamped, "/cmd_vel": Twist}
@@ -478,7 +475,7 @@ def test_a_late_teaching_input_does_not_hide_the_step_a_command_answers():
                 ("/cmd_vel", None, 4000),  # the command of step 1
                 ("/teaching_input", 50, 4000.5), ("/clock", 100, 4002)]
     for topic, stamp_ms, published_ms in arrivals:
-        data = serialize_message(Twist()) if stamp_ms is None else stamped(types[topic], stamp_ms * ms)
+        data = serialize_message(Twist()) if stamp_ms is None else _stamped(types[topic], stamp_ms * ms)
         callbacks[topic](data, {"source_timestamp": t0 + int(published_ms * ms)})
     recorder.finish()
     assert [t for topic, t in writer.written if topic == "/cmd_vel"] == [0, 50 * ms]
