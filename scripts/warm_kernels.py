@@ -88,7 +88,9 @@ def main(argv: list[str] | None = None) -> int:
             except FileExistsError:
                 continue
             name, part, seconds = warm(item)
-            print(f"warm_kernels: {name} {part} in {seconds:.1f} s", file=sys.stderr)
+            # One write per line: stderr writes through, so print's separate "\n" could land
+            # after another child's line and join the two.
+            sys.stderr.write(f"warm_kernels: {name} {part} in {seconds:.1f} s\n")
         return 0
     signal.signal(signal.SIGTERM, _interrupt)
     started = time.perf_counter()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -42,7 +43,6 @@ def test_the_main_job_installs_the_runtime_only():
     """scripts/train.sh installs led_ros[ros] (no Ray, no test tools: a venv of about half the size),
     the test command adds [test]; both say so in one line before pip runs."""
     import importlib.metadata
-    import re
 
     root = Path(__file__).resolve().parents[1]
     requirements = importlib.metadata.metadata("led_ros").get_all("Requires-Dist")
@@ -65,7 +65,6 @@ def test_every_runtime_dependency_has_a_rosdep_key_or_a_pip_line():
     """The ROS-native path installs every install_requires: by its rosdep key in package.xml, or by
     the README's pip line (pymunk and threadpoolctl have no key in rosdistro's rosdep/python.yaml)."""
     import importlib.metadata
-    import re
     import xml.etree.ElementTree as ET
 
     root = Path(__file__).resolve().parents[1]
@@ -94,6 +93,36 @@ def test_warm_kernels_runs_every_task_and_refuses_bad_jobs():
     assert sorted(parts) == sorted((task, part) for task in TASK_NAMES for part in ("evaluate", "learn", "record"))
     bad = subprocess.run([sys.executable, str(script), "--jobs", "0"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr == "warm_kernels: error: --jobs must be >= 1, got 0\n", bad.stderr
+
+
+def test_a_warm_kernels_child_writes_each_line_in_one_write(tmp_path, monkeypatch):
+    """The children share one stderr, which writes through: a line in two writes (print's text, then
+    its "\\n") can be joined to another child's line, which is how CI once lost two parts' lines."""
+    import importlib.util
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "warm_kernels.py"
+    spec = importlib.util.spec_from_file_location("warm_kernels", script)
+    warm_kernels = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(warm_kernels)
+    from led_ros.tasks import TASK_NAMES
+
+    for task in TASK_NAMES:  # every part claimed already, but one
+        for part in warm_kernels.PARTS:
+            if (task, part) != ("avoidance", "record"):
+                (tmp_path / f"{task}:{part}").touch()
+    writes: list[str] = []
+
+    class Recording:
+        def write(self, text: str) -> int:
+            writes.append(text)
+            return len(text)
+
+        def flush(self) -> None:
+            pass
+
+    monkeypatch.setattr(sys, "stderr", Recording())
+    assert warm_kernels.main(["--claim", str(tmp_path)]) == 0
+    assert len(writes) == 1 and re.fullmatch(r"warm_kernels: avoidance record in [0-9.]+ s\n", writes[0]), writes
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
