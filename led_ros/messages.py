@@ -566,8 +566,10 @@ class TopicQos:
     depth: int
 
 
-# Sensors, odometry, commands, teaching inputs and results: reliable, volatile, keep-last 10.
-QOS_STREAM = TopicQos(reliable=True, transient_local=False, depth=10)
+# Sensors, odometry, commands, teaching inputs and results: reliable, volatile, keep-last 1000.  The
+# depth is the writers' too: a subscriber that falls behind (a recorder descheduled on a loaded
+# machine) gets what it missed resent, up to 1000 messages, where keep-last 10 lost them.
+QOS_STREAM = TopicQos(reliable=True, transient_local=False, depth=1000)
 # Markers: reliable, transient-local, keep-last 1, so a late subscriber still gets the arena.
 QOS_LATCHED = TopicQos(reliable=True, transient_local=True, depth=1)
 # /clock: the profile rclpy's TimeSource subscribes with (best-effort, keep-last 1).

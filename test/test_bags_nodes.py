@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import itertools
 import json
 import math
 import os
@@ -209,7 +210,10 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
     ns = lambda t: t.sec * 10**9 + t.nanosec  # noqa: E731
     observed = [ns(d.header.stamp) for _, d in decoded(bag, "/ir")]
     taught = {ns(d.header.stamp) for _, d in decoded(bag, "/teaching_input")}
-    untaught = [k for k, stamp in enumerate(observed) if stamp not in taught]  # which step lost its pair
+    lost = [k for k, stamp in enumerate(observed) if stamp not in taught]  # which steps lost their pair
+    # As runs [first, last]: a lost start (late discovery) tells from a lost middle (a queue).
+    untaught = [[run[0][1], run[-1][1]] for _, run in itertools.groupby(enumerate(lost), lambda e: e[1] - e[0])
+                for run in [list(run)]]
     assert counts == {"/markers": 3, "/ir": 2 * steps, "/cmd_vel": 2 * steps, "/teaching_input": 2 * steps,
                       "/clock": 2 * (steps + 1), "/odom": 2 * (steps + 1), "/episode/result": 2}, (counts, untaught)
     if time_source == "wall":
@@ -226,6 +230,39 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
         times = [m.log_time for m in bag.messages()]
         assert min(times) == start_ns, (min(times), start_ns)
         assert max(times) - min(times) == (2 * steps + 1) * 50_000_000  # two episodes and nothing more
+
+
+def test_a_recorder_that_stalls_mid_episode_loses_nothing(graph, tmp_path):
+    """A recorder that stops for a while (SIGSTOP: a descheduled process on a loaded machine) while the
+    lockstep loop runs on 200 steps keeps every message of the reliable streams: their writers keep
+    the last 1000 (keep-last 10 lost 99 of each here, the ones the transport could not hold)."""
+    procs, probe, logs = graph
+    steps = 1500
+    assert probe.set_parameter("/sim", "trial_steps", steps)
+    # The arena of an earlier reset (by a test before this one) is latched: recorded too.
+    old_arena = int(probe.trigger("/episode_status").success)
+    try:
+        recorder = start("record", ["record", str(tmp_path / "stalled"), "--episodes", "1"], logs)
+        assert probe.spin_until(lambda: all(probe.subscribers_by(t, "record") == 1 for t in TOPICS), 60), \
+            (logs / "record.err").read_text()[-2000:]
+        stepped = lambda: json.loads(probe.trigger("/episode_status").message)["steps"]  # noqa: E731
+        probe.trigger("/reset")
+        assert probe.spin_until(lambda: stepped() >= 100, 60)
+        recorder.send_signal(signal.SIGSTOP)
+        try:  # the loop runs on for at least 200 steps (each 7 messages) while the recorder is stopped
+            stopped_at = stepped()
+            assert probe.spin_until(lambda: stepped() >= min(stopped_at + 200, steps), 60)
+        finally:
+            recorder.send_signal(signal.SIGCONT)
+        assert recorder.wait(timeout=deadline(30)) == 0, (logs / "record.err").read_text()[-3000:]
+    finally:
+        assert probe.set_parameter("/sim", "trial_steps", TRIAL["steps"])
+    counts = {t: open_bag(tmp_path / "stalled").topics[t].count for t in TOPICS}
+    # /clock is best-effort (the profile of rclpy's TimeSource): what the transport could not hold
+    # during the stall is gone, by design.  Every reliable stream is whole.
+    assert 0 < counts.pop("/clock") <= steps + 1
+    assert counts == {"/markers": 1 + old_arena, "/ir": steps, "/cmd_vel": steps, "/teaching_input": steps, "/odom": steps + 1,
+                      "/episode/result": 1}
 
 
 def test_replay_into_a_live_subscriber(graph, tmp_path):
