@@ -43,6 +43,16 @@ def pytest_configure(config: pytest.Config) -> None:
         signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+@pytest.hookimpl(trylast=True)  # after pytest-randomly's shuffle, which then orders each of the two parts
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The slow tests (minutes of end-to-end campaigns and studies) and the Ray group first.
+
+    pytest-xdist hands tests out in this order as workers free up: a long test handed out last
+    runs on alone at the end while the other worker idles.  Longest first shortens that tail.
+    """
+    items.sort(key=lambda item: not (item.get_closest_marker("slow") or item.get_closest_marker("xdist_group")))
+
+
 TINY = {
     "iterations": 3,
     "xnes": {"initial_candidates": 8},

@@ -504,6 +504,7 @@ def test_evaluate_pymunk_equals_fast(capsys, trained_controller):
         assert evaluate_json(capsys, *args, "--engine", "pymunk") == slow  # deterministic too
 
 
+@pytest.mark.slow  # about 40 s: every figure of the bench, the graph lockstep among them
 def test_bench_json(run_cli):
     result = run_cli("bench", "--json", "--seconds", "0.2", timeout=180)
     assert result.returncode == 0, result.stderr
