@@ -132,24 +132,31 @@ node = rclpy.create_node("stalling")
 if sys.argv[1] == "sleeps":
     rclpy.try_shutdown = lambda: time.sleep(60)  # DDS teardown stuck, the GIL free
 else:
-    rclpy.try_shutdown = lambda: sum(range(10**13))  # stuck in C, holding the GIL
-torn_down = _ros.tear_down([node])
+    import ctypes
+
+    rclpy.try_shutdown = lambda: ctypes.PyDLL(None).sleep(60)  # stuck in C, holding the GIL (PyDLL keeps it)
+status = int(sys.argv[2])
+torn_down = _ros.tear_down([node], status)
 print("torn down" if torn_down else "teardown stalled", flush=True)
-_ros.finish(0, None, torn_down)
+_ros.finish(status, None, torn_down)
 """
 
 
-@pytest.mark.parametrize("stall, status", [("sleeps", 0), ("holds-the-gil", 1)])
-def test_a_stalled_teardown_ends_the_process_anyway(stall, status):
-    """The teardown watchdog: a stall that frees the GIL ends with status 0 after TEARDOWN_SECONDS; one
-    that holds it is ended by faulthandler's C thread a second later (status 1), never a hang."""
+@pytest.mark.parametrize("stall", ["sleeps", "holds-the-gil"])
+@pytest.mark.parametrize("status", [0, 2])
+def test_a_stalled_teardown_ends_the_process_anyway_with_its_status(stall, status):
+    """The teardown watchdog: a stall that frees the GIL ends the process after TEARDOWN_SECONDS; one
+    that holds it is ended by a C timer a second later, after the stacks are logged.  Either way with
+    the status the process was ending with (a node stopped by Ctrl-C: 0), never a hang."""
     from led_ros.nodes._ros import TEARDOWN_SECONDS
 
     started = time.monotonic()
-    done = subprocess.run([sys.executable, "-c", textwrap.dedent(STALL), stall], env=env("shutdown-stall"),
-                          capture_output=True, text=True, timeout=30)
+    done = subprocess.run([sys.executable, "-c", textwrap.dedent(STALL), stall, str(status)],
+                          env=env("shutdown-stall"), capture_output=True, text=True, timeout=30)
     elapsed = time.monotonic() - started
     assert done.returncode == status, done.stderr[-2000:]
     assert elapsed < TEARDOWN_SECONDS + deadline(1.0 + 3.0)  # + the interpreter's start
-    if status == 0:
+    if stall == "sleeps":
         assert done.stdout.strip() == "teardown stalled"
+    else:  # Python never ran again; faulthandler's C thread logged where it was stuck
+        assert done.stdout == "" and "in <lambda>" in done.stderr, done.stderr[-2000:]

@@ -22,9 +22,10 @@ Every executable's ``main(args=None)`` calls ``run``:
   line, and the process exits 2.
 * **Teardown with a watchdog** (``tear_down``).  rclpy is shut down, then the nodes destroyed.  If
   DDS teardown stalls (Fast DDS has been seen busy-waiting in ``destroy_participant``) for
-  ``TEARDOWN_SECONDS``, the process exits 0 anyway: everything of ours is done by then.  Should
-  the stall hold the GIL, a C-level watchdog (``faulthandler``) ends the process a second later,
-  with status 1.
+  ``TEARDOWN_SECONDS``, the process exits anyway, with the status it was ending with: everything of
+  ours is done by then.  Should the stall hold the GIL (rclpy calls into DDS without releasing it),
+  Python cannot run again, and a POSIX timer ends the process a second later from a thread of its
+  own, in C (``_exit_later``), after ``faulthandler`` has logged every thread's stack.
 * **Exit.**  Run as a program (``main()`` with ``args`` None, as the console scripts call it), the
   process then ends with ``os._exit`` once stdout and stderr are flushed.  Everything that matters
   is done by then (node destroyed, rclpy and its logging shut down, DDS context released); what is
@@ -179,11 +180,45 @@ def spin_until(executor: Any, stop: StopRequest, done: Callable[[], bool] = lamb
             return
 
 
-def tear_down(nodes: Sequence[Any]) -> bool:
+def _exit_later(seconds: float, status: int) -> Callable[[], None]:
+    """End the process with ``status`` in ``seconds`` unless the returned function is called first.
+
+    The clock is a POSIX timer (``timer_create``, SIGEV_THREAD) whose expiry calls the C library's
+    ``_exit(status)`` on a thread of its own: no Python runs, so a thread that holds the GIL cannot
+    stop it.  Where there is no such timer, ``faulthandler``'s watchdog ends the process (status 1).
+    """
+    import ctypes
+
+    class SigEvent(ctypes.Structure):  # glibc's struct sigevent (64 bytes), SIGEV_THREAD members
+        _fields_ = [("value", ctypes.c_void_p), ("signo", ctypes.c_int), ("notify", ctypes.c_int),
+                    ("function", ctypes.c_void_p), ("attributes", ctypes.c_void_p), ("pad", ctypes.c_int * 8)]
+
+    class TimeSpec(ctypes.Structure):
+        _fields_ = [("sec", ctypes.c_long), ("nsec", ctypes.c_long)]
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        # _exit(int) takes the timer's sigval, passed as its first argument: the status.
+        event = SigEvent(value=status, notify=2, function=ctypes.cast(libc._exit, ctypes.c_void_p).value)  # SIGEV_THREAD
+        timer = ctypes.c_void_p()
+        if libc.timer_create(1, ctypes.byref(event), ctypes.byref(timer)) != 0:  # CLOCK_MONOTONIC
+            raise OSError(ctypes.get_errno(), "timer_create")
+        due = (TimeSpec * 2)(TimeSpec(0, 0), TimeSpec(int(seconds), int(seconds % 1 * 1e9)))  # no interval; due
+        if libc.timer_settime(timer, 0, due, None) != 0:
+            libc.timer_delete(timer)
+            raise OSError(ctypes.get_errno(), "timer_settime")
+    except (AttributeError, OSError):
+        faulthandler.dump_traceback_later(seconds, exit=True, file=sys.stderr)
+        return faulthandler.cancel_dump_traceback_later
+    return lambda: libc.timer_delete(timer)
+
+
+def tear_down(nodes: Sequence[Any], status: int = 0) -> bool:
     """Shut rclpy down and destroy ``nodes``, at most ``TEARDOWN_SECONDS``; whether it finished.
 
-    The work runs in a thread, so a stall in DDS cannot hold the process; ``faulthandler``'s C
-    watchdog covers a stall that holds the GIL too.
+    The work runs in a thread, so a stall in DDS cannot hold the process.  A stall that holds the
+    GIL is logged (every thread's stack) and ends the process with ``status`` a second later (see
+    Teardown above).
     """
     import rclpy
 
@@ -198,11 +233,15 @@ def tear_down(nodes: Sequence[Any]) -> bool:
             finished.set()
 
     finished = threading.Event()
-    faulthandler.dump_traceback_later(TEARDOWN_SECONDS + 1.0, exit=True, file=sys.stderr)
+    sys.stdout.flush()  # nothing left in Python's buffers, should the process end from C
+    sys.stderr.flush()
+    faulthandler.dump_traceback_later(TEARDOWN_SECONDS + 0.5, file=sys.stderr)
+    cancel_exit = _exit_later(TEARDOWN_SECONDS + 1.0, status)
     try:
         threading.Thread(target=work, name="teardown", daemon=True).start()
         return finished.wait(TEARDOWN_SECONDS)
     finally:
+        cancel_exit()
         faulthandler.cancel_dump_traceback_later()
 
 
@@ -232,7 +271,7 @@ def run(make_node: Callable[[], object], args: Sequence[str] | None, *, prog: st
     except UsageError as exc:
         rclpy.logging.get_logger(prog).error(str(exc))
         status = 2
-    torn_down = tear_down([node] if node is not None else [])
+    torn_down = tear_down([node] if node is not None else [], status)
     return finish(status, args, torn_down)
 
 

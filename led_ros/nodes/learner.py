@@ -424,7 +424,7 @@ def main(args: Sequence[str] | None = None) -> int:
                 logger.info(f"interrupted while {training.phase}: {training._kept()}")
         else:
             status = 0
-    torn_down = tear_down(nodes)
+    torn_down = tear_down(nodes, status)
     return finish(status, args, torn_down)
 
 

@@ -345,7 +345,7 @@ def main(args: Sequence[str] | None = None) -> int:
     finally:
         if player is not None:
             player.stop()
-    return finish(status, args, tear_down([node]))
+    return finish(status, args, tear_down([node], status))
 
 
 
