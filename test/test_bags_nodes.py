@@ -190,6 +190,7 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
     procs, probe, logs = graph
     steps = 1500  # full-length episodes: the recorder falls behind the lockstep loop, as in use
     assert probe.set_parameter("/sim", "trial_steps", steps)
+    recorder = None
     try:
         run_unrecorded_episode(probe)  # its arena stays latched
         recorder = start("record", ["record", str(tmp_path / "two"), "--episodes", "2", "--time", time_source],
@@ -204,6 +205,8 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
         run_unrecorded_episode(probe)
         assert recorder.wait(timeout=deadline(30)) == 0, (logs / "record.err").read_text()[-3000:]
     finally:
+        if recorder is not None:
+            graph_processes.stop(recorder)  # a failed test leaves no recorder behind
         assert probe.set_parameter("/sim", "trial_steps", TRIAL["steps"])
     bag = open_bag(tmp_path / "two")
     counts = {t: bag.topics[t].count for t in TOPICS}
@@ -241,6 +244,7 @@ def test_a_recorder_that_stalls_mid_episode_loses_nothing(graph, tmp_path):
     assert probe.set_parameter("/sim", "trial_steps", steps)
     # The arena of an earlier reset (by a test before this one) is latched: recorded too.
     old_arena = int(probe.trigger("/episode_status").success)
+    recorder = None
     try:
         recorder = start("record", ["record", str(tmp_path / "stalled"), "--episodes", "1"], logs)
         assert probe.spin_until(lambda: all(probe.subscribers_by(t, "record") == 1 for t in TOPICS), 60), \
@@ -256,6 +260,8 @@ def test_a_recorder_that_stalls_mid_episode_loses_nothing(graph, tmp_path):
             recorder.send_signal(signal.SIGCONT)
         assert recorder.wait(timeout=deadline(30)) == 0, (logs / "record.err").read_text()[-3000:]
     finally:
+        if recorder is not None:
+            graph_processes.stop(recorder)  # a failed test leaves no recorder behind
         assert probe.set_parameter("/sim", "trial_steps", TRIAL["steps"])
     counts = {t: open_bag(tmp_path / "stalled").topics[t].count for t in TOPICS}
     # /clock is best-effort (the profile of rclpy's TimeSource): what the transport could not hold
