@@ -238,9 +238,12 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
 def test_a_recorder_that_stalls_mid_episode_loses_nothing(graph, tmp_path):
     """A recorder that stops for a while (SIGSTOP: a descheduled process on a loaded machine) while the
     lockstep loop runs on 200 steps keeps every message of the reliable streams: their writers keep
-    the last 1000 (keep-last 10 lost 99 of each here, the ones the transport could not hold)."""
+    the last 1000 (keep-last 10 lost 99 of each here, the ones the transport could not hold).
+
+    The stall ends mid-episode (a long one), while the loop still sends: a stall that lasts past the
+    episode's end is another case (see the recorder's closing wait, CLOSING_SECONDS)."""
     procs, probe, logs = graph
-    steps = 1500
+    steps = 6000
     assert probe.set_parameter("/sim", "trial_steps", steps)
     # The arena of an earlier reset (by a test before this one) is latched: recorded too.
     old_arena = int(probe.trigger("/episode_status").success)
@@ -249,16 +252,20 @@ def test_a_recorder_that_stalls_mid_episode_loses_nothing(graph, tmp_path):
         recorder = start("record", ["record", str(tmp_path / "stalled"), "--episodes", "1"], logs)
         assert probe.spin_until(lambda: all(probe.subscribers_by(t, "record") == 1 for t in TOPICS), 60), \
             (logs / "record.err").read_text()[-2000:]
-        stepped = lambda: json.loads(probe.trigger("/episode_status").message)["steps"]  # noqa: E731
+        if old_arena:  # reset once it has arrived, or the new arena replaces it in the keep-last-1 history
+            assert probe.spin_until(lambda: "first message on /markers" in (logs / "record.err").read_text(), 30)
+        status = lambda: json.loads(probe.trigger("/episode_status").message)  # noqa: E731
         probe.trigger("/reset")
-        assert probe.spin_until(lambda: stepped() >= 100, 60)
+        assert probe.spin_until(lambda: status()["steps"] >= 100, 60)
         recorder.send_signal(signal.SIGSTOP)
         try:  # the loop runs on for at least 200 steps (each 7 messages) while the recorder is stopped
-            stopped_at = stepped()
-            assert probe.spin_until(lambda: stepped() >= min(stopped_at + 200, steps), 60)
+            stopped_at = status()["steps"]
+            assert probe.spin_until(lambda: status()["steps"] >= stopped_at + 200, 60)
         finally:
             recorder.send_signal(signal.SIGCONT)
-        assert recorder.wait(timeout=deadline(30)) == 0, (logs / "record.err").read_text()[-3000:]
+        resumed = status()
+        assert resumed["reason"] == "running", (stopped_at, resumed)
+        assert recorder.wait(timeout=deadline(60)) == 0, (logs / "record.err").read_text()[-3000:]
     finally:
         if recorder is not None:
             graph_processes.stop(recorder)  # a failed test leaves no recorder behind
@@ -267,8 +274,8 @@ def test_a_recorder_that_stalls_mid_episode_loses_nothing(graph, tmp_path):
     # /clock is best-effort (the profile of rclpy's TimeSource): what the transport could not hold
     # during the stall is gone, by design.  Every reliable stream is whole.
     assert 0 < counts.pop("/clock") <= steps + 1
-    assert counts == {"/markers": 1 + old_arena, "/ir": steps, "/cmd_vel": steps, "/teaching_input": steps, "/odom": steps + 1,
-                      "/episode/result": 1}
+    assert counts == {"/markers": 1 + old_arena, "/ir": steps, "/cmd_vel": steps, "/teaching_input": steps,
+                      "/odom": steps + 1, "/episode/result": 1}, (stopped_at, resumed["steps"])
 
 
 def test_replay_into_a_live_subscriber(graph, tmp_path):
