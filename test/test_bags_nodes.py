@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import itertools
 import json
 import math
 import os
@@ -24,7 +23,7 @@ import signal
 import subprocess
 import time
 from pathlib import Path
-from typing import Iterator
+from typing import Iterator, Sequence
 
 import numpy as np
 import pytest
@@ -101,11 +100,24 @@ def fresh_graph(tmp_path):
         yield g
 
 
-def run_recorded_episode(probe: Probe, logs: Path, target: Path, extra: list[str] = ()) -> subprocess.Popen:
-    """Start the record node, wait until it listens to every graph topic, then reset the sim."""
+def start_recorder(probe: Probe, logs: Path, target: Path, extra: Sequence[str] = ()) -> subprocess.Popen:
+    """Start the record node and wait until it listens to every graph topic."""
     recorder = start("record", ["record", str(target), *extra], logs, probe.domain)
     assert probe.spin_until(lambda: all(probe.subscribers_by(t, "record") == 1 for t in TOPICS), 60), \
         (logs / "record.err").read_text()[-2000:] + (logs / "record.out").read_text()[-2000:]
+    return recorder
+
+
+def wait_for_the_latched_arena(probe: Probe, logs: Path) -> None:
+    """Until the recorder has the arena of an earlier reset: the old arena reaches a late subscriber on
+    its own schedule, and a reset before then replaces it in the sim's keep-last-1 history."""
+    assert probe.spin_until(lambda: "first message on /markers" in (logs / "record.err").read_text(), 30), \
+        (logs / "record.err").read_text()[-2000:]
+
+
+def run_recorded_episode(probe: Probe, logs: Path, target: Path, extra: list[str] = ()) -> subprocess.Popen:
+    """Start the record node, wait until it listens to every graph topic, then reset the sim."""
+    recorder = start_recorder(probe, logs, target, extra)
     state = json.loads(probe.trigger("/reset").message)
     assert state["trial"] == TRIAL["index"]
     return recorder
@@ -193,14 +205,8 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
     recorder = None
     try:
         run_unrecorded_episode(probe)  # its arena stays latched
-        recorder = start("record", ["record", str(tmp_path / "two"), "--episodes", "2", "--time", time_source],
-                         logs)
-        assert probe.spin_until(lambda: all(probe.subscribers_by(t, "record") == 1 for t in TOPICS), 60), \
-            (logs / "record.err").read_text()[-2000:]
-        # The old arena reaches a late subscriber on its own schedule: reset only once it has, or
-        # the new arena would replace it in the sim's keep-last-1 history first.
-        assert probe.spin_until(lambda: "first message on /markers" in (logs / "record.err").read_text(), 30), \
-            (logs / "record.err").read_text()[-2000:]
+        recorder = start_recorder(probe, logs, tmp_path / "two", ["--episodes", "2", "--time", time_source])
+        wait_for_the_latched_arena(probe, logs)
         first = run_unrecorded_episode(probe)
         run_unrecorded_episode(probe)
         assert recorder.wait(timeout=deadline(30)) == 0, (logs / "record.err").read_text()[-3000:]
@@ -213,10 +219,14 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
     ns = lambda t: t.sec * 10**9 + t.nanosec  # noqa: E731
     observed = [ns(d.header.stamp) for _, d in decoded(bag, "/ir")]
     taught = {ns(d.header.stamp) for _, d in decoded(bag, "/teaching_input")}
-    lost = [k for k, stamp in enumerate(observed) if stamp not in taught]  # which steps lost their pair
-    # As runs [first, last]: a lost start (late discovery) tells from a lost middle (a queue).
-    untaught = [[run[0][1], run[-1][1]] for _, run in itertools.groupby(enumerate(lost), lambda e: e[1] - e[0])
-                for run in [list(run)]]
+    # The steps that lost their pair, as runs [first, last]: a lost start (late discovery) tells from
+    # a lost middle (a queue).
+    untaught: list[list[int]] = []
+    for k in (k for k, stamp in enumerate(observed) if stamp not in taught):
+        if untaught and untaught[-1][1] == k - 1:
+            untaught[-1][1] = k
+        else:
+            untaught.append([k, k])
     assert counts == {"/markers": 3, "/ir": 2 * steps, "/cmd_vel": 2 * steps, "/teaching_input": 2 * steps,
                       "/clock": 2 * (steps + 1), "/odom": 2 * (steps + 1), "/episode/result": 2}, (counts, untaught)
     if time_source == "wall":
@@ -249,11 +259,9 @@ def test_a_recorder_that_stalls_mid_episode_loses_nothing(graph, tmp_path):
     old_arena = int(probe.trigger("/episode_status").success)
     recorder = None
     try:
-        recorder = start("record", ["record", str(tmp_path / "stalled"), "--episodes", "1"], logs)
-        assert probe.spin_until(lambda: all(probe.subscribers_by(t, "record") == 1 for t in TOPICS), 60), \
-            (logs / "record.err").read_text()[-2000:]
-        if old_arena:  # reset once it has arrived, or the new arena replaces it in the keep-last-1 history
-            assert probe.spin_until(lambda: "first message on /markers" in (logs / "record.err").read_text(), 30)
+        recorder = start_recorder(probe, logs, tmp_path / "stalled", ["--episodes", "1"])
+        if old_arena:
+            wait_for_the_latched_arena(probe, logs)
         status = lambda: json.loads(probe.trigger("/episode_status").message)  # noqa: E731
         probe.trigger("/reset")
         assert probe.spin_until(lambda: status()["steps"] >= 100, 60)
