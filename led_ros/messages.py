@@ -552,6 +552,9 @@ TOPIC_MARKERS = "markers"
 TOPIC_CLOCK = "/clock"
 TOPIC_TEACHING = "teaching_input"
 TOPIC_RESULT = "episode/result"
+# The topics the sim publishes for an episode's final state too (it has no observation to answer):
+# the rest end one step earlier, at the episode's last step.
+FINAL_STATE_TOPICS = (TOPIC_CLOCK, TOPIC_ODOM)
 SERVICE_RESET = "reset"
 SERVICE_END = "end_episode"
 SERVICE_STATUS = "episode_status"

@@ -245,15 +245,18 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
         assert max(times) - min(times) == (2 * steps + 1) * 50_000_000  # two episodes and nothing more
 
 
-def test_a_recorder_that_stalls_mid_episode_loses_nothing(graph, tmp_path):
+@pytest.mark.parametrize("stall", ["mid-episode", "past-the-end"])
+def test_a_recorder_that_stalls_loses_nothing(graph, tmp_path, stall):
     """A recorder that stops for a while (SIGSTOP: a descheduled process on a loaded machine) while the
-    lockstep loop runs on 200 steps keeps every message of the reliable streams: their writers keep
-    the last 1000 (keep-last 10 lost 99 of each here, the ones the transport could not hold).
+    lockstep loop runs on keeps every message of the reliable streams: their writers keep the last
+    1000 (keep-last 10 lost 99 of each here, the ones the transport could not hold).
 
-    The stall ends mid-episode (a long one), while the loop still sends: a stall that lasts past the
-    episode's end is another case (see the recorder's closing wait, CLOSING_SECONDS)."""
+    * ``mid-episode``: the stall covers 200 steps of a long episode, and the loop still runs at SIGCONT.
+    * ``past-the-end``: the episode ends during the stall, so nothing new is published after it.  The
+      missed messages come only when their writers resend them (on a heartbeat, seconds later); the
+      recording waits for them (with a 1 s closing wait it ended with about a third of each stream)."""
     procs, probe, logs = graph
-    steps = 6000
+    steps = 6000 if stall == "mid-episode" else 600  # past-the-end: the stall covers 300 steps, under 1000
     assert probe.set_parameter("/sim", "trial_steps", steps)
     # The arena of an earlier reset (by a test before this one) is latched: recorded too.
     old_arena = int(probe.trigger("/episode_status").success)
@@ -264,15 +267,19 @@ def test_a_recorder_that_stalls_mid_episode_loses_nothing(graph, tmp_path):
             wait_for_the_latched_arena(probe, logs)
         status = lambda: json.loads(probe.trigger("/episode_status").message)  # noqa: E731
         probe.trigger("/reset")
-        assert probe.spin_until(lambda: status()["steps"] >= 100, 60)
+        assert probe.spin_until(lambda: status()["steps"] >= (100 if stall == "mid-episode" else 300), 60)
         recorder.send_signal(signal.SIGSTOP)
-        try:  # the loop runs on for at least 200 steps (each 7 messages) while the recorder is stopped
+        try:
             stopped_at = status()["steps"]
-            assert probe.spin_until(lambda: status()["steps"] >= stopped_at + 200, 60)
+            if stall == "mid-episode":  # the loop runs on for at least 200 steps (each 7 messages)
+                assert probe.spin_until(lambda: status()["steps"] >= stopped_at + 200, 60)
+            else:
+                assert probe.spin_until(lambda: status()["reason"] != "running", 60)
+                probe.spin_until(lambda: False, 2.0)  # and 2 s more: the recorder heard nothing for that long
         finally:
             recorder.send_signal(signal.SIGCONT)
         resumed = status()
-        assert resumed["reason"] == "running", (stopped_at, resumed)
+        assert (resumed["reason"] == "running") == (stall == "mid-episode"), (stopped_at, resumed)
         assert recorder.wait(timeout=deadline(60)) == 0, (logs / "record.err").read_text()[-3000:]
     finally:
         if recorder is not None:
@@ -472,8 +479,8 @@ def _stamped(cls: type, stamp_ns: int) -> bytes:
 class _NoGraph:
     """A node with no topics: the test hands the recorder's callbacks their messages itself."""
 
-    def resolve_topic_name(self, name: str) -> str:
-        return name
+    def resolve_topic_name(self, name: str) -> str:  # in the root namespace
+        return name if name.startswith("/") else "/" + name
 
     def get_topic_names_and_types(self) -> list:
         return []
@@ -494,8 +501,8 @@ def test_a_recorder_that_fell_behind_still_stamps_a_command_with_the_observation
 
     writer = _Writer()
     recorder = RecorderNode(_NoGraph(), writer, [], False, "sim", {}, 0.0, log=lambda line: None)
-    ir = recorder._callback("/ir", stamp_offset(LaserScan), False, False)
-    cmd = recorder._callback("/cmd_vel", stamp_offset(Twist), False, False)
+    ir = recorder._callback("/ir", stamp_offset(LaserScan), False, False, True)
+    cmd = recorder._callback("/cmd_vel", stamp_offset(Twist), False, False, True)
 
     published = time.time_ns() - 500_000_000  # the publisher's clock, half a second before now
     at = lambda ms: {"source_timestamp": published + ms * 1_000_000}  # noqa: E731
@@ -522,7 +529,7 @@ def test_a_late_teaching_input_does_not_hide_the_step_a_command_answers():
     writer = _Writer()
     recorder = RecorderNode(_NoGraph(), writer, [], False, "sim", {}, 0.0, log=lambda line: None)
     types = {"/ir": LaserScan, "/clock": Clock, "/odom": Odometry, "/teaching_input": TwistStamped, "/cmd_vel": Twist}
-    callbacks = {topic: recorder._callback(topic, stamp_offset(cls), False, False) for topic, cls in types.items()}
+    callbacks = {topic: recorder._callback(topic, stamp_offset(cls), False, False, True) for topic, cls in types.items()}
     ms = 1_000_000
     t0 = time.time_ns() - 5000 * ms  # publication times (source), in the order the graph published
     arrivals = [("/ir", 0, 0), ("/odom", 0, 1), ("/clock", 0, 2),
@@ -537,3 +544,79 @@ def test_a_late_teaching_input_does_not_hide_the_step_a_command_answers():
         callbacks[topic](data, {"source_timestamp": t0 + int(published_ms * ms)})
     recorder.finish()
     assert [t for topic, t in writer.written if topic == "/cmd_vel"] == [0, 50 * ms]
+
+
+def test_an_episodes_recording_ends_once_every_reliable_stream_delivered_the_episodes_end(monkeypatch):
+    """``--episodes 1``: a 3-step episode whose tails arrive after its result (a stalled recorder gets
+    them when the writers resend).  The recording ends only once ``ir`` has its last step, ``odom``
+    the final state and ``cmd_vel`` the command answering the last step; the best-effort ``/clock``
+    and a stream that took no part in the episode are not waited for.  A stream that never ends
+    gives up after CLOSING_SECONDS, with a log line naming it."""
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import LaserScan
+
+    from led_ros.nodes import record
+    from led_ros.nodes.record import RecorderNode, stamp_offset
+
+    def recorder_and_callbacks():
+        lines: list[str] = []
+        recorder = RecorderNode(_NoGraph(), _Writer(), [], False, "sim", {"episodes": 1}, 0.0, log=lines.append)
+        types = {"/ir": LaserScan, "/odom": Odometry, "/clock": Clock, "/cmd_vel": Twist, "/old": LaserScan}
+        callbacks = {t: recorder._callback(t, stamp_offset(c), False, False, t != "/clock") for t, c in types.items()}
+        callbacks["/episode/result"] = recorder._callback("/episode/result", (4, False), True, False, True)
+        return recorder, callbacks, lines
+
+    ms = 1_000_000
+    start = 10_000 * ms
+    result = serialize_message(m.result_msg(m.result_fields(task="exploration", trial_seed=0, trial=0, fitness=1.0,
+                                                            steps=3, reason="truncated", start_ns=start),
+                                            start + 150 * ms))
+    t0 = time.time_ns() - 1000 * ms
+    published = iter(range(t0, t0 + 100 * ms, ms))  # publication (source) times, in publication order
+    order = [("/old", _stamped(LaserScan, start - 50 * ms))]  # of an earlier episode
+    for k in range(3):
+        order += [("/ir", _stamped(LaserScan, start + 50 * k * ms)), ("/clock", _stamped(Clock, start + 50 * k * ms)),
+                  ("/odom", _stamped(Odometry, start + 50 * k * ms)), ("/cmd_vel", serialize_message(Twist()))]
+    order += [("/clock", _stamped(Clock, start + 150 * ms)), ("/odom", _stamped(Odometry, start + 150 * ms)),
+              ("/episode/result", result)]
+    messages = [(topic, data, {"source_timestamp": next(published)}) for topic, data in order]
+    tails = {"/ir": 9, "/cmd_vel": 12, "/odom": 14}  # ir of step 2, the command answering it, the final odom
+    lost_clock = 13  # the final /clock: best-effort, so never resent
+
+    recorder, callbacks, lines = recorder_and_callbacks()
+    for i, (topic, data, info) in enumerate(messages):
+        if i not in tails.values() and i != lost_clock:
+            callbacks[topic](data, info)
+    assert recorder.closing is not None and not recorder.done
+    assert sorted(recorder.unfinished_streams()) == ["/cmd_vel", "/ir", "/odom"]
+    for topic in ("/ir", "/odom", "/cmd_vel"):  # resent, in any order among the streams
+        recorder.check_limits()
+        assert not recorder.done, topic
+        callbacks[topic](*messages[tails[topic]][1:])
+    recorder.check_limits()
+    assert recorder.done and recorder.unfinished_streams() == []
+    assert not any(line.startswith("ending") for line in lines)
+
+    # The same with the final odom never coming, and the ir of step 2 resent late: the recording
+    # gives up CLOSING_SECONDS after the episode's last arrival, not after its result.
+    class WallClock:  # the recorder's wall clock, moved by hand
+        now = 0.0
+        monotonic = staticmethod(lambda: WallClock.now)
+        time_ns = staticmethod(time.time_ns)
+
+    monkeypatch.setattr(record, "time", WallClock)
+    recorder, callbacks, lines = recorder_and_callbacks()
+    for i, (topic, data, info) in enumerate(messages):
+        if i not in (tails["/odom"], tails["/ir"]):
+            callbacks[topic](data, info)
+    WallClock.now += 0.75 * record.CLOSING_SECONDS
+    callbacks["/ir"](*messages[tails["/ir"]][1:])
+    WallClock.now += 0.75 * record.CLOSING_SECONDS
+    recorder.check_limits()
+    assert not recorder.done
+    WallClock.now += 0.5 * record.CLOSING_SECONDS
+    recorder.check_limits()
+    assert recorder.done and lines[-1] == ("ending the recording without the end of the last episode on /odom: "
+                                           f"nothing of it arrived for {record.CLOSING_SECONDS:g} s")

@@ -27,8 +27,12 @@ say).
   ``ros2 bag record``.  The publish time is the log time.
 * **Ending.**  Ctrl-C (SIGINT), ``--duration`` seconds, ``--messages`` messages or ``--episodes``
   episode results, whichever comes first; the file is then finished (summary, metadata.yaml).  With
-  ``--episodes`` every episode is whole, in either time mode: the recording ends once every topic
-  has delivered what was published up to the last result (at most 1 s later); after it only the
+  ``--episodes`` every episode is whole, in either time mode: the recording ends once every
+  reliable stream of the last episode has delivered its last step (the result gives the episode's
+  start, end and step count) or a message published after the result.  A recorder that was
+  descheduled across the episode's end (a loaded machine) gets what it missed only when the writers
+  resend it, on their heartbeat, seconds later: it waits for that, and gives up on a stream
+  ``CLOSING_SECONDS`` after the episode's last arrival (logging which).  After the result only the
   answers to that episode's steps are kept (the demonstrator's last teaching input, sent just
   after the command that ended the episode), nothing of the next.  A
   killed recorder leaves every completed chunk readable; ``--flush-period`` bounds what a kill loses.
@@ -47,6 +51,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from led_ros import messages
 from led_ros.nodes._ros import apply_loopback_default, finish, init, non_ros_args, spin_until, tear_down
 
 __all__ = ["RecorderNode", "default_topics", "main", "stamp_offset"]
@@ -63,7 +68,10 @@ def default_topics() -> list[str]:
     return list(dict.fromkeys(scans)) + list(GRAPH_TOPICS)
 
 HIDDEN = ("/rosout", "/parameter_events")
-CLOSING_SECONDS = 1.0  # wall time: the longest wait for the rest of the last episode after its result
+# Wall time, after the last arrival of a message of the last episode, that the recording waits for
+# the rest of it: longer than a writer's heartbeat period (Fast DDS: 3 s), which paces the resend of
+# what a stalled recorder missed.  Only a stream that never ends with the episode waits this long.
+CLOSING_SECONDS = 10.0
 UNSTAMPED_WAIT_NS = 200_000_000  # wall time after its arrival that an unstamped message waits for its sim time
 
 
@@ -129,10 +137,18 @@ class RecorderNode:
         self.published: dict[str, list[tuple[int, int]]] = {}
         self.last_source: dict[str, int] = {}  # stamped topic -> source time of its newest message
         self.last_arrival: dict[str, int] = {}  # stamped topic -> when its newest message arrived
+        # Every per-step stream (not latched) -> (source time, stamp or None, arrival time) of its newest
+        # message, those dropped after the last result included: how far each has delivered.
+        self.newest: dict[str, tuple[int, int | None, int]] = {}
+        self.reliable: set[str] = set()  # the streams whose missed messages are resent
         self.heard: set[str] = set()  # topics a message has arrived on (each is logged once)
         self.results = 0
         self.closing: int | None = None  # source time of the last episode's result
         self.closing_stamp = 0  # the latest step of the last episode (its stamp)
+        # The last episode's (start, last step, final state) stamps, from its result; None for a result
+        # of another kind.
+        self.closing_steps: tuple[int, int, int] | None = None
+        self.final_state_topics = {self._resolve(t) for t in messages.FINAL_STATE_TOPICS}
         self._closing_deadline = 0.0
         self.started = time.monotonic()
         self.done = False
@@ -184,12 +200,15 @@ class RecorderNode:
                                   reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                                   durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
             self.subscriptions[topic] = self.node.create_subscription(
-                cls, topic, self._callback(topic, stamp_offset(cls), topic.endswith("/episode/result"), latched),
-                qos, raw=True)
+                cls, topic, self._callback(topic, stamp_offset(cls), topic.endswith("/episode/result"), latched,
+                                           reliable), qos, raw=True)
             self.log(f"recording {topic} ({type_name})")
 
     def _callback(self, topic: str, offset: tuple[int, bool] | None, is_result: bool,
-                  latched: bool) -> Callable[[bytes, dict], None]:
+                  latched: bool, reliable: bool) -> Callable[[bytes, dict], None]:
+        if reliable and not latched:
+            self.reliable.add(topic)
+
         def callback(data: bytes, info: dict) -> None:
             if self.done:
                 return
@@ -198,15 +217,20 @@ class RecorderNode:
                 self.log(f"first message on {topic}")
             source = int(info.get("source_timestamp") or time.time_ns())
             stamp = _stamp_of(data, offset)
+            if not latched and source >= self.newest.get(topic, (0, None, 0))[0]:
+                self.newest[topic] = (source, stamp, time.time_ns())
             if self.closing is not None:
                 if source <= self.closing:  # published before the last result: its episode's
+                    self._closing_deadline = time.monotonic() + CLOSING_SECONDS
                     if stamp is not None:
                         self.closing_stamp = max(self.closing_stamp, stamp)
                 elif stamp is None or stamp > self.closing_stamp:
+                    self._check_done()
                     return  # published after it, and not an answer to one of its steps
             if self.time_source == "wall":
                 if stamp is not None and not latched:
                     self.sim_ns = max(self.sim_ns, stamp)
+                    self._published(topic, source, stamp)
                 if not latched:
                     self._heard_stream(topic, source)
                 self._write(topic, data, time.time_ns(), source, is_result, source)
@@ -230,13 +254,20 @@ class RecorderNode:
             else:  # the per-step streams gate the unstamped messages (not the arena)
                 self._heard_stream(topic, source)
                 self._write_latched(stamp)
-            bisect.insort(self.published.setdefault(topic, []), (source, stamp))
+            self._published(topic, source, stamp)
             self.sim_ns = max(self.sim_ns, stamp)
             self._write(topic, data, stamp, stamp, is_result, source)
             if self.pending:
                 self._resolve_ready()
 
         return callback
+
+    def _published(self, topic: str, source: int, stamp: int) -> None:
+        """Keep a stamped message's (source time, stamp), by which ``_sim_time_at`` stamps the rest."""
+        entries = self.published.setdefault(topic, [])
+        bisect.insort(entries, (source, stamp))
+        if len(entries) > 20000:
+            del entries[:-10000]
 
     def _heard_stream(self, topic: str, source: int) -> None:
         self.last_source[topic] = max(self.last_source.get(topic, 0), source)
@@ -285,9 +316,6 @@ class RecorderNode:
             self.pending.pop(0)
             t = self._sim_time_at(source)
             self._write(topic, data, t, t, is_result, source)
-        for entries in self.published.values():
-            if len(entries) > 20000:
-                del entries[:-10000]
 
     def _write(self, topic: str, data: bytes, log_time: int, publish_time: int, is_result: bool,
                source: int = 0) -> None:
@@ -297,10 +325,10 @@ class RecorderNode:
             self.results += 1
             if self.limits.get("episodes") and self.results >= self.limits["episodes"]:
                 # The result can arrive before the last messages of its episode (each topic is its
-                # own queue).  The recording ends once every stream has delivered what was
-                # published up to the result, or after CLOSING_SECONDS.
+                # own queue): the recording ends once every stream has delivered them.
                 self.closing, self._closing_deadline = source, time.monotonic() + CLOSING_SECONDS
                 self.closing_stamp = self.sim_ns
+                self.closing_steps = _episode_steps(data)
         self._check_done()
 
     def finish(self) -> None:
@@ -308,14 +336,43 @@ class RecorderNode:
         self._write_latched(None)
         self._resolve_ready(everything=True)
 
+    def unfinished_streams(self) -> list[str]:
+        """The reliable streams that have not yet delivered the last episode's end (``--episodes``).
+
+        A stream is done once its newest message was published after the result, or is the
+        episode's last step or later (the final state for ``odom`` and ``/clock``; for an unstamped
+        stream, such as a command: the step of the latest stamped message published before it, the
+        observation it answers).  A stream whose
+        newest message is older than the episode's start took no part in it.  For a result of
+        another kind (no start or step count), every stream heard in the last second must have
+        published after the result."""
+        assert self.closing is not None
+        now = time.time_ns()
+        unfinished = []
+        for topic, (source, stamp, arrived) in self.newest.items():
+            if topic not in self.reliable or source > self.closing:
+                continue
+            if self.closing_steps is None:
+                if now - arrived < 1_000_000_000:
+                    unfinished.append(topic)
+                continue
+            start, last_step, final_state = self.closing_steps
+            step = self._sim_time_at(source) if stamp is None else stamp
+            if start <= step < (final_state if topic in self.final_state_topics else last_step):
+                unfinished.append(topic)
+        return unfinished
+
     def _check_done(self) -> None:
         limits = self.limits
+        episodes_done = False
         if self.closing is not None:
-            now = time.time_ns()
-            active = self._active_sources(now)
-            episodes_done = all(t > self.closing for t in active) or time.monotonic() > self._closing_deadline
-        else:
-            episodes_done = False
+            unfinished = self.unfinished_streams()
+            if not unfinished:
+                episodes_done = True
+            elif time.monotonic() > self._closing_deadline:
+                self.log(f"ending the recording without the end of the last episode on {', '.join(unfinished)}: "
+                         f"nothing of it arrived for {CLOSING_SECONDS:g} s")
+                episodes_done = True
         if ((limits.get("messages") and self.writer.message_count >= limits["messages"]) or episodes_done
                 or (limits.get("duration") and time.monotonic() - self.started >= limits["duration"])):
             self.done = True
@@ -332,6 +389,22 @@ class RecorderNode:
         if self.flush_period > 0 and time.monotonic() - self._last_flush >= self.flush_period:
             self.writer.flush()
             self._last_flush = time.monotonic()
+
+
+def _episode_steps(data: bytes) -> tuple[int, int, int] | None:
+    """The (start, last step, final state) stamps (ns) of an ``episode/result`` (its stamp is the
+    final state's, one step after the last step); None if the message is not one."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    try:
+        msg = deserialize_message(data, DiagnosticArray)
+        result = messages.result_from_msg(msg)
+    except Exception:  # another type on an episode/result topic, or a malformed result
+        return None
+    start, steps = messages.result_start_ns(result), result["steps"]
+    end = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    return start, (end - (end - start) // steps if steps > 0 else end), end
 
 
 def _parser() -> argparse.ArgumentParser:
