@@ -15,9 +15,10 @@ generations, at least one), printed with the smallest and largest, on two popula
 
 The pymunk engine runs the first N(0, 1) network episode by episode.  The CPU model is recorded.
 A speed claim between two versions is a ratio measured side by side: ``python -m led_ros.bench
---compare REV`` (``scripts/bench_compare.sh``) checks REV out in a temporary git worktree, runs
-the fast-engine figures of both trees in two worker processes on the same populations, repeat by
-repeat in alternating order, and prints each ratio with its spread.
+--compare REV`` (``scripts/bench_compare.sh``) checks REV out in a temporary git worktree and runs
+the figures of both trees in two worker processes, repeat by repeat in alternating order, and
+prints each ratio with its spread: the fast engines on the same populations, and the graph
+lockstep (each tree's own ``_graph_figures``, for trees that have it).
 
 The campaign estimate (``campaign_estimate``) is the wall time of ``led-ros reproduce --jobs 2``
 at the full budget, from a short run of each (task, condition) of the paper: the campaign's own job
@@ -270,8 +271,8 @@ def _graph_line(where: str, executor: str, rate: float | None, target: float, er
     return f"{head} {rate:,.0f} steps/s (target {target:,.0f})"
 
 
-def _range(figure: dict, scale: float) -> str:
-    return f"{figure['median'] / scale:.2f} [{figure['min'] / scale:.2f}-{figure['max'] / scale:.2f}]"
+def _range(figure: dict, scale: float, digits: int = 2) -> str:
+    return f"{figure['median'] / scale:.{digits}f} [{figure['min'] / scale:.{digits}f}-{figure['max'] / scale:.{digits}f}]"
 
 
 def paper_e_run_steps(task: str) -> int:
@@ -382,9 +383,10 @@ def run_bench(seconds: float = 2.0) -> dict:
 
 
 # The worker of ``compare_bench``: run with PYTHONPATH at one source tree, it times that tree's fast
-# engines on the populations in DATA, one request ("task population seconds") per stdin line.  It
-# uses only what every version of the engines has (the task registry, RunConfig, evaluate_with_steps;
-# trees before the task folders have TASK_SPECS instead of get_task).
+# engines on the populations in DATA, one request ("task population seconds") per stdin line, and
+# its graph lockstep ("graph - seconds": the two rates as JSON).  It uses only what every version
+# of the engines has (the task registry, RunConfig, evaluate_with_steps; trees before the task
+# folders have TASK_SPECS instead of get_task); a tree without the graph figures says so.
 _WORKER = r"""
 import json, sys, time
 import numpy as np
@@ -412,9 +414,18 @@ for task in sorted({key.split("/")[0] for key in pops.files}):
     for name in ("n01", "trained"):
         engine.evaluate_with_steps(pops[f"{task}/{name}"], trials)  # compile, or load the cache
     setups[task] = (engine, trials)
-print("ready", *setups, flush=True)
+try:
+    from led_ros.bench import _graph_figures
+except ImportError:
+    _graph_figures = None
+print("ready", *setups, *(["graph"] if _graph_figures else []), flush=True)
 for line in sys.stdin:
     task, name, seconds = line.split()
+    if task == "graph":
+        figures = _graph_figures(float(seconds))
+        print(json.dumps([figures.get(f"{key}_steps_per_s") for key in ("one_process", "across_processes")]),
+              flush=True)
+        continue
     engine, trials = setups[task]
     population = pops[f"{task}/{name}"]
     steps, start = 0, time.perf_counter()
@@ -444,25 +455,41 @@ class _Worker:
             raise RuntimeError(f"the bench worker exited with status {self.proc.wait()}")
         return words[1:]
 
-    def rate(self, task: str, name: str, seconds: float) -> float:
+    def ask(self, task: str, name: str, seconds: float) -> float | list[float | None]:
+        """One timing: a fast-engine rate (task, population), or the graph's two rates ("graph", "-")."""
         self.proc.stdin.write(f"{task} {name} {seconds}\n")
         self.proc.stdin.flush()
-        return float(json.loads(self.proc.stdout.readline()))
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError(f"the bench worker exited with status {self.proc.wait()}")
+        return json.loads(line)
 
     def close(self) -> None:
         self.proc.stdin.close()
         self.proc.wait()
 
 
-def compare_bench(rev: str, seconds: float = 2.0, repeats: int = REPEATS) -> dict:
-    """The fast-engine figures of git revision ``rev`` and of this tree, measured side by side.
+def _interleaved(workers: list[_Worker], repeats: int, turn: Callable[[_Worker], list[float | None]]
+                 ) -> list[list[list[float | None]]]:
+    """``repeats`` turns of each worker, in alternating order: per worker, per turn, its rates."""
+    rates: list[list[list[float | None]]] = [[], []]
+    for repeat in range(repeats):
+        for k in ((0, 1) if repeat % 2 == 0 else (1, 0)):
+            rates[k].append(turn(workers[k]))
+    return rates
 
-    ``rev`` is checked out in a temporary worktree; each tree runs in its own worker process on the
-    same populations (``fast_populations``, made here); for each figure the two workers take
-    ``repeats`` turns of ``seconds / repeats``, in alternating order, and each turn's ratio (this tree
-    over ``rev``) is kept.  Returns figures and the printable lines.
+
+def compare_bench(rev: str, seconds: float = 2.0, repeats: int = REPEATS, tree: Path | None = None) -> dict:
+    """The figures of git revision ``rev`` and of ``tree`` (default: this checkout), side by side.
+
+    ``rev`` (a revision of ``tree``'s repository) is checked out in a temporary worktree; each tree
+    runs in its own worker process.  For each fast-engine figure, on the same populations
+    (``fast_populations``, made here), the two workers take ``repeats`` turns of ``seconds /
+    repeats``, in alternating order, and each turn's ratio (``tree`` over ``rev``) is kept.  The graph
+    lockstep, when both trees have it, takes ``repeats`` turns of ``seconds`` per figure the same
+    way.  Returns figures and the printable lines.
     """
-    here = Path(__file__).resolve().parents[1]
+    here = Path(__file__).resolve().parents[1] if tree is None else Path(tree).resolve()
     top = subprocess.run(["git", "-C", str(here), "rev-parse", "--show-toplevel"], capture_output=True, text=True)
     if top.returncode != 0 or Path(top.stdout.strip()).resolve() != here:
         raise RuntimeError(f"--compare needs led_ros to run from a git checkout ({here} is not one)")
@@ -483,21 +510,29 @@ def compare_bench(rev: str, seconds: float = 2.0, repeats: int = REPEATS) -> dic
         workers = [_Worker(base, data, tmp), _Worker(here, data, tmp)]
         known = [set(worker.wait_ready()) for worker in workers]
         tasks = [task for task in TASK_NAMES if all(task in k for k in known)]  # tasks both trees have
-        figures, lines = {}, [f"fast engines, 1 core of {cpu_model()}: {rev} ({sha[:10]}) against this tree "
+        figures, lines = {}, [f"1 core of {cpu_model()}: {rev} ({sha[:10]}) against this tree "
                               f"({here}), median [range] of {repeats} interleaved repeats"]
+
+        def add(key: str, label: str, rates: list[list[float]], scale: float, unit: str, digits: int) -> None:
+            ratios = [new / old for old, new in zip(*rates)]
+            figure = {"base": _summary(rates[0]), "this": _summary(rates[1]), "ratio": _summary(ratios)}
+            figures[key] = figure
+            lines.append(f"{label}: {rev} {_range(figure['base'], scale, digits)} {unit}, this tree "
+                         f"{_range(figure['this'], scale, digits)} {unit}, ratio {_range(figure['ratio'], 1.0)}")
+
         for task in tasks:
             for name in ("n01", "trained"):
-                rates: list[list[float]] = [[], []]
-                for repeat in range(repeats):
-                    order = (0, 1) if repeat % 2 == 0 else (1, 0)
-                    for k in order:
-                        rates[k].append(workers[k].rate(task, name, seconds / repeats))
-                ratios = [new / old for old, new in zip(*rates)]
-                figure = {"base": _summary(rates[0]), "this": _summary(rates[1]), "ratio": _summary(ratios)}
-                figures[f"{task}/{name}"] = figure
-                label = "N(0, 1)" if name == "n01" else "trained"
-                lines.append(f"{task}, {label}: {rev} {_range(figure['base'], 1e6)} M/s, this tree "
-                             f"{_range(figure['this'], 1e6)} M/s, ratio {_range(figure['ratio'], 1.0)}")
+                rates = _interleaved(workers, repeats, lambda w: [w.ask(task, name, seconds / repeats)])
+                add(f"{task}/{name}", f"{task}, fast engine, {'N(0, 1)' if name == 'n01' else 'trained'}",
+                    [[r[0] for r in rs] for rs in rates], 1e6, "M robot-steps/s", 2)
+        if all("graph" in k for k in known):
+            rates = _interleaved(workers, repeats, lambda w: w.ask("graph", "-", seconds))
+            for i, (key, where) in enumerate((("one_process", "one process"), ("across_processes", "across processes"))):
+                pairs = [(old[i], new[i]) for old, new in zip(*rates) if old[i] and new[i]]  # None: unavailable
+                if pairs:
+                    add(f"graph/{key}", f"graph lockstep, {where}", [list(t) for t in zip(*pairs)], 1.0, "steps/s", 0)
+                else:
+                    lines.append(f"graph lockstep, {where}: unavailable in a tree")
         return {"cpu": cpu_model(), "rev": rev, "commit": sha, "repeats": repeats, "figures": figures,
                 "lines": lines}
     finally:

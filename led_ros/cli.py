@@ -112,8 +112,8 @@ def _build_parser() -> _Parser:
     bench = sub.add_parser("bench", help="robot-steps per second of the engines")
     bench.add_argument("--seconds", type=float, default=2.0, help="minimum timing per figure (with --compare: "
                                                                     "per figure and version)")
-    bench.add_argument("--compare", metavar="REV", help="time git revision REV's fast engines beside this tree's, "
-                                                        "interleaved, and print the ratios")
+    bench.add_argument("--compare", metavar="REV", help="time git revision REV's fast engines and graph lockstep "
+                                                        "beside this tree's, interleaved, and print the ratios")
     bench.add_argument("--repeats", type=int,
                        help="--compare's turns per figure (default 5; more, shorter turns ride out bursts of load)")
     bench.add_argument("--json", action="store_true")
