@@ -100,12 +100,21 @@ def fresh_graph(tmp_path):
         yield g
 
 
-def start_recorder(probe: Probe, logs: Path, target: Path, extra: Sequence[str] = ()) -> subprocess.Popen:
-    """Start the record node and wait until it listens to every graph topic."""
+@contextlib.contextmanager
+def running_recorder(probe: Probe, logs: Path, target: Path, extra: Sequence[str] = (),
+                     reset: bool = False) -> Iterator[subprocess.Popen]:
+    """The record node, once it listens to every graph topic (and then the sim reset, if ``reset``);
+    killed at the end if it still runs, so a failed test leaves no recorder behind."""
     recorder = start("record", ["record", str(target), *extra], logs, probe.domain)
-    assert probe.spin_until(lambda: all(probe.subscribers_by(t, "record") == 1 for t in TOPICS), 60), \
-        (logs / "record.err").read_text()[-2000:] + (logs / "record.out").read_text()[-2000:]
-    return recorder
+    try:
+        assert probe.spin_until(lambda: all(probe.subscribers_by(t, "record") == 1 for t in TOPICS), 60), \
+            (logs / "record.err").read_text()[-2000:] + (logs / "record.out").read_text()[-2000:]
+        if reset:
+            state = json.loads(probe.trigger("/reset").message)
+            assert state["trial"] == TRIAL["index"]
+        yield recorder
+    finally:
+        graph_processes.stop(recorder)
 
 
 def wait_for_the_latched_arena(probe: Probe, logs: Path) -> None:
@@ -113,14 +122,6 @@ def wait_for_the_latched_arena(probe: Probe, logs: Path) -> None:
     its own schedule, and a reset before then replaces it in the sim's keep-last-1 history."""
     assert probe.spin_until(lambda: "first message on /markers" in (logs / "record.err").read_text(), 30), \
         (logs / "record.err").read_text()[-2000:]
-
-
-def run_recorded_episode(probe: Probe, logs: Path, target: Path, extra: list[str] = ()) -> subprocess.Popen:
-    """Start the record node, wait until it listens to every graph topic, then reset the sim."""
-    recorder = start_recorder(probe, logs, target, extra)
-    state = json.loads(probe.trigger("/reset").message)
-    assert state["trial"] == TRIAL["index"]
-    return recorder
 
 
 def decoded(bag, topic: str) -> list:
@@ -159,8 +160,8 @@ def test_record_node_writes_what_the_serializer_writes(fresh_graph, tmp_path):
     from test_bags import read_mcap_ros2, read_rosbags
 
     procs, probe, logs = fresh_graph
-    recorder = run_recorded_episode(probe, logs, tmp_path / "live", ["--episodes", "1"])
-    assert recorder.wait(timeout=deadline(60)) == 0, (logs / "record.err").read_text()[-3000:]
+    with running_recorder(probe, logs, tmp_path / "live", ["--episodes", "1"], reset=True) as recorder:
+        assert recorder.wait(timeout=deadline(60)) == 0, (logs / "record.err").read_text()[-3000:]
     live = open_bag(tmp_path / "live")
     assert not live.recovered
     made = open_bag(record_controller(
@@ -202,17 +203,14 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
     procs, probe, logs = graph
     steps = 1500  # full-length episodes: the recorder falls behind the lockstep loop, as in use
     assert probe.set_parameter("/sim", "trial_steps", steps)
-    recorder = None
     try:
         run_unrecorded_episode(probe)  # its arena stays latched
-        recorder = start_recorder(probe, logs, tmp_path / "two", ["--episodes", "2", "--time", time_source])
-        wait_for_the_latched_arena(probe, logs)
-        first = run_unrecorded_episode(probe)
-        run_unrecorded_episode(probe)
-        assert recorder.wait(timeout=deadline(30)) == 0, (logs / "record.err").read_text()[-3000:]
+        with running_recorder(probe, logs, tmp_path / "two", ["--episodes", "2", "--time", time_source]) as recorder:
+            wait_for_the_latched_arena(probe, logs)
+            first = run_unrecorded_episode(probe)
+            run_unrecorded_episode(probe)
+            assert recorder.wait(timeout=deadline(30)) == 0, (logs / "record.err").read_text()[-3000:]
     finally:
-        if recorder is not None:
-            graph_processes.stop(recorder)  # a failed test leaves no recorder behind
         assert probe.set_parameter("/sim", "trial_steps", TRIAL["steps"])
     bag = open_bag(tmp_path / "two")
     counts = {t: bag.topics[t].count for t in TOPICS}
@@ -260,30 +258,27 @@ def test_a_recorder_that_stalls_loses_nothing(graph, tmp_path, stall):
     assert probe.set_parameter("/sim", "trial_steps", steps)
     # The arena of an earlier reset (by a test before this one) is latched: recorded too.
     old_arena = int(probe.trigger("/episode_status").success)
-    recorder = None
+    status = lambda: json.loads(probe.trigger("/episode_status").message)  # noqa: E731
     try:
-        recorder = start_recorder(probe, logs, tmp_path / "stalled", ["--episodes", "1"])
-        if old_arena:
-            wait_for_the_latched_arena(probe, logs)
-        status = lambda: json.loads(probe.trigger("/episode_status").message)  # noqa: E731
-        probe.trigger("/reset")
-        assert probe.spin_until(lambda: status()["steps"] >= (100 if stall == "mid-episode" else 300), 60)
-        recorder.send_signal(signal.SIGSTOP)
-        try:
-            stopped_at = status()["steps"]
-            if stall == "mid-episode":  # the loop runs on for at least 200 steps (each 7 messages)
-                assert probe.spin_until(lambda: status()["steps"] >= stopped_at + 200, 60)
-            else:
-                assert probe.spin_until(lambda: status()["reason"] != "running", 60)
-                probe.spin_until(lambda: False, 2.0)  # and 2 s more: the recorder heard nothing for that long
-        finally:
-            recorder.send_signal(signal.SIGCONT)
-        resumed = status()
-        assert (resumed["reason"] == "running") == (stall == "mid-episode"), (stopped_at, resumed)
-        assert recorder.wait(timeout=deadline(60)) == 0, (logs / "record.err").read_text()[-3000:]
+        with running_recorder(probe, logs, tmp_path / "stalled", ["--episodes", "1"]) as recorder:
+            if old_arena:
+                wait_for_the_latched_arena(probe, logs)
+            probe.trigger("/reset")
+            assert probe.spin_until(lambda: status()["steps"] >= (100 if stall == "mid-episode" else 300), 60)
+            recorder.send_signal(signal.SIGSTOP)
+            try:
+                stopped_at = status()["steps"]
+                if stall == "mid-episode":  # the loop runs on for at least 200 steps (each 7 messages)
+                    assert probe.spin_until(lambda: status()["steps"] >= stopped_at + 200, 60)
+                else:
+                    assert probe.spin_until(lambda: status()["reason"] != "running", 60)
+                    probe.spin_until(lambda: False, 2.0)  # and 2 s more: the recorder heard nothing for that long
+            finally:
+                recorder.send_signal(signal.SIGCONT)
+            resumed = status()
+            assert (resumed["reason"] == "running") == (stall == "mid-episode"), (stopped_at, resumed)
+            assert recorder.wait(timeout=deadline(60)) == 0, (logs / "record.err").read_text()[-3000:]
     finally:
-        if recorder is not None:
-            graph_processes.stop(recorder)  # a failed test leaves no recorder behind
         assert probe.set_parameter("/sim", "trial_steps", TRIAL["steps"])
     counts = {t: open_bag(tmp_path / "stalled").topics[t].count for t in TOPICS}
     # /clock is best-effort (the profile of rclpy's TimeSource): what the transport could not hold
@@ -436,12 +431,12 @@ def test_killed_record_node_leaves_its_completed_chunks(graph, tmp_path):
     _, probe, logs = graph
     assert probe.set_parameter("/sim", "trial_steps", 1500)  # long enough to be killed in its middle
     target = tmp_path / "killed"
-    recorder = run_recorded_episode(probe, logs, target, ["--chunk-size", "4096", "--flush-period", "0"])
     path = target / "killed_0.mcap"
-    assert probe.spin_until(lambda: path.exists() and path.stat().st_size > 30_000, 30)
-    running = json.loads(probe.trigger("/episode_status").message)
-    recorder.send_signal(signal.SIGKILL)
-    recorder.wait(timeout=deadline(10))
+    with running_recorder(probe, logs, target, ["--chunk-size", "4096", "--flush-period", "0"], reset=True) as recorder:
+        assert probe.spin_until(lambda: path.exists() and path.stat().st_size > 30_000, 30)
+        running = json.loads(probe.trigger("/episode_status").message)
+        recorder.send_signal(signal.SIGKILL)
+        recorder.wait(timeout=deadline(10))
     assert running["reason"] == "running", running  # killed mid-episode
     probe.trigger("/end_episode")
     bag = open_bag(target)
