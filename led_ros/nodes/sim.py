@@ -332,10 +332,15 @@ class SimNode(Node):
                 msg = m.ir_scan(observation[columns], layout, stamp, out=self._scan_msgs.get(topic), ranges=beams)
                 self._scan_msgs[topic] = msg
                 self._scan_pubs[topic].publish(msg)
-        self._clock_msg.clock = stamp
-        self._clock_pub.publish(self._clock_msg)
-        self._odom_msg = m.odometry(self._engine.pose, self._twist[0], self._twist[1], stamp, out=self._odom_msg)
-        self._odom_pub.publish(self._odom_msg)
+        # /clock and odom are volatile: a message no reader has matched reaches nobody, now or later,
+        # so it is not built and serialized at all (in a lockstep episode driven by a controller
+        # alone, half of the sim's publishing).
+        if self._clock_pub.get_subscription_count():
+            self._clock_msg.clock = stamp
+            self._clock_pub.publish(self._clock_msg)
+        if self._odom_pub.get_subscription_count():
+            self._odom_msg = m.odometry(self._engine.pose, self._twist[0], self._twist[1], stamp, out=self._odom_msg)
+            self._odom_pub.publish(self._odom_msg)
         self._last_publish = time.monotonic()
 
     # --- callbacks ----------------------------------------------------------------------------
