@@ -56,7 +56,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -469,10 +469,9 @@ class _Worker:
         self.proc.wait()
 
 
-def _interleaved(workers: list[_Worker], repeats: int, turn: Callable[[_Worker], list[float | None]]
-                 ) -> list[list[list[float | None]]]:
-    """``repeats`` turns of each worker, in alternating order: per worker, per turn, its rates."""
-    rates: list[list[list[float | None]]] = [[], []]
+def _interleaved(workers: list[_Worker], repeats: int, turn: Callable[[_Worker], Any]) -> list[list[Any]]:
+    """``repeats`` turns of each worker, in alternating order: per worker, what each turn returned."""
+    rates: list[list[Any]] = [[], []]
     for repeat in range(repeats):
         for k in ((0, 1) if repeat % 2 == 0 else (1, 0)):
             rates[k].append(turn(workers[k]))
@@ -522,9 +521,9 @@ def compare_bench(rev: str, seconds: float = 2.0, repeats: int = REPEATS, tree: 
 
         for task in tasks:
             for name in ("n01", "trained"):
-                rates = _interleaved(workers, repeats, lambda w: [w.ask(task, name, seconds / repeats)])
+                rates = _interleaved(workers, repeats, lambda w: w.ask(task, name, seconds / repeats))
                 add(f"{task}/{name}", f"{task}, fast engine, {'N(0, 1)' if name == 'n01' else 'trained'}",
-                    [[r[0] for r in rs] for rs in rates], 1e6, "M robot-steps/s", 2)
+                    rates, 1e6, "M robot-steps/s", 2)
         if all("graph" in k for k in known):
             rates = _interleaved(workers, repeats, lambda w: w.ask("graph", "-", seconds))
             for i, (key, where) in enumerate((("one_process", "one process"), ("across_processes", "across processes"))):

@@ -342,10 +342,9 @@ class RecorderNode:
         A stream is done once its newest message was published after the result, or is the
         episode's last step or later (the final state for ``odom`` and ``/clock``; for an unstamped
         stream, such as a command: the step of the latest stamped message published before it, the
-        observation it answers).  A stream whose
-        newest message is older than the episode's start took no part in it.  For a result of
-        another kind (no start or step count), every stream heard in the last second must have
-        published after the result."""
+        observation it answers).  A stream whose newest message is older than the episode's start
+        took no part in it.  For a result of another kind (no start or step count), every stream
+        heard in the last second must have published after the result."""
         assert self.closing is not None
         now = time.time_ns()
         unfinished = []
@@ -403,7 +402,7 @@ def _episode_steps(data: bytes) -> tuple[int, int, int] | None:
     except Exception:  # another type on an episode/result topic, or a malformed result
         return None
     start, steps = messages.result_start_ns(result), result["steps"]
-    end = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    end = messages.ns_from_time(msg.header.stamp)
     return start, (end - (end - start) // steps if steps > 0 else end), end
 
 
