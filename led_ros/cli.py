@@ -1,7 +1,8 @@
 """The ``led-ros`` command line: train, evaluate, reproduce, study, bench, plot-bag and node.
 
 Bad input (an unknown choice, a non-positive count, a missing or corrupt file, an unknown config
-key) is reported as one line on stderr with exit status 2, before anything is written.
+key) is reported as one line on stderr with exit status 2, before anything is written.  Ctrl-C
+(SIGINT) or SIGTERM stops a command at once with exit status 130, its run checkpointed.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Sequence
 
 from led_ros.config import CONDITIONS, TASKS, check_seed, load_run_config
 from led_ros.evaluation import PROTOCOLS
-from led_ros.errors import UsageError
+from led_ros.errors import UsageError, sigterm_as_interrupt
 from led_ros.tasks import DEFAULT_TASK
 
 __all__ = ["main"]
@@ -237,7 +238,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "plot-bag": _plot_bag, "node": _node}
     try:
         args = _build_parser().parse_args(argv)
-        return commands[args.command](args)
+        if args.command == "node":  # a node handles its signals itself, and exits 0 on them
+            return commands[args.command](args)
+        with sigterm_as_interrupt():
+            return commands[args.command](args)
     except UsageError as exc:
         print(f"led-ros: error: {exc}", file=sys.stderr)
         return 2

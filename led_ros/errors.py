@@ -1,8 +1,13 @@
-"""Errors that reach the user as one line and exit status 2."""
+"""How a command ends on bad input (one line, exit status 2) and on a stop signal (exit 130)."""
 
 from __future__ import annotations
 
-__all__ = ["UsageError"]
+import signal
+import threading
+from contextlib import contextmanager
+from typing import Any, Iterator
+
+__all__ = ["UsageError", "raise_interrupt", "sigterm_as_interrupt"]
 
 
 class UsageError(Exception):
@@ -11,3 +16,23 @@ class UsageError(Exception):
     The command line prints ``led-ros: error: <message>`` and exits with status 2, without a
     traceback and before anything on disk is changed.
     """
+
+
+def raise_interrupt(_signum: int, _frame: Any) -> None:
+    """A signal handler that stops the main thread as Ctrl-C does."""
+    raise KeyboardInterrupt
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises KeyboardInterrupt, as Ctrl-C does, while the block runs in the main thread
+    (where signals arrive), so it stops the command the same way: what the block saves on
+    KeyboardInterrupt (a run's checkpoint) is saved, and the command exits 130."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, raise_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

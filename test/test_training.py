@@ -6,6 +6,7 @@ import csv
 import json
 import math
 import re
+import signal
 import subprocess
 import time
 from pathlib import Path
@@ -20,7 +21,7 @@ from led_ros.config import CONDITIONS, load_run_config
 from led_ros.core.conditions import SELECTION_STREAM, TRAIN_STREAM, IterationRecord
 from led_ros.core.controller import load_controller
 from led_ros.core.training import RUN_FILES, check_run_dir, train
-from led_ros.core.xnes import default_popsize
+from led_ros.core.xnes import XNES, default_popsize
 from led_ros.errors import UsageError
 from led_ros.tasks import make_task
 from deadlines import deadline
@@ -336,31 +337,39 @@ def progress_rows(out: Path) -> int:
         return 0
 
 
-def kill_after(command: list[str], env: dict, out: Path, rows: int, timeout: float = 60.0) -> int:
-    """Start ``command``, SIGKILL it once progress.csv shows ``rows`` iterations; return the rows then."""
-    proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+def kill_after(command: list[str], env: dict, out: Path, rows: int, timeout: float = 60.0,
+               signum: int = signal.SIGKILL) -> tuple[subprocess.Popen, str]:
+    """Start ``command`` and send it ``signum`` once progress.csv shows ``rows`` iterations; return
+    it, ended, and its stdout (a file: a pipe nobody reads would stall the progress lines)."""
+    stdout = out.with_name(out.name + ".stdout")
+    with open(stdout, "w") as sink:
+        proc = subprocess.Popen(command, env=env, stdout=sink, stderr=subprocess.PIPE, text=True)
     until = time.monotonic() + deadline(timeout)
     try:
         while progress_rows(out) < rows:
             if proc.poll() is not None:
-                pytest.fail(f"training ended (status {proc.returncode}) before it could be killed: "
-                            f"{proc.stderr.read().decode()[-500:]}")
+                pytest.fail(f"training ended (status {proc.returncode}) before it could be stopped: "
+                            f"{proc.stderr.read()[-500:]}")
             if time.monotonic() > until:
                 pytest.fail(f"no {rows} iterations within {timeout} s")
             time.sleep(0.005)
-        proc.kill()
+        proc.send_signal(signum)
+        proc.wait(timeout=deadline(10))
     finally:
         if proc.poll() is None:
             proc.kill()
-        proc.wait(timeout=deadline(30))
-        proc.stderr.close()
-    assert proc.returncode == -9  # killed, not finished
-    return progress_rows(out)
+            proc.wait(timeout=deadline(30))
+    return proc, stdout.read_text()
 
 
-@pytest.mark.parametrize("condition, iterations, kills", [("ed", 40, (4, 12)), ("d-offline", 80, (6,))])
-def test_kill9_resume_is_bit_identical(tmp_path, tiny_file, cli_env, cli_command, capsys,
-                                       condition, iterations, kills):
+# Runs long enough for several checkpoints, CHECKPOINT_SECONDS apart: an iteration of the tiny
+# config takes 3 ms (ed) or 0.6 ms (d-offline) here.
+LONG_RUNS = {"ed": 1500, "d-offline": 8000}
+
+
+@pytest.mark.parametrize("condition, kills", [("ed", 2), ("d-offline", 1)])
+def test_kill9_resume_is_bit_identical(tmp_path, tiny_file, cli_env, cli_command, capsys, condition, kills):
+    iterations = LONG_RUNS[condition]
     config = tiny_file("long.yaml", iterations=iterations)
     args = ["train", "--task", "exploration", "--condition", condition, "--seed", "3", "--config", config]
     whole = tmp_path / "whole"
@@ -368,31 +377,98 @@ def test_kill9_resume_is_bit_identical(tmp_path, tiny_file, cli_env, cli_command
 
     out = tmp_path / "killed"
     done = 0
-    for at in kills:
-        done = kill_after(cli_command(*args, "--out", out), cli_env, out, max(at, done + 2))
+    for _ in range(kills):  # each kill once a new checkpoint is on disk
+        proc, _ = kill_after(cli_command(*args, "--out", out), cli_env, out, done + 1)
+        assert proc.returncode == -9  # killed, not finished
+        done = progress_rows(out)
         assert 0 < done < iterations
         assert not (out / "summary.json").exists() and not (out / "best.npz").exists()
         state = load_npz(out / "checkpoint.npz")  # the checkpoint is whole whatever the moment of the kill
-        assert state["rows"].shape[0] >= done
+        assert state["rows"].shape[0] == done  # and progress.csv is written with it
     capsys.readouterr()
     assert main([str(a) for a in args] + ["--out", str(out)]) == 0
     resumed = re.search(r"resuming after iteration (\d+) of (\d+)", capsys.readouterr().out)
-    assert resumed and int(resumed.group(1)) >= done and int(resumed.group(2)) == iterations
+    assert resumed and int(resumed.group(1)) == done and int(resumed.group(2)) == iterations
     assert_same_run(whole, out)
     assert len(read_progress(out)) == iterations
 
 
-def test_on_iteration_sees_every_record_after_its_checkpoint(tmp_path, tiny_config):
+def test_sigterm_stops_train_with_every_iteration_it_printed_checkpointed(tmp_path, tiny_file, cli_env,
+                                                                        cli_command, capsys):
+    """SIGTERM, as Ctrl-C: exit 130 at once, and the checkpoint holds every iteration whose
+    progress line was printed, though the last periodic checkpoint is older."""
+    iterations = LONG_RUNS["ed"]
+    config = tiny_file("long.yaml", iterations=iterations)
+    args = ["train", "--task", "exploration", "--condition", "ed", "--seed", "3", "--config", config]
+    out = tmp_path / "stopped"
+    proc, stdout = kill_after(cli_command(*args, "--out", out), cli_env, out, 1, signum=signal.SIGTERM)
+    err = proc.stderr.read()
+    assert proc.returncode == 130, err[-2000:]
+    assert err.strip().splitlines()[-1] == "led-ros: interrupted"
+    printed = [int(m.group(1)) for m in re.finditer(r"iter\s+(\d+)/", stdout)]
+    assert printed and printed == list(range(1, len(printed) + 1))
+    kept = load_npz(out / "checkpoint.npz")["rows"].shape[0]
+    # Every printed iteration is kept (and the one the signal came after, if it came before its line).
+    assert kept in (len(printed), len(printed) + 1) and kept == progress_rows(out) < iterations
+    assert main([str(a) for a in args] + ["--out", str(tmp_path / "whole"), "--quiet"]) == 0
+    assert main([str(a) for a in args] + ["--out", str(out), "--quiet"]) == 0
+    assert_same_run(tmp_path / "whole", out)
+
+
+@pytest.mark.parametrize("every, written", [(0.0, [1, 2, 3]), (1e9, [0, 0, 3])], ids=["each", "spaced"])
+def test_checkpoints_are_written_at_most_checkpoint_seconds_apart_and_after_the_last_iteration(
+        tmp_path, tiny_config, every, written):
     seen = []
 
     def on_iteration(record, best_params):
-        rows = read_progress(tmp_path / "run")
-        seen.append((record.iteration, len(rows), best_params.shape))
+        state = load_npz(tmp_path / "run" / "checkpoint.npz")
+        seen.append((record.iteration, state["rows"].shape[0], len(read_progress(tmp_path / "run")),
+                     best_params.shape))
 
-    train(tiny_run_config(tiny_config, "ed"), tmp_path / "run", log=lambda _l: None, on_iteration=on_iteration)
+    train(tiny_run_config(tiny_config, "ed"), tmp_path / "run", log=lambda _l: None, on_iteration=on_iteration,
+          checkpoint_seconds=every)
     assert [s[0] for s in seen] == [1, 2, 3]
-    assert all(iteration == rows for iteration, rows, _ in seen)  # checkpoint and csv written first
-    assert all(shape == (56,) for _, _, shape in seen)
+    assert [s[1] for s in seen] == [s[2] for s in seen] == written  # progress.csv goes with the checkpoint
+    assert all(s[3] == (56,) for s in seen)
+
+
+@pytest.mark.parametrize("where", ["log", "on_iteration", "mid-iteration"])
+def test_a_run_stopped_by_an_exception_checkpoints_its_last_finished_iteration(tmp_path, tiny_config,
+                                                                             monkeypatch, where):
+    """Stopped in iteration 3 (mid-iteration: after xNES drew its samples), with no periodic
+    checkpoint since the start: the checkpoint holds iterations 1 and 2 (and 3 where it had ended)
+    and the state after the last of them, so the run resumes bit-identical."""
+    config = tiny_run_config(tiny_config, "ed", iterations=5)
+    train(config, tmp_path / "whole", log=lambda _l: None)
+
+    def stop(*_args):
+        raise KeyboardInterrupt
+
+    log, on_iteration = (lambda _l: None), None
+    if where == "log":
+        log = interrupt_after(3)
+    elif where == "on_iteration":
+        on_iteration = lambda record, _params: stop() if record.iteration == 3 else None  # noqa: E731
+    else:  # in iteration 3's tell: its samples drawn, its steps counted, the optimizer not updated
+        tell, calls = XNES.tell, []
+
+        def tell_or_stop(self, *args, **kwargs):
+            calls.append(None)
+            if len(calls) == 3:
+                stop()
+            return tell(self, *args, **kwargs)
+
+        monkeypatch.setattr(XNES, "tell", tell_or_stop)
+    out = tmp_path / "stopped"
+    with pytest.raises((KeyboardInterrupt, Interrupt)):
+        train(config, out, log=log, on_iteration=on_iteration, checkpoint_seconds=1e9)
+    expected = 3 if where in ("log", "on_iteration") else 2
+    assert load_npz(out / "checkpoint.npz")["rows"].shape[0] == len(read_progress(out)) == expected
+    monkeypatch.undo()
+    lines: list[str] = []
+    train(config, out, log=lines.append)
+    assert any(f"resuming after iteration {expected} of 5" in line for line in lines)
+    assert_same_run(tmp_path / "whole", out)
 
 
 # --- who owns an output directory ----------------------------------------------------------------

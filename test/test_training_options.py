@@ -70,7 +70,8 @@ def test_threads_do_not_change_a_training(tmp_path, task, condition):
 
 
 # A training that SIGKILLs itself in the middle of its Nth checkpoint write: the temporary file is
-# written and flushed, the rename has not happened.
+# written and flushed, the rename has not happened.  It checkpoints every iteration, so the Nth
+# write is the one after iteration N - 1.
 KILL_AT_WRITE = """
 import os, signal, sys
 import led_ros.core.controller as controller
@@ -87,7 +88,7 @@ def replace(src, dst):
             os.kill(os.getpid(), signal.SIGKILL)
     real_replace(src, dst)
 controller.os.replace = replace
-train(load_run_config(config_file, {}), out, log=lambda _line: None)
+train(load_run_config(config_file, {}), out, log=lambda _line: None, checkpoint_seconds=0.0)
 """
 
 

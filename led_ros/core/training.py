@@ -6,8 +6,11 @@ A run directory holds:
   results fingerprint of its configuration).  A directory that is not empty and has no marker is
   not ours and is refused, unless ``force``;
 * ``config.yaml``: the resolved configuration (every default filled in);
-* ``progress.csv``: one row per iteration (``IterationRecord`` fields);
-* ``checkpoint.npz``: the whole state after the last finished iteration, written atomically;
+* ``progress.csv``: one row per iteration (``IterationRecord`` fields), written with the checkpoint
+  (so it never runs ahead of it);
+* ``checkpoint.npz``: the whole state after a finished iteration, written atomically at most every
+  ``checkpoint_seconds`` (``CHECKPOINT_SECONDS``) of training, after the last iteration, and when
+  the run stops on an exception (Ctrl-C, SIGTERM by way of the command line, a campaign's stop);
 * ``best.npz``: the chosen controller (see ``led_ros.core.controller``);
 * ``summary.json``: task, condition, seed, iterations, steps, best fitness, wall seconds;
 * ``bags/best/``: the best controller's episodes on the first ``RECORDED_TRIALS`` trials of
@@ -22,7 +25,10 @@ final centre (or D's final network) are evaluated on ``selection.trials`` held-o
 
 A run killed at any point and started again on the same directory resumes from its checkpoint and
 ends bit-identical to an uninterrupted run: every random draw comes from generators whose state is
-checkpointed or from trial keys derived from (seed, iteration).
+checkpointed or from trial keys derived from (seed, iteration).  A run stopped by an exception
+loses only the iteration it was in; a kill -9 loses at most ``checkpoint_seconds`` of iterations.
+Checkpoints are spaced in time because each one rewrites the whole state and fsyncs it: every
+iteration, that cost 5 to 8 ms, a sixth of a positioning iteration (issue 13).
 """
 
 from __future__ import annotations
@@ -53,6 +59,7 @@ MANIFEST = "led_ros-run.json"
 MANIFEST_FORMAT = 1
 RUN_FILES = (MANIFEST, "config.yaml", "progress.csv", "checkpoint.npz", "best.npz", "summary.json", "bags")
 RECORDED_TRIALS = 3  # episodes of the best controller recorded into bags/best
+CHECKPOINT_SECONDS = 1.0  # the most training time between checkpoints (module docstring)
 
 
 def _csv_text(rows: list[IterationRecord]) -> str:
@@ -144,25 +151,27 @@ def check_run_dir(config: RunConfig, out: Path) -> None:
 
 def train(config: RunConfig, out: Path, log: Callable[[str], None] = print,
           on_iteration: Callable[[IterationRecord, np.ndarray], None] | None = None, force: bool = False,
-          on_create: Callable[[Path], None] | None = None) -> dict:
+          on_create: Callable[[Path], None] | None = None, checkpoint_seconds: float = CHECKPOINT_SECONDS) -> dict:
     """Run (or resume, or report) the training that ``config`` describes in directory ``out``.
 
     ``log`` receives the progress lines; ``on_iteration``, if given, each iteration's record and
-    best parameters after its checkpoint is written (the learner node publishes them).  ``force``
-    trains into a directory that is not this run's, replacing the run files there.  ``on_create``,
-    if given, is called with ``out`` once a new run directory is made (the learner marks its
-    backend there).
+    best parameters (the learner node publishes them); whatever it raises stops the run with the
+    iteration checkpointed.  ``force`` trains into a directory that is not this run's, replacing the
+    run files there.  ``on_create``, if given, is called with ``out`` once a new run directory is
+    made (the learner marks its backend there).  ``checkpoint_seconds``: the most training time
+    between checkpoints; 0 writes one after every iteration (the learner, whose stop ends its
+    training thread wherever it is, with no exception to save on).
     """
     # xNES decomposes a p x p covariance every iteration.  Multithreaded BLAS on so small a matrix
     # only fights the evaluation (and parallel runs) for the cores: 0.66 s instead of 8 ms for
     # p = 212 on a loaded 2-core machine.
     with threadpool_limits(limits=1, user_api="blas"):
-        return _train(config, out, log, on_iteration, force, on_create)
+        return _train(config, out, log, on_iteration, force, on_create, checkpoint_seconds)
 
 
 def _train(config: RunConfig, out: Path, log: Callable[[str], None],
            on_iteration: Callable[[IterationRecord, np.ndarray], None] | None, force: bool,
-           on_create: Callable[[Path], None] | None) -> dict:
+           on_create: Callable[[Path], None] | None, checkpoint_seconds: float) -> dict:
     config.validate()
     out = Path(out)
     fingerprint = results_fingerprint(config)
@@ -218,33 +227,52 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
         log(f"{label} {task.shape} network, {n_params} parameters, {config.iterations} iterations")
         condition.start()
 
+    # The iterations done and the condition's state after the last of them, taken together after
+    # each iteration: an exception mid-iteration (Ctrl-C) leaves the condition half-updated, and
+    # the checkpoint it gets is this one.
+    done = (len(rows), condition.state_dict())
+    saved = -1  # the iterations the checkpoint file holds
+
     def save_checkpoint() -> None:
-        state = condition.state_dict()
-        state["rows"] = np.array(rows, dtype=np.float64).reshape(len(rows), len(IterationRecord._fields))
-        state["archive"] = archive
-        state["elapsed"] = np.array(elapsed + time.perf_counter() - started)
+        nonlocal saved
+        count, state = done
+        state = dict(state, rows=np.array(rows[:count], dtype=np.float64).reshape(count, len(IterationRecord._fields)),
+                     archive=archive[:count], elapsed=np.array(elapsed + time.perf_counter() - started))
         atomic_savez(checkpoint, state)
-        atomic_write_text(out / "progress.csv", _csv_text(rows))
+        atomic_write_text(out / "progress.csv", _csv_text(rows[:count]))
+        saved = count
 
     if not rows:
         save_checkpoint()
+    saved = len(rows)
     first = len(rows) + 1
+    archive = np.concatenate([archive, np.empty((config.iterations - len(rows), n_params))])
     # The ETA is timed from the end of this session's first iteration: the start (100 random
     # candidates) and the first iteration (numba compiling its kernels) are not the pace.
     paced_from: float | None = None
-    for iteration in range(first, config.iterations + 1):
-        record, best_params = condition.iterate(iteration)
-        rows.append(record)
-        archive = np.vstack([archive, best_params[None]])
-        save_checkpoint()
-        now = time.perf_counter()
-        if paced_from is None:
-            paced_from, eta = now, None
-        else:
-            eta = (now - paced_from) / (iteration - first) * (config.iterations - iteration)
-        log(_progress_line(label, record, config.iterations, eta))
-        if on_iteration is not None:
-            on_iteration(record, best_params)
+    saved_at = time.perf_counter()
+    try:
+        for iteration in range(first, config.iterations + 1):
+            record, best_params = condition.iterate(iteration)
+            state = condition.state_dict()
+            rows.append(record)
+            archive[iteration - 1] = best_params
+            done = (iteration, state)
+            now = time.perf_counter()
+            if now - saved_at >= checkpoint_seconds or iteration == config.iterations:
+                save_checkpoint()
+                saved_at = now
+            if paced_from is None:
+                paced_from, eta = now, None
+            else:
+                eta = (now - paced_from) / (iteration - first) * (config.iterations - iteration)
+            log(_progress_line(label, record, config.iterations, eta))
+            if on_iteration is not None:
+                on_iteration(record, best_params)
+    except BaseException:
+        if done[0] > saved:
+            save_checkpoint()
+        raise
 
     # Selection of the best controller on held-out trials.
     order = np.argsort([-r.best for r in rows], kind="stable")[: config.selection.candidates]

@@ -208,15 +208,17 @@ def train_with_graph(config: Any, out: Path, *, backend: str, client: Any, log: 
     from led_ros.nodes.graph_episodes import graph_task
     from led_ros.tasks import tasks_wrapped
 
+    # A checkpoint after every iteration: the learner's stop ends the training thread wherever it
+    # is, so nothing is saved at the stop (``train``'s checkpoint_seconds).
     if backend == "fast":
-        return train(config, out, log=log, on_iteration=on_iteration)
+        return train(config, out, log=log, on_iteration=on_iteration, checkpoint_seconds=0.0)
 
     def mark(run: Path) -> None:
         (run / GRAPH_MARKER).write_text("This run's fitness evaluations ran through the node graph "
                                         "(learner backend:=graph), on the sim's trial sets.\n")
 
     with tasks_wrapped(lambda task: graph_task(task, client, on_evaluate)):
-        return train(config, out, log=log, on_iteration=on_iteration, on_create=mark)
+        return train(config, out, log=log, on_iteration=on_iteration, on_create=mark, checkpoint_seconds=0.0)
 
 
 class LearnerNode(Node):

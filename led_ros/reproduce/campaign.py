@@ -7,8 +7,8 @@ finished run (it has ``summary.json``) is skipped; an interrupted one resumes fr
 ``post.json``.
 
 Stopping.  The first Ctrl-C (SIGINT, to the process group as a terminal sends it) or SIGTERM stops
-the campaign within a few seconds: queued runs are cancelled, running ones stop after their next
-checkpoint (the local workers ignore SIGINT and watch a shared event instead), and the command
+the campaign within a few seconds: queued runs are cancelled, running ones stop after their current
+iteration, checkpointed (the local workers ignore SIGINT and watch a shared event instead), and the command
 exits 130.  A run's bad-input error stops the campaign the same way and is reported with the run's
 name.  Started again, the campaign resumes.
 """
@@ -20,16 +20,15 @@ import signal
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed, wait
-from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any, Callable, Iterable
 
 from led_ros.config import PAPER_CONDITIONS, RunConfig, load_run_config, resolve_config
 from led_ros.core.controller import atomic_write_text
 from led_ros.core.training import check_run_dir, train
-from led_ros.errors import UsageError
+from led_ros.errors import UsageError, raise_interrupt, sigterm_as_interrupt
 from led_ros.reproduce.postevaluation import post_evaluate
 from led_ros.tasks import get_task, paper_tasks
 
@@ -106,11 +105,12 @@ def plan(budget: Budget, tasks: Iterable[str] | None = None) -> list[Job]:
     return sorted(jobs, key=lambda j: -j.cost)
 
 
-STOP_GRACE_SECONDS = 3.0  # after a stop, how long running workers get to reach their checkpoint
+STOP_GRACE_SECONDS = 3.0  # after a stop, how long running workers get to end their iteration
 
 
 class CampaignStopped(Exception):
-    """Raised in a worker's run after its checkpoint, once the campaign is asked to stop."""
+    """Raised in a worker's run after an iteration, once the campaign is asked to stop (the run
+    checkpoints that iteration as it stops)."""
 
 
 # Set in each local worker by ``_init_worker``: the campaign's stop event.
@@ -124,7 +124,7 @@ def _init_worker(stop: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _stop_after_checkpoint(_record: Any, _params: Any) -> None:
+def _stop_if_asked(_record: Any, _params: Any) -> None:
     if _STOP is not None and _STOP.is_set():
         raise CampaignStopped
 
@@ -133,11 +133,11 @@ def run_job(job: Job, budget: Budget, root: str,
             on_iteration: Callable[[Any, Any], None] | None = None) -> dict[str, Any]:
     """Train (or resume, or skip) one run and post-evaluate its best controller; return both.
 
-    ``on_iteration`` is also called after each iteration's checkpoint (the bench times them)."""
-    _stop_after_checkpoint(None, None)  # a run the pool had already queued when the campaign stopped
+    ``on_iteration`` is also called after each iteration (the bench times them)."""
+    _stop_if_asked(None, None)  # a run the pool had already queued when the campaign stopped
 
     def iteration_done(record: Any, params: Any) -> None:
-        _stop_after_checkpoint(record, params)
+        _stop_if_asked(record, params)
         if on_iteration is not None:
             on_iteration(record, params)
 
@@ -223,7 +223,7 @@ def run_campaign(jobs: list[Job], budget: Budget, root: Path, executor: str = "l
     if executor not in ("local", "ray"):
         raise UsageError(f"unknown executor {executor!r}; valid choices: local, ray")
     run = _run_local if executor == "local" else _run_ray
-    with _sigterm_as_interrupt():
+    with sigterm_as_interrupt():
         run(jobs, budget, root, workers, address, finished)
     return [results[job] for job in jobs]
 
@@ -250,11 +250,11 @@ def _run_local(jobs: list[Job], budget: Budget, root: Path, workers: int, _addre
                 raise _failed(futures[future], exc) from None
             finished(futures[future], future.result())
     except BaseException:
-        stop.set()  # running workers stop after their next checkpoint; queued runs never start
+        stop.set()  # running workers stop after their iteration, checkpointed; queued runs never start
         running = [f for f in futures if not f.cancel() and not f.done()]
         wait(running, timeout=STOP_GRACE_SECONDS)
         # A worker still busy (compiling a kernel, or in a long evaluation) is killed: its last
-        # checkpoint is whole.  (ProcessPoolExecutor.kill_workers arrives in Python 3.14.)
+        # checkpoint is whole, at most CHECKPOINT_SECONDS behind.  (ProcessPoolExecutor.kill_workers arrives in Python 3.14.)
         for process in list((getattr(pool, "_processes", None) or {}).values()):
             if process.is_alive():
                 process.kill()
@@ -272,7 +272,7 @@ def _run_ray(jobs: list[Job], budget: Budget, root: Path, workers: int, address:
     ray.init(address=address, ignore_reinit_error=True, log_to_driver=False,
              **({} if address else {"num_cpus": workers}))
     if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _interrupt)  # ray.init installs a SIGTERM handler of its own
+        signal.signal(signal.SIGTERM, raise_interrupt)  # ray.init installs a SIGTERM handler of its own
     remote = ray.remote(run_job)
     refs = {remote.remote(job, budget, str(root)): job for job in jobs}
     pending = list(refs)
@@ -297,21 +297,3 @@ def _run_ray(jobs: list[Job], budget: Budget, root: Path, workers: int, address:
             ray.wait(pending, num_returns=len(pending), timeout=STOP_GRACE_SECONDS)
         if address is None:
             ray.shutdown()
-
-
-def _interrupt(_signum: int, _frame: Any) -> None:
-    raise KeyboardInterrupt
-
-
-@contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM stops a campaign as Ctrl-C does (in the main thread, where signals arrive)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    previous = signal.signal(signal.SIGTERM, _interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
