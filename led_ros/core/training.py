@@ -231,7 +231,7 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
     # each iteration: an exception mid-iteration (Ctrl-C) leaves the condition half-updated, and
     # the checkpoint it gets is this one.
     done = (len(rows), condition.state_dict())
-    saved = -1  # the iterations the checkpoint file holds
+    saved = len(rows)  # the iterations the checkpoint file holds
 
     def save_checkpoint() -> None:
         nonlocal saved
@@ -243,8 +243,7 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
         saved = count
 
     if not rows:
-        save_checkpoint()
-    saved = len(rows)
+        save_checkpoint()  # the start's state (its random candidates evaluated)
     first = len(rows) + 1
     archive = np.concatenate([archive, np.empty((config.iterations - len(rows), n_params))])
     # The ETA is timed from the end of this session's first iteration: the start (100 random
