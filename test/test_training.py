@@ -177,23 +177,6 @@ def test_best_controller_is_the_held_out_winner(trained_run):
     assert summary["best_fitness"] == scores.max()
 
 
-def test_checkpoint_after_every_iteration(tmp_path, tiny_config):
-    """When iteration i is reported, checkpoint.npz and progress.csv already hold i iterations."""
-    config = tiny_run_config(tiny_config, "ed", iterations=4)
-    out = tmp_path / "run"
-    seen: list[tuple[int, int, int]] = []
-
-    def log(line: str) -> None:
-        match = re.search(r"iter\s+(\d+)/", line)
-        if match:
-            state = load_npz(out / "checkpoint.npz")
-            seen.append((int(match.group(1)), state["rows"].shape[0], len(read_progress(out))))
-            assert state["archive"].shape == (int(match.group(1)), 56)
-
-    train(config, out, log=log)
-    assert seen == [(i, i, i) for i in (1, 2, 3, 4)]
-
-
 # --- determinism ----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("condition", CONDITIONS)
@@ -422,6 +405,7 @@ def test_checkpoints_are_written_at_most_checkpoint_seconds_apart_and_after_the_
 
     def on_iteration(record, best_params):
         state = load_npz(tmp_path / "run" / "checkpoint.npz")
+        assert state["archive"].shape == (state["rows"].shape[0], 56)  # a best sample per iteration kept
         seen.append((record.iteration, state["rows"].shape[0], len(read_progress(tmp_path / "run")),
                      best_params.shape))
 
