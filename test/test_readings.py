@@ -149,8 +149,11 @@ def test_ed_trials_sets_the_backprop_pass_length():
     before = ed.demo_steps
     ed.iterate(1)
     assert ed.demo_steps - before == 5 * config.world.trial_steps
+    assert len(ed.backprop_trials(1, evaluation)) == 5  # a longer pass builds its own set
     _, default = started(tiny_ed())
     assert len(default.backprop_trials(1)) == 3
+    own = default.trials(1)
+    assert default.backprop_trials(1, own) is own  # the same set: the one the caller built, not a rebuild
 
 
 # --- reading 3: the utilities -------------------------------------------------------------------

@@ -221,16 +221,17 @@ class ExperienceAndDemonstration(Experience):
         w = _accumulate(ed.accumulation, changes, [len(x) for x in rec.inputs])
         return ind + w, mean_squared_error(shape, ind, rec.all_inputs, rec.all_targets)
 
-    def backprop_trials(self, iteration: int):
-        """The iteration's evaluation trials, or the first ``ed.trials`` of the same set."""
+    def backprop_trials(self, iteration: int, evaluation=None):
+        """The iteration's evaluation trials (``evaluation``, if the caller has them: building a
+        set again costs more than a millisecond), or the first ``ed.trials`` of the same set."""
         n = self.config.ed.trials
         if not n or n == self.task.trials_per_evaluation:
-            return self.trials(iteration)
+            return self.trials(iteration) if evaluation is None else evaluation
         return self.task.trials((self.config.seed, TRAIN_STREAM, iteration), n)
 
     def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
         trials = self.trials(iteration)
-        special, mse = self.special_sample(self.backprop_trials(iteration))
+        special, mse = self.special_sample(self.backprop_trials(iteration, trials))
         n_random = self.params.popsize - (1 if self.config.ed.special == "replace" else 0)
         samples = self.optimizer.ask(n_random)
         everyone = np.vstack([samples, special[None]])
