@@ -377,7 +377,7 @@ def test_kill9_resume_is_bit_identical(tmp_path, tiny_file, cli_env, cli_command
 
 
 def test_sigterm_stops_train_with_every_iteration_it_printed_checkpointed(tmp_path, tiny_file, cli_env,
-                                                                        cli_command, capsys):
+                                                                        cli_command):
     """SIGTERM, as Ctrl-C: exit 130 at once, and the checkpoint holds every iteration whose
     progress line was printed, though the last periodic checkpoint is older."""
     iterations = LONG_RUNS["ed"]
