@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import itertools
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import time
@@ -100,14 +102,24 @@ def fresh_graph(tmp_path):
         yield g
 
 
+_RECORDER_NAMES = itertools.count()
+
+
 @contextlib.contextmanager
 def running_recorder(probe: Probe, logs: Path, target: Path, extra: Sequence[str] = (),
                      reset: bool = False) -> Iterator[subprocess.Popen]:
     """The record node, once it listens to every graph topic (and then the sim reset, if ``reset``);
-    killed at the end if it still runs, so a failed test leaves no recorder behind."""
-    recorder = start("record", ["record", str(target), *extra], logs, probe.domain)
+    killed at the end if it still runs, so a failed test leaves no recorder behind.
+
+    Each recorder has a node name of its own: a recorder killed by an earlier test keeps its
+    subscriptions in the graph until its lease runs out, and a wait for any node called ``record``
+    counted them and let an episode start before this one listened (its first 14 to 1370 steps
+    of cmd_vel and teaching_input were not recorded)."""
+    name = f"record_{next(_RECORDER_NAMES)}"
+    recorder = start("record", ["record", str(target), *extra, "--ros-args", "-r", f"__node:={name}"], logs,
+                     probe.domain)
     try:
-        assert probe.spin_until(lambda: all(probe.subscribers_by(t, "record") == 1 for t in TOPICS), 60), \
+        assert probe.spin_until(lambda: all(probe.subscribers_by(t, name) == 1 for t in TOPICS), 60), \
             (logs / "record.err").read_text()[-2000:] + (logs / "record.out").read_text()[-2000:]
         if reset:
             state = json.loads(probe.trigger("/reset").message)
@@ -243,7 +255,7 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
         assert max(times) - min(times) == (2 * steps + 1) * 50_000_000  # two episodes and nothing more
 
 
-@pytest.mark.parametrize("stall", ["mid-episode", "past-the-end"])
+@pytest.mark.parametrize("stall", ["mid-episode", "past-the-end", "past-the-writers"])
 def test_a_recorder_that_stalls_loses_nothing(graph, tmp_path, stall):
     """A recorder that stops for a while (SIGSTOP: a descheduled process on a loaded machine) while the
     lockstep loop runs on keeps every message of the reliable streams: their writers keep the last
@@ -252,9 +264,13 @@ def test_a_recorder_that_stalls_loses_nothing(graph, tmp_path, stall):
     * ``mid-episode``: the stall covers 200 steps of a long episode, and the loop still runs at SIGCONT.
     * ``past-the-end``: the episode ends during the stall, so nothing new is published after it.  The
       missed messages come only when their writers resend them (on a heartbeat, seconds later); the
-      recording waits for them (with a 1 s closing wait it ended with about a third of each stream)."""
+      recording waits for them (with a 1 s closing wait it ended with about a third of each stream).
+    * ``past-the-writers``: the stall covers 1500 steps, more than the writers keep, so messages are
+      lost; the recorder says how many of each stream, and the count is exact."""
     procs, probe, logs = graph
-    steps = 6000 if stall == "mid-episode" else 600  # past-the-end: the stall covers 300 steps, under 1000
+    stalled_steps = {"mid-episode": 200, "past-the-writers": 1500}.get(stall)
+    # past-the-end: the stall covers 300 steps, under 1000; past-the-writers: 1500 from step 300
+    steps = {"mid-episode": 6000, "past-the-end": 600, "past-the-writers": 2500}[stall]
     assert probe.set_parameter("/sim", "trial_steps", steps)
     # The arena of an earlier reset (by a test before this one) is latched: recorded too.
     old_arena = int(probe.trigger("/episode_status").success)
@@ -268,24 +284,67 @@ def test_a_recorder_that_stalls_loses_nothing(graph, tmp_path, stall):
             recorder.send_signal(signal.SIGSTOP)
             try:
                 stopped_at = status()["steps"]
-                if stall == "mid-episode":  # the loop runs on for at least 200 steps (each 7 messages)
-                    assert probe.spin_until(lambda: status()["steps"] >= stopped_at + 200, 60)
+                if stalled_steps:  # the loop runs on for that many steps (each 7 messages)
+                    assert probe.spin_until(lambda: status()["steps"] >= stopped_at + stalled_steps, 60)
                 else:
                     assert probe.spin_until(lambda: status()["reason"] != "running", 60)
                     probe.spin_until(lambda: False, 2.0)  # and 2 s more: the recorder heard nothing for that long
             finally:
                 recorder.send_signal(signal.SIGCONT)
             resumed = status()
-            assert (resumed["reason"] == "running") == (stall == "mid-episode"), (stopped_at, resumed)
+            assert (resumed["reason"] == "running") == (stall != "past-the-end"), (stopped_at, resumed)
             assert recorder.wait(timeout=deadline(60)) == 0, (logs / "record.err").read_text()[-3000:]
     finally:
         assert probe.set_parameter("/sim", "trial_steps", TRIAL["steps"])
     counts = {t: open_bag(tmp_path / "stalled").topics[t].count for t in TOPICS}
     # /clock is best-effort (the profile of rclpy's TimeSource): what the transport could not hold
-    # during the stall is gone, by design.  Every reliable stream is whole.
+    # during the stall is gone, by design.  Every reliable stream is whole, or says what it lost.
     assert 0 < counts.pop("/clock") <= steps + 1
+    reported = re.findall(r"the recording misses messages its publishers sent: (.*)", (logs / "record.err").read_text())
+    lost = {topic: int(n) for n, topic in re.findall(r"(\d+) on (\S+?)(?:,|$)", reported[-1])} if reported else {}
+    if stall == "past-the-writers":
+        assert set(lost) == {"/ir", "/cmd_vel", "/teaching_input", "/odom"}, reported
+        assert all(n > 0 for n in lost.values()), lost
+    else:
+        assert lost == {}, reported
+    recorded = {t: counts[t] + lost.get(t, 0) for t in counts}
+    assert recorded == {"/markers": 1 + old_arena, "/ir": steps, "/cmd_vel": steps, "/teaching_input": steps,
+                        "/odom": steps + 1, "/episode/result": 1}, (stopped_at, resumed["steps"], lost)
+
+
+def test_a_recorder_slower_than_the_loop_catches_up_from_its_queue(graph, tmp_path):
+    """The recorder runs a quarter of the time through a long episode (SIGSTOP 30 ms, SIGCONT 10 ms:
+    its share of a loaded machine), too slow to keep up with the lockstep loop.  What its callbacks
+    have not yet taken waits in its subscriptions' queue (``record.QUEUE_DEPTH``), and the recording
+    catches up after the episode: every reliable stream whole, nothing reported lost (at depth 1000 it
+    lost 1,094 to 1,190 messages of each stream, and said so)."""
+    procs, probe, logs = graph
+    steps = 3000
+    assert probe.set_parameter("/sim", "trial_steps", steps)
+    old_arena = int(probe.trigger("/episode_status").success)
+    status = lambda: json.loads(probe.trigger("/episode_status").message)  # noqa: E731
+    try:
+        with running_recorder(probe, logs, tmp_path / "slow", ["--episodes", "1"]) as recorder:
+            if old_arena:
+                wait_for_the_latched_arena(probe, logs)
+            probe.trigger("/reset")
+            cycles = 0
+            while status()["reason"] == "running":
+                recorder.send_signal(signal.SIGSTOP)
+                try:
+                    probe.spin_until(lambda: False, 0.03)
+                finally:
+                    recorder.send_signal(signal.SIGCONT)
+                probe.spin_until(lambda: False, 0.01)
+                cycles += 1
+            assert recorder.wait(timeout=deadline(120)) == 0, (logs / "record.err").read_text()[-3000:]
+    finally:
+        assert probe.set_parameter("/sim", "trial_steps", TRIAL["steps"])
+    counts = {t: open_bag(tmp_path / "slow").topics[t].count for t in TOPICS}
+    assert 0 < counts.pop("/clock") <= steps + 1
+    assert "misses messages" not in (logs / "record.err").read_text()
     assert counts == {"/markers": 1 + old_arena, "/ir": steps, "/cmd_vel": steps, "/teaching_input": steps,
-                      "/odom": steps + 1, "/episode/result": 1}, (stopped_at, resumed["steps"])
+                      "/odom": steps + 1, "/episode/result": 1}, cycles
 
 
 def test_replay_into_a_live_subscriber(graph, tmp_path):
@@ -477,8 +536,13 @@ class _NoGraph:
     def resolve_topic_name(self, name: str) -> str:  # in the root namespace
         return name if name.startswith("/") else "/" + name
 
+    publishers: dict[str, int] = {}  # topic -> how many publishers the test says it has
+
     def get_topic_names_and_types(self) -> list:
         return []
+
+    def count_publishers(self, topic: str) -> int:
+        return self.publishers.get(topic, 0)
 
     def create_timer(self, period: float, callback) -> None:
         return None
@@ -507,6 +571,38 @@ def test_a_recorder_that_fell_behind_still_stamps_a_command_with_the_observation
     ir(_stamped(LaserScan, 50_000_000), at(2))
     ir(_stamped(LaserScan, 100_000_000), at(4))
     assert [t for topic, t in writer.written if topic == "/cmd_vel"] == [0, 50_000_000]
+
+
+def test_a_gap_in_a_sole_publishers_sequence_is_counted_as_lost():
+    """Each message's publication sequence number: a stream with one publisher that jumps from 2 to 5
+    lost 3 and 4, said once while recording and counted at the end.  A new writer (its count starts
+    again) loses nothing; a stream with two publishers (whose counts interleave) is not checked, and
+    one whose publishers changed starts its count afresh."""
+    from sensor_msgs.msg import LaserScan
+
+    from led_ros.nodes.record import RecorderNode, stamp_offset
+
+    graph, lines, warnings = _NoGraph(), [], []
+    graph.publishers = {"/ir": 1, "/odom": 2}
+    recorder = RecorderNode(graph, _Writer(), [], False, "wall", {}, 0.0, log=lines.append, warn=warnings.append)
+    ir = recorder._callback("/ir", stamp_offset(LaserScan), False, False, True)
+    odom = recorder._callback("/odom", stamp_offset(LaserScan), False, False, True)
+    recorder.discover()  # the publisher counts of the streams now subscribed
+    source = time.time_ns()
+    for k, sequence in enumerate([1, 2, 5, 6, 1, 2, 9]):  # a new writer at the second 1: 2 -> 9 is a gap again
+        ir(_stamped(LaserScan, k), {"source_timestamp": source + k, "publication_sequence_number": sequence})
+        odom(_stamped(LaserScan, k), {"source_timestamp": source + k, "publication_sequence_number": 3 * sequence})
+    assert recorder.lost == {"/ir": 2 + 6}
+    assert len(warnings) == 1 and warnings[0].startswith("messages lost on /ir")
+    # A second publisher comes and the first goes: the one left counts from where it is, not from 9.
+    for publishers, sequence in [(2, 10), (2, 40), (1, 41)]:
+        graph.publishers["/ir"] = publishers
+        recorder.discover()
+        ir(_stamped(LaserScan, 7), {"source_timestamp": source + 7, "publication_sequence_number": sequence})
+    assert recorder.lost == {"/ir": 8}
+    recorder.finish()
+    assert warnings[-1] == "the recording misses messages its publishers sent: 8 on /ir"
+    assert not any("lost" in line or "misses" in line for line in lines)
 
 
 def test_a_late_teaching_input_does_not_hide_the_step_a_command_answers():

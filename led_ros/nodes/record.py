@@ -16,7 +16,10 @@ say).
   script can wait until a latched message has arrived.
 * **QoS.**  Like rosbag2: reliable if every publisher is, transient-local if every publisher is (so
   the latched ``markers`` arena is recorded even when the recording starts later), keep-last with
-  a deep queue so a burst of lockstep steps is not lost.
+  a deep queue (``QUEUE_DEPTH``) so that a recorder slower than the lockstep loop catches up later.
+* **Losses are said.**  A reliable stream with one publisher is checked by its publication sequence
+  numbers: a gap (the recorder fell further behind than the writers and its queue hold) is logged
+  as a warning when it happens, and the count of each stream's missing messages at the end.
 * **Time.**  ``--time sim`` (default): a message's log time is its sim time, the stamp it carries
   (the header stamp, the ``/clock`` value, the first marker's stamp) or, for a message without one
   (``cmd_vel``), the latest sim time seen; so a lockstep command gets the stamp
@@ -73,6 +76,12 @@ HIDDEN = ("/rosout", "/parameter_events")
 # what a stalled recorder missed.  Only a stream that never ends with the episode waits this long.
 CLOSING_SECONDS = 10.0
 UNSTAMPED_WAIT_NS = 200_000_000  # wall time after its arrival that an unstamped message waits for its sim time
+# Keep-last depth of the recorder's own subscriptions.  While the Python callbacks fall behind (a
+# loaded machine, a loop faster than the recording), the DDS threads keep accepting into this queue.
+# At depth 1000, a recorder under cProfile lost a fifth of every stream of a 6000-step lockstep
+# episode, silently: the writers' 1000 and the readers' 1000 both overran.  Memory grows only with
+# what is queued: the same peak RSS at depth 100000 as at 1000 (158 and 163 MB on that episode).
+QUEUE_DEPTH = 100_000
 
 
 def stamp_offset(msg_class: type) -> tuple[int, bool] | None:
@@ -118,7 +127,8 @@ class RecorderNode:
     """The recording logic around an rclpy node: discovery, subscriptions, sim time, limits."""
 
     def __init__(self, node: Any, writer: Any, topics: Sequence[str], record_all: bool, time_source: str,
-                 limits: dict[str, float], flush_period: float, log: Callable[[str], None]) -> None:
+                 limits: dict[str, float], flush_period: float, log: Callable[[str], None],
+                 warn: Callable[[str], None] | None = None) -> None:
         from rclpy.qos import QoSProfile
 
         self.node = node
@@ -128,6 +138,7 @@ class RecorderNode:
         self.time_source = time_source
         self.limits = limits
         self.log = log
+        self.warn = warn or log
         self.subscriptions: dict[str, Any] = {}
         self.sim_ns = 0
         # Unstamped messages awaiting their sim time: (source time, arrival time, topic, data, is_result).
@@ -142,6 +153,11 @@ class RecorderNode:
         self.newest: dict[str, tuple[int, int | None, int]] = {}
         self.reliable: set[str] = set()  # the streams whose missed messages are resent
         self.heard: set[str] = set()  # topics a message has arrived on (each is logged once)
+        # Loss accounting, by each writer's publication sequence numbers.  rmw gives no writer id with a
+        # message, so only a reliable stream with exactly one publisher is checked.
+        self.sole_publisher: set[str] = set()
+        self.last_sequence: dict[str, int] = {}
+        self.lost: dict[str, int] = {}
         self.results = 0
         self.closing: int | None = None  # source time of the last episode's result
         self.closing_stamp = 0  # the latest step of the last episode (its stamp)
@@ -170,6 +186,7 @@ class RecorderNode:
         from led_ros.bags.reader import message_class
         from led_ros.bags.writer import qos_from_rclpy
 
+        self._count_publishers()
         found = []
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.subscriptions:
@@ -196,13 +213,33 @@ class RecorderNode:
                                   str(infos[0].topic_type_hash))
             reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
             latched = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
-            qos = self._qos_class(history=HistoryPolicy.KEEP_LAST, depth=1000,
+            qos = self._qos_class(history=HistoryPolicy.KEEP_LAST, depth=QUEUE_DEPTH,
                                   reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                                   durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
             self.subscriptions[topic] = self.node.create_subscription(
                 cls, topic, self._callback(topic, stamp_offset(cls), topic.endswith("/episode/result"), latched,
                                            reliable), qos, raw=True)
             self.log(f"recording {topic} ({type_name})")
+
+    def _count_publishers(self) -> None:
+        """Which reliable streams have one publisher; a stream whose publishers changed starts its
+        sequence afresh (a new writer counts from 1)."""
+        sole = {topic for topic in self.reliable if self.node.count_publishers(topic) == 1}
+        for topic in sole ^ self.sole_publisher:
+            self.last_sequence.pop(topic, None)
+        self.sole_publisher = sole
+
+    def _count_lost(self, topic: str, sequence: int | None) -> None:
+        """Count the messages a gap in ``topic``'s publication sequence says never arrived."""
+        if sequence is None or topic not in self.sole_publisher:
+            return
+        last = self.last_sequence.get(topic)
+        self.last_sequence[topic] = sequence
+        if last is not None and sequence > last + 1:
+            if topic not in self.lost:
+                self.warn(f"messages lost on {topic}: the recorder fell more than {QUEUE_DEPTH} messages "
+                         "behind its publishers (the count comes at the end)")
+            self.lost[topic] = self.lost.get(topic, 0) + sequence - last - 1
 
     def _callback(self, topic: str, offset: tuple[int, bool] | None, is_result: bool,
                   latched: bool, reliable: bool) -> Callable[[bytes, dict], None]:
@@ -215,6 +252,8 @@ class RecorderNode:
             if topic not in self.heard:
                 self.heard.add(topic)
                 self.log(f"first message on {topic}")
+            if reliable and not latched:
+                self._count_lost(topic, info.get("publication_sequence_number"))
             source = int(info.get("source_timestamp") or time.time_ns())
             stamp = _stamp_of(data, offset)
             if not latched and source >= self.newest.get(topic, (0, None, 0))[0]:
@@ -335,6 +374,9 @@ class RecorderNode:
         """Write what is still pending (at the end of the recording)."""
         self._write_latched(None)
         self._resolve_ready(everything=True)
+        if self.lost:
+            self.warn("the recording misses messages its publishers sent: "
+                     + ", ".join(f"{n} on {topic}" for topic, n in sorted(self.lost.items())))
 
     def unfinished_streams(self) -> list[str]:
         """The reliable streams that have not yet delivered the last episode's end (``--episodes``).
@@ -468,7 +510,8 @@ def main(args: Sequence[str] | None = None) -> int:
     try:
         recorder = RecorderNode(node, writer, options.topics, options.all, options.time,
                                 {"duration": options.duration, "messages": options.messages,
-                                 "episodes": options.episodes}, options.flush_period, log)
+                                 "episodes": options.episodes}, options.flush_period, log,
+                                node.get_logger().warning)
         # Not make_executor's EventsExecutor: Jazzy's (rclpy 7.1) cannot take the raw (serialized)
         # messages recorded here ("SystemError: null argument to internal routine").
         executor = SingleThreadedExecutor()
