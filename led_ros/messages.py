@@ -167,8 +167,11 @@ def wheels_to_twist(v_left: float, v_right: float, axle: float) -> tuple[float, 
     return 0.5 * (v_left + v_right), (v_right - v_left) / axle
 
 
-def twist_msg(linear_x: float, angular_z: float) -> Twist:
-    msg = Twist()
+def twist_msg(linear_x: float, angular_z: float, out: Twist | None = None) -> Twist:
+    """A Twist of the forward and yaw speeds; with ``out``, a Twist this function made earlier,
+    only its two speeds are rewritten (a lockstep controller reuses one message: a new Twist and
+    its two Vector3s cost more than the publish)."""
+    msg = Twist() if out is None else out
     msg.linear.x = float(linear_x)
     msg.angular.z = float(angular_z)
     return msg

@@ -56,6 +56,7 @@ __all__ = [
     "NetworkShape",
     "logistic",
     "forward",
+    "propagate",
     "gradient",
     "backprop_online",
     "backprop_batch",
@@ -196,7 +197,7 @@ def forward(shape: NetworkShape, params: ArrayLike, inputs: ArrayLike) -> np.nda
             raise ValueError(
                 f"inputs has sets for {inputs.shape[0]} nets, params has {params.shape[0]} nets"
             )
-    return _propagate(shape, params, inputs)[1]
+    return propagate(shape, params, inputs)[1]
 
 
 def gradient(
@@ -256,14 +257,18 @@ def mean_squared_error(
     params (n_params,), inputs (N, I), targets (N, O).
     """
     params, inputs, targets = _check_training(shape, params, inputs, targets)
-    outputs = _propagate(shape, params, inputs)[1]
+    outputs = propagate(shape, params, inputs)[1]
     return float(np.mean((targets - outputs) ** 2))
 
 
-def _propagate(
+def propagate(
     shape: NetworkShape, params: np.ndarray, inputs: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Hidden (..., N, H) and output (..., N, O) activations; inputs (..., N, I)."""
+    """Hidden (..., N, H) and output (..., N, O) activations; inputs (..., N, I).
+
+    ``forward``'s arithmetic without its checks of the arguments, for a caller that checked them
+    once and then calls it every step (``NetworkPolicy``).
+    """
     W1, b1, W2, b2 = shape.unpack(params)
     # Patterns are rows, so x @ W.T applies W to each; b[..., None, :] broadcasts
     # each net's bias over its N patterns.
@@ -276,7 +281,7 @@ def _gradient(
     shape: NetworkShape, params: np.ndarray, inputs: np.ndarray, targets: np.ndarray
 ) -> np.ndarray:
     """Unvalidated :func:`gradient`: params (n_params,), inputs (N, I), targets (N, O)."""
-    hidden, outputs = _propagate(shape, params, inputs)
+    hidden, outputs = propagate(shape, params, inputs)
     W2 = shape.unpack(params)[2]
     delta_o = (targets - outputs) * outputs * (1.0 - outputs)  # (N, O)
     delta_h = (delta_o @ W2) * hidden * (1.0 - hidden)  # (N, H): row n is W2.T @ delta_o[n]

@@ -33,7 +33,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import pymunk
 
-from led_ros.core.network import NetworkShape, forward
+from led_ros.core.network import NetworkShape, propagate
 from led_ros.worlds.drive import body_velocity, output_to_speed
 from led_ros.worlds.ir import CYLINDER, WALL, IRModel, ir_contribution
 from led_ros.worlds.noise import noise_uniform
@@ -113,8 +113,16 @@ class NetworkPolicy:
         self.params = params
 
     def wheel_speeds(self, ir: np.ndarray, v_max: float) -> np.ndarray:
-        """(2,) left and right wheel speeds, m/s, for the observation ir (inputs,)."""
-        out = forward(self.shape, self.params, ir[None, :])[0]
+        """(2,) left and right wheel speeds, m/s, for the observation ir (inputs,).
+
+        ``forward``'s arithmetic without its checks (the parameters were checked here once), and
+        Python floats into the compiled ``output_to_speed``: a numpy scalar costs its dispatcher
+        7 us to type, a float 0.2 us (a lockstep step is 400 us in all).
+        """
+        if np.shape(ir) != (self.shape.n_inputs,):
+            raise ValueError(f"an observation of network {self.shape} has shape ({self.shape.n_inputs},), "
+                             f"got {np.shape(ir)}")
+        out = propagate(self.shape, self.params, np.asarray(ir, dtype=float)[None, :])[1][0].tolist()
         return np.array([output_to_speed(out[0], v_max), output_to_speed(out[1], v_max)])
 
 
@@ -132,12 +140,13 @@ def wheel_command(wheel_speeds: tuple[float, float] | np.ndarray, max_speed: flo
     The noise is ``motor_noise * max_speed`` times the trial's uniform noise at (key, step) on
     ``channel`` (left) and ``channel + 1`` (right), as in the fast engines.
     """
-    speeds = np.asarray(wheel_speeds, dtype=float)
-    if speeds.shape != (2,):
-        raise ValueError(f"wheel_speeds must be (left, right), got shape {speeds.shape}")
-    if not np.all(np.isfinite(speeds)):
-        raise ValueError(f"wheel_speeds must be finite, got {speeds}")
-    v_l, v_r = np.clip(speeds, -max_speed, max_speed).tolist()
+    # Python floats, not a numpy array of two: a lockstep step calls this once (25 us in numpy).
+    if np.shape(wheel_speeds) != (2,):
+        raise ValueError(f"wheel_speeds must be (left, right), got shape {np.shape(wheel_speeds)}")
+    v_l, v_r = (float(v) for v in wheel_speeds)
+    if not (math.isfinite(v_l) and math.isfinite(v_r)):
+        raise ValueError(f"wheel_speeds must be finite, got {(v_l, v_r)}")
+    v_l, v_r = min(max(v_l, -max_speed), max_speed), min(max(v_r, -max_speed), max_speed)  # np.clip's values
     if motor_noise > 0.0:
         scale = motor_noise * max_speed
         v_l += scale * noise_uniform(key, step, channel)
@@ -244,12 +253,15 @@ class IRRing:
         _, _, th = arena.pose()
         axes = [(math.cos(th + off), math.sin(th + off)) for off in self.offsets]
         ir = [0.0] * len(axes)
+        # The rule's own Python source, run by the interpreter: the same float operations, so the
+        # same bits, without the compiled dispatcher's 6 us of typing per call (its table argument).
+        contribution = ir_contribution.py_func
         for kind, gap, dx, dy in arena.nearby(self._reach):
             if gap >= self._range[kind]:
                 continue
             for i, (ax, ay) in enumerate(axes):
-                ir[i] += ir_contribution(self._table, self._table_step, kind, gap, ax * dx + ay * dy,
-                                         self._exponent[kind])
+                ir[i] += contribution(self._table, self._table_step, kind, gap, ax * dx + ay * dy,
+                                      self._exponent[kind])
         for i in range(len(ir)):
             if noise > 0.0:
                 ir[i] += noise * noise_uniform(key, step, i)

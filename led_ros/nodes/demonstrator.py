@@ -89,6 +89,7 @@ class DemonstratorNode(Node):
                                                   event_callbacks=qos.fast_publisher_events())
         self._cmd_pub = self.create_publisher(Twist, m.TOPIC_CMD_VEL, qos.STREAM,
                                              event_callbacks=qos.fast_publisher_events())
+        self._cmd_msg = Twist()  # rewritten for every command (``messages.twist_msg``)
         self.create_subscription(LaserScan, m.TOPIC_IR, self.ir_callback, qos.STREAM,
                                  event_callbacks=qos.fast_subscription_events())
         self._state_subscribed = False
@@ -156,7 +157,7 @@ class DemonstratorNode(Node):
         # sim's resend of this observation must then get an answer.
         if command and self._cmd_pub.get_subscription_count() > 0:
             self._commanded = key
-            self._cmd_pub.publish(m.twist_msg(v, w))
+            self._cmd_pub.publish(m.twist_msg(v, w, out=self._cmd_msg))
         if teach:
             self._taught = key
             self._teaching_pub.publish(m.twist_stamped(v, w, stamp))

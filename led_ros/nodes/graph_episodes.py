@@ -185,6 +185,7 @@ class EpisodeClient:
         self._group = {"callback_group": callback_group}
         self._cmd_pub = node.create_publisher(Twist, m.TOPIC_CMD_VEL, qos.STREAM,
                                               event_callbacks=qos.fast_publisher_events(), **self._group)
+        self._cmd_msg = Twist()  # rewritten for every command (``messages.twist_msg``)
         self._scan_subs: dict[str, Any] = {}
         self._subscribe_scans([m.TOPIC_IR])
         self._result_sub = node.create_subscription(DiagnosticArray, m.TOPIC_RESULT, self._result_callback, qos.STREAM,
@@ -341,7 +342,7 @@ class EpisodeClient:
         episode.steps += 1
         episode.last_progress = time.monotonic()
         v, w = m.wheels_to_twist(v_left, v_right, episode.axle)
-        self._cmd_pub.publish(m.twist_msg(v, w))
+        self._cmd_pub.publish(m.twist_msg(v, w, out=self._cmd_msg))
         if episode.untaught is not None and stamp in episode.teaching:
             self._advance(episode)  # the teaching input came first
 

@@ -84,6 +84,7 @@ class PolicyNode(Node):
         self._commanded = -1  # stamp (ns) of the last command
         self._cmd_pub = self.create_publisher(Twist, m.TOPIC_CMD_VEL, qos.STREAM,
                                              event_callbacks=qos.fast_publisher_events())
+        self._cmd_msg = Twist()  # rewritten for every command (``messages.twist_msg``)
         self._observations = m.ObservationAssembler(self._policy.scans)
         self._subscribed: set[str] = set()
         self._subscribe()
@@ -128,7 +129,7 @@ class PolicyNode(Node):
         v, w = m.wheels_to_twist(v_left, v_right, self._policy.world.axle)
         self._commanded = stamp
         observations.forget_until(stamp)
-        self._cmd_pub.publish(m.twist_msg(v, w))
+        self._cmd_pub.publish(m.twist_msg(v, w, out=self._cmd_msg))
 
 
 HELP_PARAMETERS = "parameters:\n" + "\n".join(
