@@ -81,6 +81,8 @@ UNSTAMPED_WAIT_NS = 200_000_000  # wall time after its arrival that an unstamped
 # At depth 1000, a recorder under cProfile lost a fifth of every stream of a 6000-step lockstep
 # episode, silently: the writers' 1000 and the readers' 1000 both overran.  Memory grows only with
 # what is queued: the same peak RSS at depth 100000 as at 1000 (158 and 163 MB on that episode).
+# It is not unbounded: a recorder running a quarter of the time still lost 1,526 to 1,669 of each
+# 9000-step stream (2,290 and more at depth 5000), and says so (below).
 QUEUE_DEPTH = 100_000
 
 
