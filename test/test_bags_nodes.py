@@ -25,7 +25,7 @@ import signal
 import subprocess
 import time
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 import pytest
@@ -255,6 +255,39 @@ def test_every_recorded_episode_is_whole_and_an_old_arena_is_logged_on_receipt(g
         assert max(times) - min(times) == (2 * steps + 1) * 50_000_000  # two episodes and nothing more
 
 
+@contextlib.contextmanager
+def one_recorded_episode(probe: Probe, logs: Path, target: Path,
+                         steps: int) -> Iterator[tuple[subprocess.Popen, Callable[[], dict], dict[str, int]]]:
+    """A recorder of one episode (``--episodes 1``) listening, then the sim reset for an episode of
+    ``steps``: yields the recorder, the episode's status, and the messages each stream of the
+    episode has (``/clock`` aside).  The recorder has ended, with status 0, when the block ends."""
+    assert probe.set_parameter("/sim", "trial_steps", steps)
+    # The arena of an earlier reset (by a test before this one) is latched: recorded too.
+    old_arena = probe.trigger("/episode_status").success
+    published = {"/markers": 1 + int(old_arena), "/ir": steps, "/cmd_vel": steps, "/teaching_input": steps,
+                 "/odom": steps + 1, "/episode/result": 1}
+    try:
+        with running_recorder(probe, logs, target, ["--episodes", "1"]) as recorder:
+            if old_arena:
+                wait_for_the_latched_arena(probe, logs)
+            probe.trigger("/reset")
+            yield recorder, lambda: json.loads(probe.trigger("/episode_status").message), published
+            assert recorder.wait(timeout=deadline(120)) == 0, (logs / "record.err").read_text()[-3000:]
+    finally:
+        assert probe.set_parameter("/sim", "trial_steps", TRIAL["steps"])
+
+
+def recorded_or_lost(logs: Path, target: Path, steps: int) -> tuple[dict[str, int], dict[str, int]]:
+    """Per topic of a one-episode recording: the messages recorded plus those the recorder reported
+    lost; and those reported lost.  /clock is best-effort (the profile of rclpy's TimeSource): what
+    the transport could not hold is gone, by design, so it is only bounded."""
+    bag = open_bag(target)
+    counts = {t: bag.topics[t].count for t in TOPICS if t != "/clock"}
+    assert 0 < bag.topics["/clock"].count <= steps + 1
+    lost = reported_losses(logs)
+    return {t: counts[t] + lost.get(t, 0) for t in counts}, lost
+
+
 @pytest.mark.parametrize("stall", ["mid-episode", "past-the-end", "past-the-writers"])
 def test_a_recorder_that_stalls_loses_nothing(graph, tmp_path, stall):
     """A recorder that stops for a while (SIGSTOP: a descheduled process on a loaded machine) while the
@@ -271,44 +304,27 @@ def test_a_recorder_that_stalls_loses_nothing(graph, tmp_path, stall):
     stalled_steps = {"mid-episode": 200, "past-the-writers": 1500}.get(stall)
     # past-the-end: the stall covers 300 steps, under 1000; past-the-writers: 1500 from step 300
     steps = {"mid-episode": 3000, "past-the-end": 600, "past-the-writers": 2500}[stall]
-    assert probe.set_parameter("/sim", "trial_steps", steps)
-    # The arena of an earlier reset (by a test before this one) is latched: recorded too.
-    old_arena = int(probe.trigger("/episode_status").success)
-    status = lambda: json.loads(probe.trigger("/episode_status").message)  # noqa: E731
-    try:
-        with running_recorder(probe, logs, tmp_path / "stalled", ["--episodes", "1"]) as recorder:
-            if old_arena:
-                wait_for_the_latched_arena(probe, logs)
-            probe.trigger("/reset")
-            assert probe.spin_until(lambda: status()["steps"] >= (100 if stall == "mid-episode" else 300), 60)
-            recorder.send_signal(signal.SIGSTOP)
-            try:
-                stopped_at = status()["steps"]
-                if stalled_steps:  # the loop runs on for that many steps (each 7 messages)
-                    assert probe.spin_until(lambda: status()["steps"] >= stopped_at + stalled_steps, 60)
-                else:
-                    assert probe.spin_until(lambda: status()["reason"] != "running", 60)
-                    probe.spin_until(lambda: False, 2.0)  # and 2 s more: the recorder heard nothing for that long
-            finally:
-                recorder.send_signal(signal.SIGCONT)
-            resumed = status()
-            assert (resumed["reason"] == "running") == (stall != "past-the-end"), (stopped_at, resumed)
-            assert recorder.wait(timeout=deadline(60)) == 0, (logs / "record.err").read_text()[-3000:]
-    finally:
-        assert probe.set_parameter("/sim", "trial_steps", TRIAL["steps"])
-    counts = {t: open_bag(tmp_path / "stalled").topics[t].count for t in TOPICS}
-    # /clock is best-effort (the profile of rclpy's TimeSource): what the transport could not hold
-    # during the stall is gone, by design.  Every reliable stream is whole, or says what it lost.
-    assert 0 < counts.pop("/clock") <= steps + 1
-    lost = reported_losses(logs)
+    with one_recorded_episode(probe, logs, tmp_path / "stalled", steps) as (recorder, status, published):
+        assert probe.spin_until(lambda: status()["steps"] >= (100 if stall == "mid-episode" else 300), 60)
+        recorder.send_signal(signal.SIGSTOP)
+        try:
+            stopped_at = status()["steps"]
+            if stalled_steps:  # the loop runs on for that many steps (each 7 messages)
+                assert probe.spin_until(lambda: status()["steps"] >= stopped_at + stalled_steps, 60)
+            else:
+                assert probe.spin_until(lambda: status()["reason"] != "running", 60)
+                probe.spin_until(lambda: False, 2.0)  # and 2 s more: the recorder heard nothing for that long
+        finally:
+            recorder.send_signal(signal.SIGCONT)
+        resumed = status()
+        assert (resumed["reason"] == "running") == (stall != "past-the-end"), (stopped_at, resumed)
+    recorded, lost = recorded_or_lost(logs, tmp_path / "stalled", steps)
     if stall == "past-the-writers":
         assert set(lost) == {"/ir", "/cmd_vel", "/teaching_input", "/odom"}, lost
         assert all(n > 0 for n in lost.values()), lost
     else:
         assert lost == {}
-    recorded = {t: counts[t] + lost.get(t, 0) for t in counts}
-    assert recorded == {"/markers": 1 + old_arena, "/ir": steps, "/cmd_vel": steps, "/teaching_input": steps,
-                        "/odom": steps + 1, "/episode/result": 1}, (stopped_at, resumed["steps"], lost)
+    assert recorded == published, (stopped_at, resumed["steps"], lost)
 
 
 def test_a_recorder_slower_than_the_loop_catches_up_from_its_queue(graph, tmp_path):
@@ -320,32 +336,18 @@ def test_a_recorder_slower_than_the_loop_catches_up_from_its_queue(graph, tmp_pa
     1,190 of each stream, and said so."""
     procs, probe, logs = graph
     steps = 3000
-    assert probe.set_parameter("/sim", "trial_steps", steps)
-    old_arena = int(probe.trigger("/episode_status").success)
-    status = lambda: json.loads(probe.trigger("/episode_status").message)  # noqa: E731
-    try:
-        with running_recorder(probe, logs, tmp_path / "slow", ["--episodes", "1"]) as recorder:
-            if old_arena:
-                wait_for_the_latched_arena(probe, logs)
-            probe.trigger("/reset")
-            cycles = 0
-            while status()["reason"] == "running":
-                recorder.send_signal(signal.SIGSTOP)
-                try:
-                    probe.spin_until(lambda: False, 0.03)
-                finally:
-                    recorder.send_signal(signal.SIGCONT)
-                probe.spin_until(lambda: False, 0.01)
-                cycles += 1
-            assert recorder.wait(timeout=deadline(120)) == 0, (logs / "record.err").read_text()[-3000:]
-    finally:
-        assert probe.set_parameter("/sim", "trial_steps", TRIAL["steps"])
-    counts = {t: open_bag(tmp_path / "slow").topics[t].count for t in TOPICS}
-    assert 0 < counts.pop("/clock") <= steps + 1
-    lost = reported_losses(logs)
-    assert {t: counts[t] + lost.get(t, 0) for t in counts} == {
-        "/markers": 1 + old_arena, "/ir": steps, "/cmd_vel": steps, "/teaching_input": steps,
-        "/odom": steps + 1, "/episode/result": 1}, (cycles, lost)
+    with one_recorded_episode(probe, logs, tmp_path / "slow", steps) as (recorder, status, published):
+        cycles = 0
+        while status()["reason"] == "running":
+            recorder.send_signal(signal.SIGSTOP)
+            try:
+                probe.spin_until(lambda: False, 0.03)
+            finally:
+                recorder.send_signal(signal.SIGCONT)
+            probe.spin_until(lambda: False, 0.01)
+            cycles += 1
+    recorded, lost = recorded_or_lost(logs, tmp_path / "slow", steps)
+    assert recorded == published, (cycles, lost)
     assert all(n <= steps // 10 for n in lost.values()), lost
 
 
