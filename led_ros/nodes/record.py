@@ -232,15 +232,16 @@ class RecorderNode:
         self.sole_publisher = sole
 
     def _count_lost(self, topic: str, sequence: int | None) -> None:
-        """Count the messages a gap in ``topic``'s publication sequence says never arrived."""
+        """Count the messages a gap in ``topic``'s publication sequence says never arrived (only
+        ``sole_publisher`` streams: reliable, not latched, one publisher)."""
         if sequence is None or topic not in self.sole_publisher:
             return
         last = self.last_sequence.get(topic)
         self.last_sequence[topic] = sequence
         if last is not None and sequence > last + 1:
             if topic not in self.lost:
-                self.warn(f"messages lost on {topic}: the recorder fell more than {QUEUE_DEPTH} messages "
-                         "behind its publishers (the count comes at the end)")
+                self.warn(f"messages lost on {topic}: the recorder fell further behind its publishers than "
+                          "they and its queue hold (the count comes at the end)")
             self.lost[topic] = self.lost.get(topic, 0) + sequence - last - 1
 
     def _callback(self, topic: str, offset: tuple[int, bool] | None, is_result: bool,
@@ -254,8 +255,7 @@ class RecorderNode:
             if topic not in self.heard:
                 self.heard.add(topic)
                 self.log(f"first message on {topic}")
-            if reliable and not latched:
-                self._count_lost(topic, info.get("publication_sequence_number"))
+            self._count_lost(topic, info.get("publication_sequence_number"))
             source = int(info.get("source_timestamp") or time.time_ns())
             stamp = _stamp_of(data, offset)
             if not latched and source >= self.newest.get(topic, (0, None, 0))[0]:

@@ -8,9 +8,9 @@ finished run (it has ``summary.json``) is skipped; an interrupted one resumes fr
 
 Stopping.  The first Ctrl-C (SIGINT, to the process group as a terminal sends it) or SIGTERM stops
 the campaign within a few seconds: queued runs are cancelled, running ones stop after their current
-iteration, checkpointed (the local workers ignore SIGINT and watch a shared event instead), and the command
-exits 130.  A run's bad-input error stops the campaign the same way and is reported with the run's
-name.  Started again, the campaign resumes.
+iteration, checkpointed (the local workers ignore SIGINT and watch a shared event instead), and the
+command exits 130.  A run's bad-input error stops the campaign the same way and is reported with the
+run's name.  Started again, the campaign resumes.
 """
 
 from __future__ import annotations
@@ -254,7 +254,8 @@ def _run_local(jobs: list[Job], budget: Budget, root: Path, workers: int, _addre
         running = [f for f in futures if not f.cancel() and not f.done()]
         wait(running, timeout=STOP_GRACE_SECONDS)
         # A worker still busy (compiling a kernel, or in a long evaluation) is killed: its last
-        # checkpoint is whole, at most CHECKPOINT_SECONDS behind.  (ProcessPoolExecutor.kill_workers arrives in Python 3.14.)
+        # checkpoint is whole, at most CHECKPOINT_SECONDS behind.  (ProcessPoolExecutor.kill_workers
+        # arrives in Python 3.14.)
         for process in list((getattr(pool, "_processes", None) or {}).values()):
             if process.is_alive():
                 process.kill()
