@@ -53,6 +53,7 @@ from led_ros.core.netkernels import (
     forward_into,
 )
 from led_ros.core.network import NetworkShape
+from led_ros.core.vmath import cos_sin
 from led_ros.core.patterns import Driver, LearnResult
 from led_ros.engines.lanes import (
     BLOCK,
@@ -209,8 +210,7 @@ def episode(w, tp, params, n_hidden, driver, learn, lr, grad, cyl, start, key, r
     state = fitness_start(tp, x, y)
     sq_error = 0.0
     for t in range(w.steps):
-        c = math.cos(th)
-        s = math.sin(th)
+        c, s = cos_sin(th)
         read_ir(w, x, y, c, s, cyl, key, t, ir, ux, uy)
         if driver == DRIVER_DEMONSTRATOR or learn != LEARN_NONE or record:
             demo_l, demo_r = demonstrate(tp, ir, w.vmax)
@@ -317,9 +317,8 @@ def run_lanes(w, tp, params, n_hidden, cyl, start, keys, first, count, fitness, 
     limit = (r + w.cyl_r) * (r + w.cyl_r)
     noisy = w.sensor_noise > 0.0
     for t in range(w.steps):
-        for j in range(count):  # one loop: LLVM makes the pair one sincos call (the same bits)
-            c[j] = math.cos(th[j])
-            s[j] = math.sin(th[j])
+        for j in range(count):
+            c[j], s[j] = cos_sin(th[j])
         # Which lanes have a wall or a cylinder within IR range (the scalar kernel's culling tests),
         # and whether any lane has each object in range.
         for j in range(count):
@@ -500,7 +499,8 @@ def _ir_batch(w, poses, cylinders, out):
     uy = np.empty(out.shape[1])
     for k in range(poses.shape[0]):
         th = poses[k, 2]
-        read_ir(w, poses[k, 0], poses[k, 1], math.cos(th), math.sin(th), cylinders[k], np.uint64(0), 0, out[k], ux, uy)
+        c, s = cos_sin(th)
+        read_ir(w, poses[k, 0], poses[k, 1], c, s, cylinders[k], np.uint64(0), 0, out[k], ux, uy)
 
 
 class KheperaFastEngine:

@@ -8,9 +8,9 @@ input) is added here as an exact 0.0, and a branch becomes a select.  So a lane'
 depend on its neighbours, on its place in a vector or on how lanes are split into blocks, and the
 batched kernels equal the scalar one bit for bit.
 
-exp is computed in the kernels (``netkernels.exp``, the C library's algorithm), so it vectorises;
-the math library's cos, sin, atan2 and asin have no vector form that rounds as the scalar calls
-do, and stay scalar calls in loops of their own.
+The math library's functions are calls that no lane loop vectorises, so the kernels compute their
+own: exp (``netkernels.exp``, the C library's algorithm and bits) and cos, sin, atan2 and asin
+(``led_ros.core.vmath``, msun's algorithms, branch-free), the scalar kernels the same as the lanes.
 
 Timing (``python -m led_ros.bench --compare``) chose the block sizes and four terms per pass of
 the input sums; a block's lane loops cost a fixed set-up each step, so blocks are as large as

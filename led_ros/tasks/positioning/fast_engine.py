@@ -38,6 +38,7 @@ from led_ros.core.netkernels import (
     forward_into,
 )
 from led_ros.core.network import NetworkShape
+from led_ros.core.vmath import asin, atan2, cos_sin
 from led_ros.core.patterns import Driver, LearnResult
 from led_ros.engines.lanes import (
     check_exponents,
@@ -256,8 +257,7 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
     steps = 0
     use_demo = driver == DRIVER_DEMONSTRATOR or learn != LEARN_NONE
     for t in range(w.steps):
-        c = math.cos(th)
-        s = math.sin(th)
+        c, s = cos_sin(th)
         _read_inputs(w, x, y, th, c, s, cyl, key, t, ir, inp)
         if use_demo or record:
             demo_l, demo_r = demonstrator_speeds(x, y, th, rx, ry, bx, by, w.demo_k, w.demo_vmax,
@@ -387,7 +387,6 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
     h0, h1 = np.empty(count), np.empty(count)
     red_front = np.empty(count, dtype=np.int64)
     piece_lo, piece_hi = np.empty((3, count)), np.empty((3, count))
-    a, b = np.empty(count), np.empty(count)
     sectors = np.empty((3, _SECTORS, count))
     pre = np.empty((n_hidden, count))
     hid = np.empty((n_hidden, count))
@@ -407,9 +406,8 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
         if live == 0:
             break
         n = live
-        for j in range(n):  # one loop: LLVM makes the pair one sincos call (the same bits)
-            c[j] = math.cos(th[j])
-            s[j] = math.sin(th[j])
+        for j in range(n):
+            c[j], s[j] = cos_sin(th[j])
         # IR: which lanes have something in range (``_read_inputs``'s tests), then object by object.
         for j in range(n):
             gaps[0, j] = x[j] - r
@@ -486,20 +484,13 @@ def _run_lanes(w: _World, params: np.ndarray, n_hidden: int, cyl: np.ndarray, st
             ex1, ey1 = bx[j] - x[j], by[j] - y[j]
             d0[j] = math.sqrt(ex0 * ex0 + ey0 * ey0)
             d1[j] = math.sqrt(ex1 * ex1 + ey1 * ey1)
-            b0[j] = c[j] * ey0 - s[j] * ex0  # atan2's arguments, y here and x in a
-            a[j] = c[j] * ex0 + s[j] * ey0
-            b1[j] = c[j] * ey1 - s[j] * ex1
-            b[j] = c[j] * ex1 + s[j] * ey1
+            b0[j] = atan2(c[j] * ey0 - s[j] * ex0, c[j] * ex0 + s[j] * ey0)
+            b1[j] = atan2(c[j] * ey1 - s[j] * ex1, c[j] * ex1 + s[j] * ey1)
             vis0 = (d0[j] > w.red_r) & ((w.camera_range <= 0.0) | (d0[j] <= w.camera_range))
             vis1 = (d1[j] > w.blue_r) & ((w.camera_range <= 0.0) | (d1[j] <= w.camera_range))
-            h0[j] = w.red_r / d0[j] if vis0 else 0.0  # asin's argument; asin(0) = 0 for the unseen
-            h1[j] = w.blue_r / d1[j] if vis1 else 0.0
+            h0[j] = asin(w.red_r / d0[j] if vis0 else 0.0)  # asin(0) = 0 for the unseen
+            h1[j] = asin(w.blue_r / d1[j] if vis1 else 0.0)
             flag[j] = vis0 & vis1
-        for j in range(n):
-            b0[j] = math.atan2(b0[j], a[j])
-            b1[j] = math.atan2(b1[j], b[j])
-            h0[j] = math.asin(h0[j])
-            h1[j] = math.asin(h1[j])
         for j in range(n):
             b1u = b0[j] + _wrap_difference(b1[j] - b0[j])  # blue's bearing unwrapped next to red's
             lo0, hi0 = b0[j] - h0[j], b0[j] + h0[j]
@@ -670,7 +661,8 @@ def _inputs_batch(w, poses, cylinders, out, raw):
     for k in range(poses.shape[0]):
         th = poses[k, 2]
         ir[:] = 0.0  # _read_inputs leaves the scratch untouched when nothing is in range
-        _read_inputs(w, poses[k, 0], poses[k, 1], th, math.cos(th), math.sin(th), cylinders[k],
+        c, s = cos_sin(th)
+        _read_inputs(w, poses[k, 0], poses[k, 1], th, c, s, cylinders[k],
                      np.uint64(0), 0, ir, out[k])
         for i in range(ir.shape[0]):
             raw[k, i] = min(max(ir[i], 0.0), 1.0)

@@ -100,6 +100,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from led_ros.core.vmath import asin, atan2
 from led_ros.worlds.ir import IRModel
 from led_ros.worlds.noise import noise_uniform
 
@@ -578,10 +579,10 @@ def camera_view(x: float, y: float, c: float, s: float, rx: float, ry: float, bx
     vis0 = d0 > red_r and (camera_range <= 0.0 or d0 <= camera_range)
     vis1 = d1 > blue_r and (camera_range <= 0.0 or d1 <= camera_range)
     # Relative bearings in [-pi, pi]: atan2 of the direction in the robot's frame.
-    b0 = math.atan2(c * ey0 - s * ex0, c * ex0 + s * ey0)
-    b1 = math.atan2(c * ey1 - s * ex1, c * ex1 + s * ey1)
-    h0 = math.asin(red_r / d0) if vis0 else 0.0
-    h1 = math.asin(blue_r / d1) if vis1 else 0.0
+    b0 = atan2(c * ey0 - s * ex0, c * ex0 + s * ey0)
+    b1 = atan2(c * ey1 - s * ex1, c * ex1 + s * ey1)
+    h0 = asin(red_r / d0) if vis0 else 0.0
+    h1 = asin(blue_r / d1) if vis1 else 0.0
     # Sector coordinates: u = (bearing - first_centre) / width + 1/2, sector j = [j, j + 1).
     shift = 0.5 - first_centre / width
     # Blue's centre bearing unwrapped next to red's, so the two intervals compare directly.
