@@ -73,6 +73,7 @@ def _ulps(value: np.ndarray, reference: np.ndarray) -> float:
 def _headings(n: int) -> dict[str, np.ndarray]:
     near_axes = RNG.integers(-4000, 4000, n) * (math.pi / 2) + RNG.standard_normal(n) * 1e-7
     return {"one turn": RNG.uniform(-4.0, 4.0, n), "many turns": RNG.uniform(-3000.0, 3000.0, n),
+            "to the domain's edge": RNG.uniform(-vmath.COS_SIN_DOMAIN, vmath.COS_SIN_DOMAIN, n),
             "near multiples of pi / 2": near_axes, "tiny": RNG.standard_normal(n) * 1e-9}
 
 

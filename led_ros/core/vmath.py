@@ -13,9 +13,8 @@ They are not the math library's bits (they differ from it in the last place for 
 ``test/test_vmath.py`` measures by how much), so an engine uses them everywhere it evaluates the
 world (scalar and batched kernels alike), and the reference pymunk engine keeps its own.
 
-Domains: ``cos_sin`` for |x| < 2**20 (the three-part reduction by pi/2 is exact enough there; a
-robot's heading stays far below), ``atan2`` for any finite (y, x), ``asin`` for
-x in [-1, 1].
+Domains: ``cos_sin`` for |x| < 2**20 (the three-part reduction by pi/2 holds its 2 ulps there; a
+robot's heading stays far below), ``atan2`` for any finite (y, x), ``asin`` for x in [-1, 1].
 """
 
 from __future__ import annotations

@@ -53,8 +53,8 @@ from led_ros.core.netkernels import (
     forward_into,
 )
 from led_ros.core.network import NetworkShape
-from led_ros.core.vmath import cos_sin
 from led_ros.core.patterns import Driver, LearnResult
+from led_ros.core.vmath import cos_sin
 from led_ros.engines.lanes import (
     BLOCK,
     check_exponents,

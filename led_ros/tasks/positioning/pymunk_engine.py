@@ -39,8 +39,9 @@ ring, wheel command and reset/step shell (``led_ros.engines.pymunk_common``):
   cylinder along the ray through the overlap takes it and the farther keeps its interval minus the
   nearer's: the fast engine's exact rule (``camera_view``), reached by geometry queries rather than
   by comparing closed-form ray distances.  Pieces are binned into the 12 sectors by the world's
-  ``add_interval`` and each sector is clipped at 1.  The piece lengths are differences of the same
-  asin/atan2 endpoints as the fast engine's, so the values agree to rounding (~1e-15).
+  ``add_interval`` and each sector is clipped at 1.  The piece lengths are differences of asin/atan2
+  endpoints like the fast engine's (the math library's here, ``led_ros.core.vmath``'s there, within
+  an ulp of each other), so the values agree to rounding (~1e-15).
 
 Wheel speeds, the demonstrator, sensor and motor noise and the fitness use the shared scalar rules
 of ``led_ros.worlds`` (``ir_contribution``, ``add_interval``, ``demonstrator_speeds``,
