@@ -85,6 +85,30 @@ def test_cos_sin_is_within_two_ulps_of_the_math_library(kind: str) -> None:
     assert _ulps(s, np.sin(x)) <= 2.0
 
 
+def test_cos_sin_at_multiples_of_half_pi() -> None:
+    """Where the reduction cancels almost everything: k pi / 2 rounded, r of about k ulps of pi / 2."""
+    x = np.arange(-4000, 4001) * (math.pi / 2)
+    c, s = _cos_sin(x)
+    assert _ulps(c, np.cos(x)) <= 1.0 and _ulps(s, np.sin(x)) <= 1.0
+
+
+# The share of arguments given exactly the math library's bits, as measured on 200,000 uniform ones
+# (printed beside each bound): msun's algorithms round faithfully and glibc's almost always
+# correctly, so a lost correction term shows as a lower share long before it shows as 2 ulps.
+SAME_BITS = {"cos": 0.93, "sin": 0.95, "asin below 0.5": 0.88, "asin to 0.975": 0.85, "asin to 1": 0.92}
+
+
+def test_most_values_are_the_math_librarys_bits() -> None:
+    n = 200_000
+    x = RNG.uniform(-math.pi / 4, math.pi / 4, n)  # no reduction: k_cos and k_sin alone
+    c, s = _cos_sin(x)
+    shares = {"cos": np.mean(c == np.cos(x)), "sin": np.mean(s == np.sin(x))}  # measured 0.964, 0.974
+    for name, lo, hi in (("asin below 0.5", 0.0, 0.5), ("asin to 0.975", 0.5, 0.975), ("asin to 1", 0.975, 1.0)):
+        h = RNG.uniform(lo, hi, n)  # measured 0.910, 0.871, 0.943
+        shares[name] = np.mean(_asin(h) == np.arcsin(h))
+    assert all(shares[name] >= bound for name, bound in SAME_BITS.items()), shares
+
+
 def test_atan2_is_within_one_ulp_of_the_math_library() -> None:
     n = 200_000
     y = RNG.standard_normal(n) * 10.0 ** RNG.uniform(-8, 8, n)
