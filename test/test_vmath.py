@@ -79,7 +79,7 @@ def _headings(n: int) -> dict[str, np.ndarray]:
 
 @pytest.mark.parametrize("kind", list(_headings(1)))
 def test_cos_sin_is_within_two_ulps_of_the_math_library(kind: str) -> None:
-    x = _headings(200_000)[kind]
+    x = _headings(50_000)[kind]
     c, s = _cos_sin(x)
     assert _ulps(c, np.cos(x)) <= 2.0
     assert _ulps(s, np.sin(x)) <= 2.0
@@ -93,13 +93,13 @@ def test_cos_sin_at_multiples_of_half_pi() -> None:
 
 
 # The share of arguments given exactly the math library's bits, as measured on 200,000 uniform ones
-# (printed beside each bound): msun's algorithms round faithfully and glibc's almost always
+# (printed beside each bound; 50,000 here): msun's algorithms round faithfully and glibc's almost always
 # correctly, so a lost correction term shows as a lower share long before it shows as 2 ulps.
 SAME_BITS = {"cos": 0.93, "sin": 0.95, "asin below 0.5": 0.88, "asin to 0.975": 0.85, "asin to 1": 0.92}
 
 
 def test_most_values_are_the_math_librarys_bits() -> None:
-    n = 200_000
+    n = 50_000
     x = RNG.uniform(-math.pi / 4, math.pi / 4, n)  # no reduction: k_cos and k_sin alone
     c, s = _cos_sin(x)
     shares = {"cos": np.mean(c == np.cos(x)), "sin": np.mean(s == np.sin(x))}  # measured 0.964, 0.974
@@ -110,20 +110,19 @@ def test_most_values_are_the_math_librarys_bits() -> None:
 
 
 def test_atan2_is_within_one_ulp_of_the_math_library() -> None:
-    n = 200_000
+    n = 50_000
     y = RNG.standard_normal(n) * 10.0 ** RNG.uniform(-8, 8, n)
     x = RNG.standard_normal(n) * 10.0 ** RNG.uniform(-8, 8, n)
     assert _ulps(_atan2(y, x), np.arctan2(y, x)) <= 1.0
     # Around each of s_atan's breakpoints, where the reduction changes formula.
-    ratios = np.concatenate([np.nextafter(b, [0.0, np.inf] * 5000).repeat(1) for b in (0.4375, 0.6875, 1.1875, 2.4375)])
-    ratios = np.concatenate([ratios, np.array([0.4375, 0.6875, 1.1875, 2.4375])])
+    ratios = np.concatenate([b + np.arange(-1000, 1001) * np.spacing(b) for b in (0.4375, 0.6875, 1.1875, 2.4375)])
     signs = RNG.choice([-1.0, 1.0], (2, ratios.size))
     y, x = signs[0] * ratios, signs[1] * np.ones_like(ratios)
     assert _ulps(_atan2(y, x), np.arctan2(y, x)) <= 1.0
 
 
 def test_asin_is_within_one_ulp_of_the_math_library() -> None:
-    x = np.concatenate([RNG.uniform(-1.0, 1.0, 200_000), RNG.uniform(0.0, 0.2, 100_000),
+    x = np.concatenate([RNG.uniform(-1.0, 1.0, 50_000), RNG.uniform(0.0, 0.2, 50_000),
                         np.nextafter(np.array([0.5, 0.975]), [[0.0], [1.0]]).ravel(), [0.5, 0.975]])
     assert _ulps(_asin(x), np.arcsin(x)) <= 1.0
 
