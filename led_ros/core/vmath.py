@@ -145,7 +145,7 @@ def asin(x: float) -> float:
     near_zero = x + x * ratio
     s = np.sqrt(t)
     near_one = _PIO2_HI - (2.0 * (s + s * ratio) - _PIO2_LO)  # a >= 0.975
-    w = _from_bits(_bits(s) & _HIGH_WORD)  # s to 26 bits, so w * w is exact
+    w = _from_bits(_bits(s) & _HIGH_WORD)  # s to 21 significant bits, so w * w is exact
     c = (t - w * w) / max(s + w, _SMALLEST)  # s + w = 0 only where this formula is not kept
     middle = _PIO4_HI - ((2.0 * s * ratio - (_PIO2_LO - 2.0 * c)) - (_PIO4_HI - 2.0 * w))
     big = near_one if a >= 0.975 else middle
