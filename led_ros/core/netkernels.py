@@ -14,9 +14,8 @@ from decimal import Decimal, localcontext
 
 import numba
 import numpy as np
-from llvmlite import ir as llvm_ir
-from numba.core import cgutils, types
-from numba.extending import intrinsic
+
+from led_ros.core.vmath import bits_of, fma, from_bits
 
 # Who drives an episode, and how the network learns from the teaching input meanwhile.
 DRIVER_NETWORK, DRIVER_DEMONSTRATOR = 0, 1
@@ -27,9 +26,6 @@ LEARN_NONE, LEARN_ONLINE, LEARN_BATCH = 0, 1, 2
 # library's overflow and underflow paths (errno handling) cost many times a normal exp.
 EXP_MAX = math.log(sys.float_info.max)  # the largest v with exp(v) finite
 EXP_NEGLIGIBLE = -50.0
-
-
-
 
 
 # --- exp, computed here --------------------------------------------------------------------------
@@ -66,53 +62,26 @@ def _exp_table() -> np.ndarray:
 _EXP_TABLE = _exp_table()
 
 
-@intrinsic
-def _fma(typingctx, a, b, c):  # noqa: ARG001 (numba's intrinsic signature)
-    """a * b + c rounded once (LLVM's fma: the instruction, or an exact library call)."""
-    def codegen(context, builder, signature, args):
-        double = llvm_ir.DoubleType()
-        fn = cgutils.get_or_insert_function(builder.module, llvm_ir.FunctionType(double, [double] * 3), "llvm.fma.f64")
-        return builder.call(fn, args)
-
-    return types.float64(types.float64, types.float64, types.float64), codegen
-
-
-@intrinsic
-def _bits(typingctx, x):  # noqa: ARG001
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], llvm_ir.IntType(64))
-
-    return types.uint64(types.float64), codegen
-
-
-@intrinsic
-def _from_bits(typingctx, u):  # noqa: ARG001
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], llvm_ir.DoubleType())
-
-    return types.float64(types.uint64), codegen
-
-
 @numba.njit(cache=True, inline="always")
 def exp(x: float) -> float:
     """exp(x) for x in (-512, EXP_MAX], with no branch (see above)."""
-    z = _fma(x, _EXP_INV_LN2_N, _EXP_SHIFT)
-    ki = _bits(z)
+    z = fma(x, _EXP_INV_LN2_N, _EXP_SHIFT)
+    ki = bits_of(z)
     kd = z - _EXP_SHIFT
-    r = _fma(kd, _EXP_NEG_LN2_HI_N, x)
-    r = _fma(kd, _EXP_NEG_LN2_LO_N, r)
+    r = fma(kd, _EXP_NEG_LN2_HI_N, x)
+    r = fma(kd, _EXP_NEG_LN2_LO_N, r)
     idx = (ki & np.uint64(127)) << np.uint64(1)
-    tail = _from_bits(_EXP_TABLE[idx])
+    tail = from_bits(_EXP_TABLE[idx])
     large = x >= _EXP_LARGE
     sbits = _EXP_TABLE[idx + np.uint64(1)] + (ki << np.uint64(45)) - (np.uint64(1009 << 52) if large else np.uint64(0))
-    p1 = _fma(r, _EXP_C3, _EXP_C2)
+    p1 = fma(r, _EXP_C3, _EXP_C2)
     t0 = r + tail
     r2 = r * r
-    p2 = _fma(r, _EXP_C5, _EXP_C4)
-    q = _fma(p1, r2, t0)
-    tmp = _fma(r2 * r2, p2, q)
-    scale = _from_bits(sbits)
-    y = _fma(scale, tmp, scale)
+    p2 = fma(r, _EXP_C5, _EXP_C4)
+    q = fma(p1, r2, t0)
+    tmp = fma(r2 * r2, p2, q)
+    scale = from_bits(sbits)
+    y = fma(scale, tmp, scale)
     y = y * _EXP_2_1009 if large else y
     return 1.0 + x if abs(x) < _EXP_TINY else y
 

@@ -6,7 +6,7 @@ sincos per robot and step).  These are FreeBSD msun's algorithms (``k_sin.c``, `
 ``s_atan.c``, ``e_atan2.c``, ``e_asin.c``; errors below one ulp) with every branch turned into a
 select, so a loop over lanes vectorises and a lane's result does not depend on its neighbours.
 They are plain float64 operations, no fastmath, with fused multiply-adds only where written
-(``_fma``, exact on every machine): the same bits in a scalar call and in any vector, so the
+(``fma``, exact on every machine): the same bits in a scalar call and in any vector, so the
 scalar episode kernels and the batched ones still agree bit for bit.
 
 They are not the math library's bits (they differ from it in the last place for some arguments,
@@ -21,14 +21,46 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+from llvmlite import ir as llvm_ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
-from led_ros.core.netkernels import _bits, _fma, _from_bits
-
-__all__ = ["COS_SIN_DOMAIN", "asin", "atan2", "cos_sin"]
+__all__ = ["COS_SIN_DOMAIN", "asin", "atan2", "bits_of", "cos_sin", "fma", "from_bits"]
 
 COS_SIN_DOMAIN = 2.0**20  # |x| below it, cos_sin is accurate (module docstring)
 
 _hex = float.fromhex
+
+
+# --- the kernels' building blocks (netkernels.exp uses them too) --------------------------------
+@intrinsic
+def fma(typingctx, a, b, c):  # noqa: ARG001 (numba's intrinsic signature)
+    """a * b + c rounded once (LLVM's fma: the instruction, or an exact library call)."""
+    def codegen(context, builder, signature, args):
+        double = llvm_ir.DoubleType()
+        fn = cgutils.get_or_insert_function(builder.module, llvm_ir.FunctionType(double, [double] * 3), "llvm.fma.f64")
+        return builder.call(fn, args)
+
+    return types.float64(types.float64, types.float64, types.float64), codegen
+
+
+@intrinsic
+def bits_of(typingctx, x):  # noqa: ARG001
+    """The 64 bits of the double x, as an unsigned integer."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvm_ir.IntType(64))
+
+    return types.uint64(types.float64), codegen
+
+
+@intrinsic
+def from_bits(typingctx, u):  # noqa: ARG001
+    """The double whose 64 bits are u."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvm_ir.DoubleType())
+
+    return types.float64(types.uint64), codegen
+
 
 # --- cos and sin: reduction by pi/2, then k_cos / k_sin on [-pi/4, pi/4] ------------------------
 _TWO_OVER_PI = _hex("0x1.45f306dc9c883p-1")
@@ -47,12 +79,12 @@ _C1, _C2, _C3, _C4, _C5, _C6 = (4.16666666666666019037e-02, -1.38888888888741095
 @numba.njit(cache=True, inline="always")
 def cos_sin(x: float) -> tuple[float, float]:
     """(cos x, sin x) for |x| < COS_SIN_DOMAIN, with no branch."""
-    z = _fma(x, _TWO_OVER_PI, _SHIFT)
-    quadrant = _bits(z) & np.uint64(3)
+    z = fma(x, _TWO_OVER_PI, _SHIFT)
+    quadrant = bits_of(z) & np.uint64(3)
     n = z - _SHIFT
-    r = _fma(-n, _PIO2_1, x)  # exact: the product's high part cancels x's
-    r = _fma(-n, _PIO2_2, r)
-    r = _fma(-n, _PIO2_3, r)
+    r = fma(-n, _PIO2_1, x)  # exact: the product's high part cancels x's
+    r = fma(-n, _PIO2_2, r)
+    r = fma(-n, _PIO2_3, r)
     z = r * r
     w = z * z
     # k_sin (its tail term is 0: r carries the reduction's whole result)
@@ -116,9 +148,9 @@ def atan2(y: float, x: float) -> float:
     # x = 0 divides by the smallest double instead: the ratio is then inf or huge, atan pi / 2, as for
     # x = 0 itself, and a kernel compiled with Python's error model never meets a division by zero.
     z = _atan_nonnegative(abs(y) / max(abs(x), _SMALLEST))
-    left = _bits(x) >> np.uint64(63) != np.uint64(0)  # x < 0, and x = -0.0 as e_atan2 has it
+    left = bits_of(x) >> np.uint64(63) != np.uint64(0)  # x < 0, and x = -0.0 as e_atan2 has it
     angle = _PI - (z - _PI_LO) if left else z
-    return -angle if _bits(y) >> np.uint64(63) != np.uint64(0) else angle
+    return -angle if bits_of(y) >> np.uint64(63) != np.uint64(0) else angle
 
 
 # --- asin: e_asin's two formulas, both computed, one kept --------------------------------------
@@ -145,7 +177,7 @@ def asin(x: float) -> float:
     near_zero = x + x * ratio
     s = np.sqrt(t)
     near_one = _PIO2_HI - (2.0 * (s + s * ratio) - _PIO2_LO)  # a >= 0.975
-    w = _from_bits(_bits(s) & _HIGH_WORD)  # s to 21 significant bits, so w * w is exact
+    w = from_bits(bits_of(s) & _HIGH_WORD)  # s to 21 significant bits, so w * w is exact
     c = (t - w * w) / max(s + w, _SMALLEST)  # s + w = 0 only where this formula is not kept
     middle = _PIO4_HI - ((2.0 * s * ratio - (_PIO2_LO - 2.0 * c)) - (_PIO4_HI - 2.0 * w))
     big = near_one if a >= 0.975 else middle
