@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import sys
 from pathlib import Path
 
@@ -15,6 +16,18 @@ def compiled_sources() -> list[Path]:
     pieces, and every task folder."""
     package = Path(__file__).parent
     return sorted(path for folder in ("core", "worlds", "engines", "tasks") for path in (package / folder).rglob("*.py"))
+
+
+# The numba settings this package chose (not the user): ``led_ros.bench --compare`` starts another
+# revision's tree without them, so that tree chooses its own.
+NUMBA_ENVIRONMENT_SET: set[str] = set()
+
+
+def _set_numba_option(name: str, value: str, config_name: str) -> None:
+    os.environ[name] = value
+    NUMBA_ENVIRONMENT_SET.add(name)
+    if "numba" in sys.modules:  # numba read its config already: tell it directly
+        setattr(sys.modules["numba"].config, config_name, value)
 
 
 def _key_numba_cache_by_source() -> None:
@@ -31,10 +44,34 @@ def _key_numba_cache_by_source() -> None:
     for path in compiled_sources():
         digest.update(path.read_bytes())
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    cache = str(base / "led_ros" / "numba" / digest.hexdigest()[:16])
-    os.environ["NUMBA_CACHE_DIR"] = cache
-    if "numba" in sys.modules:  # numba read its config already: tell it directly
-        sys.modules["numba"].config.CACHE_DIR = cache
+    _set_numba_option("NUMBA_CACHE_DIR", str(base / "led_ros" / "numba" / digest.hexdigest()[:16]), "CACHE_DIR")
+
+
+def _compile_without_gathers() -> None:
+    """Compile for this CPU with LLVM's ``prefer-no-gather`` tuning: table lookups in the lane
+    loops as scalar loads, not vector gathers.
+
+    On x86-64 processors with the microcode mitigation of Gather Data Sampling (Intel, 2023), a
+    gather costs many times the loads it replaces.  On the development machine (an Ice Lake Xeon
+    VM) the lanes' logistic took 8.7 ns an element with gathers and 2.3 ns without, and the fast
+    engines ran 1.2x to 1.4x faster (README, "Speed").  The machine code differs, its arithmetic
+    does not: the same loads, the same bits.  A NUMBA_CPU_FEATURES set by the user wins, and so
+    does NUMBA_ENABLE_AVX=0; processors without AVX2 have no gathers and are left alone.
+    """
+    if (os.environ.get("NUMBA_CPU_FEATURES") is not None or os.environ.get("NUMBA_ENABLE_AVX") == "0"
+            or platform.machine().lower() not in ("x86_64", "amd64")):
+        return
+    import llvmlite.binding as llvm
+
+    if llvm.llvm_version_info < (17,):  # the tuning came with LLVM 17; older ones warn and ignore it
+        return
+    try:
+        features = llvm.get_host_cpu_features().flatten()
+    except RuntimeError:  # LLVM cannot tell this host's features: leave numba's own choice
+        return
+    if "+avx2" in features.split(","):
+        _set_numba_option("NUMBA_CPU_FEATURES", f"{features},+prefer-no-gather", "CPU_FEATURES")
 
 
 _key_numba_cache_by_source()
+_compile_without_gathers()

@@ -61,6 +61,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+import led_ros
 from led_ros.config import PAPER_CONDITIONS, RunConfig
 from led_ros.core.network import NetworkShape
 from led_ros.core.xnes import XNES, XNESParams, default_popsize
@@ -101,6 +102,14 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def vector_gathers() -> str:
+    """Whether the kernels are compiled with vector gathers (``led_ros._compile_without_gathers``)."""
+    features = os.environ.get("NUMBA_CPU_FEATURES")
+    if features is None:
+        return "numba's default"
+    return "off (prefer-no-gather)" if "+prefer-no-gather" in features.split(",") else "as NUMBA_CPU_FEATURES says"
 
 
 def _task_setup(task: str):
@@ -348,6 +357,7 @@ def run_bench(seconds: float = 2.0) -> dict:
     report = {
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
         "cpu": cpu,
+        "vector_gathers": vector_gathers(),
         "repeats": REPEATS,
         "trained_generations": TRAINED_GENERATIONS,
         **per_task,
@@ -359,7 +369,7 @@ def run_bench(seconds: float = 2.0) -> dict:
     }
     lines = []
     for k, (task, f) in enumerate(per_task.items()):
-        where = f"1 core of {cpu}" if k == 0 else "1 core"
+        where = f"1 core of {cpu}, vector gathers {report['vector_gathers']}" if k == 0 else "1 core"
         lines += [
             f"{task}, fast engine, {f['shape']} network, {where}: M robot-steps/s, median [range] of "
             f"{REPEATS}: N(0, 1) {_range(f['fast']['n01'], 1e6)}, trained {_range(f['fast']['trained'], 1e6)} "
@@ -438,14 +448,22 @@ for line in sys.stdin:
 """
 
 
+def worker_environment(tree: Path) -> dict[str, str]:
+    """The environment of a worker timing ``tree``: one thread everywhere (the figures are one
+    core's, and idle BLAS threads must not spin), and none of the numba settings led_ros chose in
+    this process (``led_ros.NUMBA_ENVIRONMENT_SET``), so that each tree chooses its own."""
+    env = {k: v for k, v in os.environ.items() if k not in led_ros.NUMBA_ENVIRONMENT_SET}
+    env.update(PYTHONPATH=str(tree), NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
+               MKL_NUM_THREADS="1")
+    return env
+
+
 class _Worker:
     """A worker process timing one source tree (see ``_WORKER``)."""
 
     def __init__(self, tree: Path, data: Path, cwd: Path) -> None:
-        # One thread everywhere: the figures are one core's, and idle BLAS threads must not spin.
-        env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1",
-                   OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
-        self.proc = subprocess.Popen([sys.executable, "-c", _WORKER, str(tree), str(data)], cwd=cwd, env=env,
+        self.proc = subprocess.Popen([sys.executable, "-c", _WORKER, str(tree), str(data)], cwd=cwd,
+                                     env=worker_environment(tree),
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
 
     def wait_ready(self) -> list[str]:

@@ -125,6 +125,22 @@ def test_compare_gives_each_figure_as_this_tree_over_the_revision(repo, tmp_path
     assert len(listed.stdout.strip().splitlines()) == 1
 
 
+def test_each_tree_chooses_its_own_numba_settings(tmp_path, monkeypatch):
+    """A worker's environment keeps the user's numba settings and drops those led_ros chose in this
+    process (``led_ros.NUMBA_ENVIRONMENT_SET``): the other revision's tree must not run with this
+    tree's codegen tuning or cache."""
+    import led_ros
+
+    monkeypatch.setenv("NUMBA_CPU_FEATURES", "+chosen-here")
+    monkeypatch.setenv("NUMBA_OPT", "2")  # the user's
+    monkeypatch.setattr(led_ros, "NUMBA_ENVIRONMENT_SET", {"NUMBA_CPU_FEATURES"})
+    env = bench.worker_environment(tmp_path)
+    assert "NUMBA_CPU_FEATURES" not in env and env["NUMBA_OPT"] == "2"
+    assert env["PYTHONPATH"] == str(tmp_path) and env["NUMBA_NUM_THREADS"] == "1"
+    monkeypatch.setattr(led_ros, "NUMBA_ENVIRONMENT_SET", set())  # the user set it: kept
+    assert bench.worker_environment(tmp_path)["NUMBA_CPU_FEATURES"] == "+chosen-here"
+
+
 def test_compare_refuses_what_is_not_a_revision_or_not_a_checkout(repo, tmp_path):
     with pytest.raises(RuntimeError, match="'no-such-rev' is not a revision"):
         bench.compare_bench("no-such-rev", tree=repo)

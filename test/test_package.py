@@ -31,6 +31,56 @@ def test_numba_cache_is_keyed_by_the_compiled_sources(tmp_path):
     assert cache_dir({**env, "NUMBA_CACHE_DIR": str(tmp_path / "mine")}) == str(tmp_path / "mine")
 
 
+def _gathers_tunable() -> bool:
+    """Whether this host gets led_ros's prefer-no-gather tuning: x86-64 with AVX2, LLVM 17 or later."""
+    import platform
+
+    import llvmlite.binding as llvm
+
+    return (platform.machine().lower() in ("x86_64", "amd64") and llvm.llvm_version_info >= (17,)
+            and "+avx2" in llvm.get_host_cpu_features().flatten().split(","))
+
+
+# A lane loop of the kernels' logistic (a table lookup in glibc's exp), compiled in a fresh process
+# with no cache; it prints the CPU features numba compiled for and whether the code has a gather.
+LANE_LOOP = """
+import os, led_ros, numba, numpy as np
+from led_ros.core.netkernels import logistic
+
+@numba.njit(error_model="numpy")
+def lanes(pre, out):
+    for q in range(pre.shape[0]):
+        out[q] = logistic(pre[q])
+
+pre = np.linspace(-8.0, 8.0, 64)
+out = np.empty(64)
+lanes(pre, out)
+assert out.tolist() == [logistic(v) for v in pre.tolist()]
+print(os.environ.get("NUMBA_CPU_FEATURES", ""))
+print("gather" in lanes.inspect_asm(lanes.signatures[0]))
+"""
+
+
+def lane_loop(env: dict[str, str]) -> tuple[str, bool]:
+    out = subprocess.run([sys.executable, "-c", LANE_LOOP], env=env, capture_output=True, text=True, check=True)
+    features, gathers = out.stdout.split()
+    assert out.stderr == "", out.stderr  # no LLVM warning of an unknown feature
+    return features, gathers == "True"
+
+
+@pytest.mark.skipif(not _gathers_tunable(), reason="led_ros tunes gathers on x86-64 with AVX2 and LLVM 17+")
+def test_kernels_compile_without_vector_gathers_unless_the_user_says():
+    """led_ros compiles with LLVM's prefer-no-gather (``led_ros._compile_without_gathers``); a
+    NUMBA_CPU_FEATURES of the user's wins, and with the host's plain features the same loop has
+    gathers (so this test can fail)."""
+    import llvmlite.binding as llvm
+
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "NUMBA_ENABLE_AVX")}
+    host = llvm.get_host_cpu_features().flatten()
+    assert lane_loop(env) == (f"{host},+prefer-no-gather", False)
+    assert lane_loop({**env, "NUMBA_CPU_FEATURES": host}) == (host, True)
+
+
 def test_the_key_covers_every_module_with_compiled_code():
     import led_ros
 
