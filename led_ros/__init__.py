@@ -54,8 +54,8 @@ def _compile_without_gathers() -> None:
     On x86-64 processors with the microcode mitigation of Gather Data Sampling (Intel, 2023), a
     gather costs many times the loads it replaces.  On the development machine (an Ice Lake Xeon
     VM) the lanes' logistic took 8.7 ns an element with gathers and 2.3 ns without, and the fast
-    engines ran 1.2x to 1.4x faster (README, "Speed").  The machine code differs, its arithmetic
-    does not: the same loads, the same bits.  A NUMBA_CPU_FEATURES set by the user wins, and so
+    engines ran 1.15x to 1.31x faster (``led-ros bench --compare``; README, "The command line").
+    The machine code differs, its arithmetic does not: the same loads, the same bits.  A NUMBA_CPU_FEATURES set by the user wins, and so
     does NUMBA_ENABLE_AVX=0; processors without AVX2 have no gathers and are left alone.
     """
     if (os.environ.get("NUMBA_CPU_FEATURES") is not None or os.environ.get("NUMBA_ENABLE_AVX") == "0"

@@ -11,6 +11,9 @@ batched kernels equal the scalar one bit for bit.
 The math library's functions are calls that no lane loop vectorises, so the kernels compute their
 own: exp (``netkernels.exp``, the C library's algorithm and bits) and cos, sin, atan2 and asin
 (``led_ros.core.vmath``, msun's algorithms, branch-free), the scalar kernels the same as the lanes.
+Their table lookups (exp's, the IR strengths') are compiled as scalar loads, not vector gathers
+(``led_ros._compile_without_gathers``): a gather is many times slower where processors carry the
+mitigation of Gather Data Sampling.
 
 Timing (``python -m led_ros.bench --compare``) chose the block sizes and four terms per pass of
 the input sums; a block's lane loops cost a fixed set-up each step, so blocks are as large as
