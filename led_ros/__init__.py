@@ -55,8 +55,9 @@ def _compile_without_gathers() -> None:
     gather costs many times the loads it replaces.  On the development machine (an Ice Lake Xeon
     VM) the lanes' logistic took 8.7 ns an element with gathers and 2.3 ns without, and the fast
     engines ran 1.15x to 1.31x faster (``led-ros bench --compare``; README, "The command line").
-    The machine code differs, its arithmetic does not: the same loads, the same bits.  A NUMBA_CPU_FEATURES set by the user wins, and so
-    does NUMBA_ENABLE_AVX=0; processors without AVX2 have no gathers and are left alone.
+    The machine code differs, its arithmetic does not: the same loads, the same bits.  A
+    NUMBA_CPU_FEATURES set by the user wins, and so does NUMBA_ENABLE_AVX=0; processors without
+    AVX2 have no gathers and are left alone.
     """
     if (os.environ.get("NUMBA_CPU_FEATURES") is not None or os.environ.get("NUMBA_ENABLE_AVX") == "0"
             or platform.machine().lower() not in ("x86_64", "amd64")):

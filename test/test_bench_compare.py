@@ -141,6 +141,15 @@ def test_each_tree_chooses_its_own_numba_settings(tmp_path, monkeypatch):
     assert bench.worker_environment(tmp_path)["NUMBA_CPU_FEATURES"] == "+chosen-here"
 
 
+def test_the_bench_says_whether_the_kernels_have_vector_gathers(monkeypatch):
+    monkeypatch.delenv("NUMBA_CPU_FEATURES", raising=False)
+    assert bench.vector_gathers() == "numba's default"
+    monkeypatch.setenv("NUMBA_CPU_FEATURES", "+avx2,+fma,+prefer-no-gather")
+    assert bench.vector_gathers() == "off (prefer-no-gather)"
+    monkeypatch.setenv("NUMBA_CPU_FEATURES", "+avx2,-prefer-no-gather")
+    assert bench.vector_gathers() == "as NUMBA_CPU_FEATURES says"
+
+
 def test_compare_refuses_what_is_not_a_revision_or_not_a_checkout(repo, tmp_path):
     with pytest.raises(RuntimeError, match="'no-such-rev' is not a revision"):
         bench.compare_bench("no-such-rev", tree=repo)

@@ -527,6 +527,7 @@ def test_bench_json(run_cli):
     # Per task: the fast engine's line, the pymunk engine's and the E-run estimate; then the
     # campaign's estimate and the graph's two.
     assert len(report["lines"]) == 3 * len(TASK_NAMES) + 3
+    assert f"vector gathers {report['vector_gathers']}: " in report["lines"][0]
     campaign = report["campaign"]
     assert campaign["runs"] == 80 and campaign["workers"] == 2 and campaign["tasks"] == ["exploration", "positioning"]
     for kind, timing in campaign["per_kind"].items():
