@@ -10,11 +10,13 @@ import pytest
 
 from led_ros.core.network import (
     NetworkShape,
+    SinglePattern,
     backprop_batch,
     backprop_online,
     forward,
     gradient,
     logistic,
+    logistic_float,
     mean_squared_error,
 )
 
@@ -113,6 +115,37 @@ def test_forward_tiny_net_by_hand() -> None:
         h = [sig(w1[j][0] * x[0] + w1[j][1] * x[1] + c1[j]) for j in range(2)]
         expected.append([sig(w2[0] * h[0] + w2[1] * h[1] + c2)])
     np.testing.assert_allclose(forward(shape, params, inputs), expected, rtol=1e-14)
+
+
+@pytest.mark.parametrize("shape", [KHEPERA, MARXBOT], ids=str)
+@pytest.mark.parametrize("scale", [1.0, 30.0], ids=["moderate", "saturating"])
+def test_single_pattern_is_forward_to_rounding(shape: NetworkShape, scale: float) -> None:
+    """The one-pattern form gives forward's outputs to rounding (numpy's exp and matmul round
+    otherwise), for weights that keep units in range and weights that saturate them.  A sum of
+    terms of size ``scale`` is known to about scale * 1e-16 absolutely, and a logistic passes that
+    on as a relative error, hence the tolerance."""
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        params = rng.normal(0.0, scale, shape.n_params)
+        inputs = rng.uniform(0.0, 1.0, (4, shape.n_inputs))
+        inputs[0] = 0.0  # nothing in range: the biases alone
+        net = SinglePattern(shape, params)
+        got = np.array([net.outputs(x.tolist()) for x in inputs])
+        np.testing.assert_allclose(got, forward(shape, params, inputs), rtol=scale * 1e-13, atol=1e-300)
+
+
+def test_single_pattern_tiny_net_by_hand() -> None:
+    """W1 rows are hidden units, b1 follows W1, W2 rows are output units (the flat layout)."""
+    shape = NetworkShape(2, 2, 1)
+    net = SinglePattern(shape, np.array([0.5, -1.0, 2.0, 0.25, 0.1, -0.3, 1.5, -2.0, 0.2]))
+    h = [logistic_float(0.5 * 0.3 - 1.0 * 0.9 + 0.1), logistic_float(2.0 * 0.3 + 0.25 * 0.9 - 0.3)]
+    assert net.outputs([0.3, 0.9]) == pytest.approx([logistic_float(1.5 * h[0] - 2.0 * h[1] + 0.2)], rel=1e-15)
+
+
+def test_logistic_float_is_logistic_without_overflow() -> None:
+    assert [logistic_float(z) for z in (-1000.0, 0.0, 1000.0)] == [0.0, 0.5, 1.0]
+    z = np.linspace(-30.0, 30.0, 121)
+    np.testing.assert_allclose([logistic_float(v) for v in z.tolist()], logistic(z), rtol=1e-15)
 
 
 def test_forward_batching_modes_match_single_calls() -> None:

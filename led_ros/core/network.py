@@ -47,6 +47,8 @@ update.  These terms equal ``-dE/dparams`` (the descent direction);
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,7 +56,9 @@ from numpy.typing import ArrayLike
 
 __all__ = [
     "NetworkShape",
+    "SinglePattern",
     "logistic",
+    "logistic_float",
     "forward",
     "propagate",
     "gradient",
@@ -171,6 +175,43 @@ def logistic(x: ArrayLike) -> np.ndarray:
     return np.where(x >= 0, 1.0 / (1.0 + z), z / (1.0 + z))
 
 
+def logistic_float(z: float) -> float:
+    """:func:`logistic` of one Python float, with the math library's exp."""
+    e = math.exp(-abs(z))
+    return 1.0 / (1.0 + e) if z >= 0 else e / (1.0 + e)
+
+
+class SinglePattern:
+    """One network run on one pattern at a time, in Python floats: for a controller that answers
+    one observation a step (the pymunk engines, the graph's lockstep client, the policy node).
+
+    The forward pass of the module docstring, each sum the bias plus the terms in input order, and
+    :func:`logistic_float`.  On a 6-6-2 network it takes 6 us a pattern against numpy's 20
+    (:func:`propagate` on one row: a dozen calls on arrays of a few numbers).  Its outputs equal
+    :func:`forward`'s to rounding: numpy's exp and its matmul's order of additions are not these.
+    """
+
+    def __init__(self, shape: NetworkShape, params: np.ndarray) -> None:
+        W1, b1, W2, b2 = shape.unpack(np.asarray(params, dtype=float))
+        self.n_inputs = shape.n_inputs
+        self._hidden = list(zip(W1.tolist(), b1.tolist()))
+        self._output = list(zip(W2.tolist(), b2.tolist()))
+
+    def outputs(self, x: Sequence[float]) -> list[float]:
+        """The O outputs for the I inputs ``x``, Python floats."""
+        return _layer(self._output, _layer(self._hidden, x))
+
+
+def _layer(units: list[tuple[list[float], float]], x: Sequence[float]) -> list[float]:
+    activations = []
+    for weights, bias in units:
+        total = bias
+        for w, v in zip(weights, x):
+            total += w * v
+        activations.append(logistic_float(total))
+    return activations
+
+
 def forward(shape: NetworkShape, params: ArrayLike, inputs: ArrayLike) -> np.ndarray:
     """Network outputs for a batch of input patterns.
 
@@ -266,8 +307,7 @@ def propagate(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Hidden (..., N, H) and output (..., N, O) activations; inputs (..., N, I).
 
-    ``forward``'s arithmetic without its checks of the arguments, for a caller that checked them
-    once and then calls it every step (``NetworkPolicy``).
+    ``forward``'s arithmetic without its checks of the arguments, for callers that checked them.
     """
     W1, b1, W2, b2 = shape.unpack(params)
     # Patterns are rows, so x @ W.T applies W to each; b[..., None, :] broadcasts

@@ -18,7 +18,7 @@ worlds on the same machinery, which lives here:
 * ``IRRing``: the sensors' shared response ``ir_contribution`` summed over ``nearby`` obstacles,
   plus the trial's sensor noise, clipped to [0, 1].
 * ``wheel_command``: (left, right) speeds validated, clipped and given the trial's motor noise.
-* ``NetworkPolicy``: a network controller through the numpy reference ``forward``.
+* ``NetworkPolicy``: a network controller through the reference network's ``SinglePattern``.
 * ``StepResult``: what ``step`` returns, in Gymnasium's order.
 * ``PymunkEngine``: the Gymnasium-style shell (state of the running trial, ``pose``,
   ``observation``, ``steps`` and the recording loop of ``run_episode``) both engines build on.
@@ -33,7 +33,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import pymunk
 
-from led_ros.core.network import NetworkShape, propagate
+from led_ros.core.network import NetworkShape, SinglePattern
 from led_ros.worlds.drive import body_velocity, output_to_speed
 from led_ros.worlds.ir import CYLINDER, WALL, IRModel, ir_contribution
 from led_ros.worlds.noise import noise_uniform
@@ -99,7 +99,8 @@ class Recording(NamedTuple):
 
 
 class NetworkPolicy:
-    """A network controller: observations in, wheel speeds out, via the numpy reference forward."""
+    """A network controller: observations in, wheel speeds out, via the reference network's
+    one-pattern form (``led_ros.core.network.SinglePattern``), independent of the compiled kernels."""
 
     def __init__(self, shape: NetworkShape, params: np.ndarray) -> None:
         if shape.n_outputs != 2:
@@ -111,18 +112,18 @@ class NetworkPolicy:
             raise ValueError("params contains non-finite values (NaN or inf)")
         self.shape = shape
         self.params = params
+        self._network = SinglePattern(shape, params)
 
     def wheel_speeds(self, ir: np.ndarray, v_max: float) -> np.ndarray:
         """(2,) left and right wheel speeds, m/s, for the observation ir (inputs,).
 
-        ``forward``'s arithmetic without its checks (the parameters were checked here once), and
         Python floats into the compiled ``output_to_speed``: a numpy scalar costs its dispatcher
         7 us to type, a float 0.2 us (a lockstep step is 400 us in all).
         """
         if np.shape(ir) != (self.shape.n_inputs,):
             raise ValueError(f"an observation of network {self.shape} has shape ({self.shape.n_inputs},), "
                              f"got {np.shape(ir)}")
-        out = propagate(self.shape, self.params, np.asarray(ir, dtype=float)[None, :])[1][0].tolist()
+        out = self._network.outputs(np.asarray(ir, dtype=float).tolist())
         return np.array([output_to_speed(out[0], v_max), output_to_speed(out[1], v_max)])
 
 

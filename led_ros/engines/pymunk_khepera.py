@@ -40,7 +40,7 @@ engine's hooks.
 Wheel speeds, sensor noise and motor noise use the shared scalar rules of ``led_ros.worlds``
 (``ir_contribution``, ``noise_uniform``, ``body_velocity``, ``output_to_speed``), keyed exactly as
 in the fast engine, so a noisy trial replays identically in both engines.  Networks run through the
-numpy reference ``led_ros.core.network.forward``.
+reference network's one-pattern form, ``led_ros.core.network.SinglePattern``.
 """
 
 from __future__ import annotations

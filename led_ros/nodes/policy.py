@@ -3,8 +3,8 @@
 ``ros2 run led_ros policy --ros-args -p controller:=runs/exploration-ed-seed1/best.npz``
 
 It loads a controller written by ``led-ros train`` (``led_ros.core.controller``: pickle-free), reads
-the robot's ``ir`` readings, runs the numpy reference network and publishes the wheel speeds it
-commands on ``cmd_vel``.  The world's wheel limits and axle come from the controller's own
+the robot's ``ir`` readings, runs the reference network (``SinglePattern``) and publishes the wheel
+speeds it commands on ``cmd_vel``.  The world's wheel limits and axle come from the controller's own
 configuration, the world it was trained in.  For positioning the 32 inputs are the ``ir`` (8 IR
 groups), ``camera/red`` and ``camera/blue`` (12 sectors each) scans of one stamp, in that order; the
 node answers a stamp once all three have arrived.  A missing or invalid controller file is logged as one

@@ -48,7 +48,8 @@ of ``led_ros.worlds`` (``ir_contribution``, ``add_interval``, ``demonstrator_spe
 ``noise_uniform``, ``positioning_fitness``, ``body_velocity``, ``output_to_speed``), with the noise
 keyed by (trial key, step, channel) exactly as in the fast engine (IR sensor i: channel i, camera
 value j: 24 + j, wheels: 48, 49), so a noisy trial replays identically in both engines.  Networks
-run through the numpy reference ``led_ros.core.network.forward`` (``NetworkPolicy``).
+run through the reference network's one-pattern form, ``led_ros.core.network.SinglePattern``
+(``NetworkPolicy``).
 """
 
 from __future__ import annotations
