@@ -112,7 +112,16 @@ class NetworkPolicy:
             raise ValueError("params contains non-finite values (NaN or inf)")
         self.shape = shape
         self.params = params
-        self._network = SinglePattern(shape, params)
+
+    @property
+    def params(self) -> np.ndarray:
+        """(n_params,) the weights it runs.  Assign to change them: an update in place is not seen."""
+        return self._params
+
+    @params.setter
+    def params(self, params: np.ndarray) -> None:
+        self._params = params
+        self._network = SinglePattern(self.shape, params)
 
     def wheel_speeds(self, ir: np.ndarray, v_max: float) -> np.ndarray:
         """(2,) left and right wheel speeds, m/s, for the observation ir (inputs,).

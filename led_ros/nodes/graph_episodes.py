@@ -316,6 +316,8 @@ class EpisodeClient:
             if teaching is None:
                 return  # the next action must wait for this pattern
             learning.learn(inputs, teaching, episode.vmax)
+            if learning.online:
+                episode.policy.params = learning.params  # the next action runs the updated network
             episode.untaught = None
             episode.last_progress = time.monotonic()
             self._cv.notify_all()
@@ -392,9 +394,7 @@ class EpisodeClient:
                   "trial_steps": int(world.trial_steps)}
         scans = get_task(task).ros_layout(world).scan_sizes()
         self._subscribe_scans([topic for topic, _ in scans])
-        policy = NetworkPolicy(shape, params)
-        if learning is not None:
-            policy.params = learning.params  # the same array: each update reaches the next action
+        policy = NetworkPolicy(shape, params if learning is None else learning.params)
         started = time.perf_counter()
         for _attempt in range(2):
             self._ensure_parameters(wanted)
