@@ -193,7 +193,6 @@ class SinglePattern:
 
     def __init__(self, shape: NetworkShape, params: np.ndarray) -> None:
         W1, b1, W2, b2 = shape.unpack(np.asarray(params, dtype=float))
-        self.n_inputs = shape.n_inputs
         self._hidden = list(zip(W1.tolist(), b1.tolist()))
         self._output = list(zip(W2.tolist(), b2.tolist()))
 
