@@ -56,22 +56,30 @@ def _compile_without_gathers() -> None:
     VM) the lanes' logistic took 8.7 ns an element with gathers and 2.3 ns without, and the fast
     engines ran 1.15x to 1.31x faster (``led-ros bench --compare``; README, "The command line").
     The machine code differs, its arithmetic does not: the same loads, the same bits.  A
-    NUMBA_CPU_FEATURES set by the user wins, and so does NUMBA_ENABLE_AVX=0; processors without
-    AVX2 have no gathers and are left alone.
+    NUMBA_CPU_FEATURES set by the user wins, and so does NUMBA_ENABLE_AVX=0.
     """
-    if (os.environ.get("NUMBA_CPU_FEATURES") is not None or os.environ.get("NUMBA_ENABLE_AVX") == "0"
-            or platform.machine().lower() not in ("x86_64", "amd64")):
+    if os.environ.get("NUMBA_CPU_FEATURES") is not None or os.environ.get("NUMBA_ENABLE_AVX") == "0":
         return
+    features = host_features_without_gathers()
+    if features is not None:
+        _set_numba_option("NUMBA_CPU_FEATURES", features, "CPU_FEATURES")
+
+
+def host_features_without_gathers() -> str | None:
+    """This host's LLVM CPU features with ``+prefer-no-gather`` added, or None where the tuning does
+    not apply: not x86-64, no AVX2 (so no gathers), or an LLVM before 17 (which warns about the
+    feature and ignores it)."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return None
     import llvmlite.binding as llvm
 
-    if llvm.llvm_version_info < (17,):  # the tuning came with LLVM 17; older ones warn and ignore it
-        return
+    if llvm.llvm_version_info < (17,):
+        return None
     try:
         features = llvm.get_host_cpu_features().flatten()
     except RuntimeError:  # LLVM cannot tell this host's features: leave numba's own choice
-        return
-    if "+avx2" in features.split(","):
-        _set_numba_option("NUMBA_CPU_FEATURES", f"{features},+prefer-no-gather", "CPU_FEATURES")
+        return None
+    return f"{features},+prefer-no-gather" if "+avx2" in features.split(",") else None
 
 
 _key_numba_cache_by_source()

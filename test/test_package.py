@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+import led_ros
 from conftest import descendants
 from deadlines import deadline
 
@@ -29,16 +30,6 @@ def test_numba_cache_is_keyed_by_the_compiled_sources(tmp_path):
     assert first.startswith(str(tmp_path / "led_ros" / "numba")) and first == cache_dir(env)
     # A user's own cache directory is respected.
     assert cache_dir({**env, "NUMBA_CACHE_DIR": str(tmp_path / "mine")}) == str(tmp_path / "mine")
-
-
-def _gathers_tunable() -> bool:
-    """Whether this host gets led_ros's prefer-no-gather tuning: x86-64 with AVX2, LLVM 17 or later."""
-    import platform
-
-    import llvmlite.binding as llvm
-
-    return (platform.machine().lower() in ("x86_64", "amd64") and llvm.llvm_version_info >= (17,)
-            and "+avx2" in llvm.get_host_cpu_features().flatten().split(","))
 
 
 # A lane loop of the kernels' logistic (a table lookup in glibc's exp), compiled in a fresh process
@@ -68,7 +59,8 @@ def lane_loop(env: dict[str, str]) -> tuple[str, bool]:
     return features, gathers == "True"
 
 
-@pytest.mark.skipif(not _gathers_tunable(), reason="led_ros tunes gathers on x86-64 with AVX2 and LLVM 17+")
+@pytest.mark.skipif(led_ros.host_features_without_gathers() is None,
+                    reason="led_ros tunes gathers on x86-64 with AVX2 and LLVM 17+")
 def test_kernels_compile_without_vector_gathers_unless_the_user_says():
     """led_ros compiles with LLVM's prefer-no-gather (``led_ros._compile_without_gathers``); a
     NUMBA_CPU_FEATURES of the user's wins, and with the host's plain features the same loop has
