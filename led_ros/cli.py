@@ -106,6 +106,9 @@ def _build_parser() -> _Parser:
     _campaign_options(reproduce, Path("runs/reproduce"))
     reproduce.add_argument("--tasks", nargs="+", choices=TASKS, metavar="TASK",
                            help=f"the tasks to run: any of {', '.join(TASKS)} (default: the paper's)")
+    reproduce.add_argument("--replications", type=_positive, metavar="N",
+                           help="replications of every task and condition (default: the paper's 10, "
+                                "or 3 with --quick); runs 1..N, so a larger N extends a campaign")
     study = sub.add_parser("study", help="run the paper's campaign under several readings and write STUDY.md")
     study.add_argument("spec", type=Path, metavar="SPEC.yaml", help="the study spec (e.g. config/study.yaml)")
     _campaign_options(study, Path("runs/study"))
@@ -185,7 +188,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _reproduce(args: argparse.Namespace) -> int:
     from led_ros.reproduce.command import reproduce
 
-    reproduce(args.out, tasks=args.tasks, **_campaign_kwargs(args))
+    reproduce(args.out, tasks=args.tasks, replications=args.replications, **_campaign_kwargs(args))
     return 0
 
 

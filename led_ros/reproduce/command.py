@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -18,10 +19,12 @@ __all__ = ["reproduce"]
 
 def reproduce(out: Path, quick: bool = False, executor: str = "local", workers: int = 2,
               address: str | None = None, log: Callable[[str], None] = print,
-              tasks: Sequence[str] | None = None) -> Path:
+              tasks: Sequence[str] | None = None, replications: int | None = None) -> Path:
     """Run (or resume) the whole study of ``tasks`` (default: the paper's) into ``out`` and return
-    the path of its REPORT.md."""
+    the path of its REPORT.md.  ``replications`` None: the budget's (10, or 3 with ``quick``)."""
     budget = QUICK if quick else FULL
+    if replications is not None:
+        budget = dataclasses.replace(budget, replications=replications)
     tasks = tuple(dict.fromkeys(tasks)) if tasks else paper_tasks()
     jobs = plan(budget, tasks)
     claim_campaign_dir(out, "REPORT.md", jobs, budget)
@@ -36,7 +39,8 @@ def reproduce(out: Path, quick: bool = False, executor: str = "local", workers: 
         if not cached.exists():
             atomic_write_text(cached, json.dumps(post_evaluate(task, None, budget.random_post_trials)))
         demonstrators[task] = json.loads(cached.read_text())
-    command = f"led-ros reproduce{' --quick' if quick else ''} --tasks {' '.join(tasks)} --jobs {workers}"
+    command = (f"led-ros reproduce{' --quick' if quick else ''} --tasks {' '.join(tasks)}"
+               f"{f' --replications {replications}' if replications is not None else ''} --jobs {workers}")
     invocations = record_invocation(out, command, untrained, time.perf_counter() - started)
     report = write_report(results, demonstrators, out, invocations, quick)
     log(f"reproduce: report written to {report}")
