@@ -81,9 +81,7 @@ def graph_demonstrator(engine: PymunkPositioningEngine, _obs) -> tuple[float, fl
     """The demonstrator as the node computes it: the pose after its Odometry round trip."""
     pose = m.pose_from_odometry(m.odometry(engine.pose, 0.0, 0.0, m.time_from_ns(0)))
     (rx, ry), (bx, by) = engine.cylinders
-    return positioning.demonstrator_speeds(pose[0], pose[1], pose[2], rx, ry, bx, by, WORLD.demonstrator_k,
-                                           WORLD.demonstrator_vmax, WORLD.demonstrator_vmin,
-                                           WORLD.demonstrator_theta == "left-positive")
+    return positioning.demonstrator_speeds(pose[0], pose[1], pose[2], rx, ry, bx, by, WORLD.demonstrator_rule)
 
 
 def test_positioning_demonstration_matches_the_engine(graph):

@@ -212,9 +212,16 @@ def test_collision_free_trajectories_agree(driver: str) -> None:
         assert rollout.terminated[free].sum() >= 5
 
 
-def test_demonstrator_mean_fitness_and_trial_ends_agree() -> None:
-    fast, pym = engines(CONFIG)
-    trials = make_trials(CONFIG, 303, 100)
+READINGS = {"default": {}, "readings": {"position_norm": "arena", "demonstrator_side": "toward-blue",
+                                        "demonstrator_alpha_frame": "robot", "demonstrator_line": "segment",
+                                        "demonstrator_vmin": 0.0}}
+
+
+@pytest.mark.parametrize("readings", READINGS, ids=str)
+def test_demonstrator_mean_fitness_and_trial_ends_agree(readings: str) -> None:
+    config = dataclasses.replace(CONFIG, **READINGS[readings])
+    fast, pym = engines(config)
+    trials = make_trials(config, 303, 100)
     rollout = fast.rollout(None, trials)
     start = time.perf_counter()
     fitness, steps = pym.evaluate_with_steps(None, None, trials)
@@ -226,7 +233,7 @@ def test_demonstrator_mean_fitness_and_trial_ends_agree() -> None:
     # squared distances) happens on the same step.
     assert abs(fitness.mean() - rollout.fitness.mean()) <= 0.02 * rollout.fitness.mean()
     np.testing.assert_array_equal(steps, rollout.steps)
-    assert rollout.terminated.all()
+    assert rollout.terminated.all() or readings != "default"
     np.testing.assert_allclose(fitness, rollout.fitness, rtol=0.0, atol=1e-12)
 
 

@@ -43,8 +43,8 @@ def scalar_exploration(engine: FastExplorationEngine, params: np.ndarray, trials
 def scalar_positioning(engine: FastPositioningEngine, params: np.ndarray, trials) -> tuple[np.ndarray, np.ndarray]:
     fitness = np.empty((params.shape[0], len(trials)))
     steps = np.empty(fitness.shape, dtype=np.int64)
-    fast_positioning._evaluate_episodes(engine._world, params, engine.shape.n_hidden, 0, *engine._arrays(trials),
-                                        fitness, steps)
+    fast_positioning._evaluate_episodes(engine._world, engine._demo, params, engine.shape.n_hidden, 0,
+                                        *engine._arrays(trials), fitness, steps)
     return fitness, steps
 
 

@@ -177,16 +177,61 @@ def test_camera_range_hides_far_cylinders():
 # --- demonstrator ------------------------------------------------------------------------------
 
 
+def destination(x, y, th=0.0, **readings):
+    """The destination with red at the origin and blue at (0, 1)."""
+    rule = PositioningConfig(**readings).demonstrator_rule
+    return demonstrator_destination(x, y, th, 0.0, 0.0, 0.0, 1.0, rule)
+
+
 def test_destination_is_on_the_red_blue_line_beyond_red_at_k_times_the_offset():
     # Red at the origin, blue above it; the robot 0.4 m off the line: destination 1.0 m below red.
-    assert demonstrator_destination(0.4, -1.0, 0.0, 0.0, 0.0, 1.0, 2.5) == pytest.approx((0.0, -1.0))
-    assert demonstrator_destination(-0.4, 3.0, 0.0, 0.0, 0.0, 1.0, 2.5) == pytest.approx((0.0, -1.0))
+    assert destination(0.4, -1.0) == pytest.approx((0.0, -1.0))
+    assert destination(-0.4, 3.0) == pytest.approx((0.0, -1.0))
     # On the line the destination is red itself.
-    assert demonstrator_destination(0.0, -2.0, 0.0, 0.0, 0.0, 1.0, 2.5) == pytest.approx((0.0, 0.0))
+    assert destination(0.0, -2.0) == pytest.approx((0.0, 0.0))
     # Oblique line: the destination lies on it, on red's side away from blue.
-    dx, dy = demonstrator_destination(1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 2.5)
+    dx, dy = demonstrator_destination(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, PositioningConfig().demonstrator_rule)
     assert dx == pytest.approx(dy) and dx < 0
     assert math.hypot(dx, dy) == pytest.approx(2.5 * 1.0 / math.sqrt(2.0))
+
+
+def test_destination_toward_blue_lies_between_red_and_blue():
+    # alpha read as the direction from red to blue: the same 1.0 m, on blue's side of red.
+    assert destination(0.4, -1.0, demonstrator_side="toward-blue") == pytest.approx((0.0, 1.0))
+    assert destination(0.0, -2.0, demonstrator_side="toward-blue") == pytest.approx((0.0, 0.0))
+
+
+def test_destination_from_the_segment_measures_beyond_red_from_red_itself():
+    # Beyond red the segment's nearest point is red: d_l = |(0.4, -1)| = 1.077, the destination 2.69 m below red.
+    assert destination(0.4, -1.0, demonstrator_line="segment") == pytest.approx((0.0, -2.5 * math.hypot(0.4, 1.0)))
+    # Level with the segment (between red and blue) the two readings agree.
+    assert destination(0.4, 0.5, demonstrator_line="segment") == pytest.approx(destination(0.4, 0.5))
+    # Beyond blue, blue is the nearest point: d_l = |(0.3, 1.4) - (0, 1)| = 0.5.
+    assert destination(0.3, 1.4, demonstrator_line="segment") == pytest.approx((0.0, -1.25))
+
+
+def test_destination_with_alpha_relative_to_the_heading():
+    # unit(red - blue) points down (-90 deg); facing up (+90) alpha = -180 deg: the destination is to red's left.
+    assert destination(0.4, -1.0, math.pi / 2, demonstrator_alpha_frame="robot") == pytest.approx((-1.0, 0.0))
+    # Facing down, alpha = 0: to red's right.
+    assert destination(0.4, -1.0, -math.pi / 2, demonstrator_alpha_frame="robot") == pytest.approx((1.0, 0.0))
+    # Facing along -90 + 90 = 0 deg (+x): alpha = -90, the default's direction.
+    assert destination(0.4, -1.0, 0.0, demonstrator_alpha_frame="robot") == pytest.approx(destination(0.4, -1.0))
+
+
+def test_the_demonstrator_rule_carries_every_reading():
+    default = PositioningConfig().demonstrator_rule
+    assert default == (2.5, 0.27, -0.27, True, 1.0, False, False)
+    rule = PositioningConfig(demonstrator_k=2.0, demonstrator_vmin=0.0, demonstrator_theta="right-positive",
+                             demonstrator_side="toward-blue", demonstrator_alpha_frame="robot",
+                             demonstrator_line="segment").demonstrator_rule
+    assert rule == (2.0, 0.27, 0.0, False, -1.0, True, True)
+
+
+def test_position_scales_of_each_normalisation():
+    assert PositioningConfig().position_norm_scale == 0.0
+    assert PositioningConfig(position_norm="fixed", position_scale=0.05).position_norm_scale == 0.05
+    assert PositioningConfig(position_norm="arena").position_norm_scale == 5.0
 
 
 def test_printed_wheel_formulas_at_landmark_angles():
@@ -196,6 +241,13 @@ def test_printed_wheel_formulas_at_landmark_angles():
     assert wheel_speeds_from_theta(-90.0, v, -v) == pytest.approx((v / 2, 0.0))
     assert wheel_speeds_from_theta(180.0, v, -v) == pytest.approx((-v / 2, v / 2))
     assert wheel_speeds_from_theta(-180.0, v, -v) == pytest.approx((v / 2, -v / 2))
+    # v_min = 0: the printed formulas are no longer mirror images.  The left wheel runs down to 0 at
+    # theta = 180 (a quarter of vmax at 90); the right wheel's formula, vmax/2 q - vmin/2 (1 + q),
+    # still reverses: -vmax/4 at -90 and -vmax/2 at -180.
+    assert wheel_speeds_from_theta(180.0, v, 0.0) == pytest.approx((0.0, v / 2))
+    assert wheel_speeds_from_theta(90.0, v, 0.0) == pytest.approx((v / 4, v / 2))
+    assert wheel_speeds_from_theta(-90.0, v, 0.0) == pytest.approx((v / 2, -v / 4))
+    assert wheel_speeds_from_theta(-180.0, v, 0.0) == pytest.approx((v / 2, -v / 2))
     # Mirror symmetry: swapping the wheels is negating theta.
     for theta in np.linspace(-180, 180, 37):
         left, right = wheel_speeds_from_theta(theta, v, -v)
@@ -204,7 +256,9 @@ def test_printed_wheel_formulas_at_landmark_angles():
 
 def demo(x, y, th, theta_convention="left-positive"):
     left = theta_convention == "left-positive"
-    return demonstrator_speeds(x, y, th, 0.0, 0.0, 0.0, 1.0, 2.5, 0.27, -0.27, left)
+    rule = PositioningConfig(demonstrator_theta=theta_convention).demonstrator_rule
+    assert rule.left_positive == left
+    return demonstrator_speeds(x, y, th, 0.0, 0.0, 0.0, 1.0, rule)
 
 
 def test_demonstrator_steers_towards_its_destination():
@@ -301,7 +355,8 @@ def test_bad_configs_are_rejected():
     for change, match in (({"robot_radius": 0.0}, "robot_radius"), ({"demonstrator_theta": "up"}, "demonstrator_theta"),
                           ({"position_norm": "x"}, "position_norm"), ({"sensor_noise": 2.0}, "sensor_noise"),
                           ({"robot_distance": 4.5}, "robot areas"), ({"ir_group_size": 5}, "multiple"),
-                          ({"demonstrator_vmax": 0.5}, "range")):
+                          ({"demonstrator_vmax": 0.5}, "range"), ({"demonstrator_side": "left"}, "demonstrator_side"),
+                          ({"demonstrator_alpha_frame": "x"}, "alpha_frame"), ({"demonstrator_line": "ray"}, "demonstrator_line")):
         with pytest.raises(ValueError, match=match):
             dataclasses.replace(CFG, **change).validate()
     CFG.validate()

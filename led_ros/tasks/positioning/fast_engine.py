@@ -56,6 +56,7 @@ from led_ros.tasks.positioning.world import (
     CAMERA_NOISE_CHANNEL,
     MOTOR_NOISE_CHANNEL,
     RED,
+    DemonstratorRule,
     PositioningConfig,
     Trials,
     _ray_hit,
@@ -96,10 +97,6 @@ class _World(NamedTuple):
     camera_range: float
     norm_fixed: bool
     position_scale: float
-    demo_k: float
-    demo_vmax: float
-    demo_vmin: float
-    demo_left_positive: bool
     sensor_noise: float
     motor_noise: float
 
@@ -229,8 +226,8 @@ def _blocked(w: _World, x: float, y: float, cyl: np.ndarray) -> bool:
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: int, lr: float,
-             grad: np.ndarray, cyl: np.ndarray, start: np.ndarray, key: np.uint64,
+def _episode(w: _World, demo: DemonstratorRule, params: np.ndarray, n_hidden: int, driver: int, learn: int,
+             lr: float, grad: np.ndarray, cyl: np.ndarray, start: np.ndarray, key: np.uint64,
              rec_ir: np.ndarray, rec_speeds: np.ndarray, rec_teach: np.ndarray,
              rec_pose: np.ndarray) -> tuple[float, float, int, bool]:
     """Run one episode; return (fitness, summed squared teaching error, steps, touched red).
@@ -260,8 +257,7 @@ def _episode(w: _World, params: np.ndarray, n_hidden: int, driver: int, learn: i
         c, s = cos_sin(th)
         _read_inputs(w, x, y, th, c, s, cyl, key, t, ir, inp)
         if use_demo or record:
-            demo_l, demo_r = demonstrator_speeds(x, y, th, rx, ry, bx, by, w.demo_k, w.demo_vmax,
-                                                 w.demo_vmin, w.demo_left_positive)
+            demo_l, demo_r = demonstrator_speeds(x, y, th, rx, ry, bx, by, demo)
         else:
             demo_l, demo_r = 0.0, 0.0
         # Written out here rather than shared with the other engine: as a common inlined function
@@ -612,7 +608,7 @@ _evaluate_lanes_serial, _evaluate_lanes_parallel = serial_and_parallel(_evaluate
 
 
 @numba.njit(cache=True)
-def _evaluate_episodes(w, params, n_hidden, driver, cyl, start, keys, fitness, steps):
+def _evaluate_episodes(w, demo, params, n_hidden, driver, cyl, start, keys, fitness, steps):
     """Fill fitness and steps (P, T) episode by episode with the scalar kernel: the demonstrator's
     evaluation, and the reference that the batched kernel is held to."""
     n_trials = start.shape[0]
@@ -623,20 +619,20 @@ def _evaluate_episodes(w, params, n_hidden, driver, cyl, start, keys, fitness, s
     for job in range(fitness.shape[0] * n_trials):
         p = job // n_trials
         t = job % n_trials
-        result = _episode(w, params[p], n_hidden, driver, LEARN_NONE, 0.0, no_grad, cyl[t], start[t],
+        result = _episode(w, demo, params[p], n_hidden, driver, LEARN_NONE, 0.0, no_grad, cyl[t], start[t],
                           keys[t], no_ir, no_rec2, no_rec2, no_pose)
         fitness[p, t] = result[0]
         steps[p, t] = result[2]
 
 
 @numba.njit(cache=True)
-def _learn_trials(w, params, n_hidden, driver, learn, lr, cyl, start, keys, grads, fitness, errors, steps):
+def _learn_trials(w, demo, params, n_hidden, driver, learn, lr, cyl, start, keys, grads, fitness, errors, steps):
     """Run the trials in order, learning from the demonstrator; per-trial results into the outputs."""
     no_rec2 = np.empty((0, 2))
     no_ir = np.empty((0, 1))
     no_pose = np.empty((0, 3))
     for t in range(start.shape[0]):
-        result = _episode(w, params, n_hidden, driver, learn, lr, grads[t], cyl[t], start[t], keys[t],
+        result = _episode(w, demo, params, n_hidden, driver, learn, lr, grads[t], cyl[t], start[t], keys[t],
                           no_ir, no_rec2, no_rec2, no_pose)
         fitness[t] = result[0]
         errors[t] = result[1]
@@ -644,11 +640,11 @@ def _learn_trials(w, params, n_hidden, driver, learn, lr, cyl, start, keys, grad
 
 
 @numba.njit(cache=True)
-def _record_trials(w, params, n_hidden, driver, cyl, start, keys, rec_ir, rec_speeds, rec_teach,
+def _record_trials(w, demo, params, n_hidden, driver, cyl, start, keys, rec_ir, rec_speeds, rec_teach,
                    rec_pose, fitness, steps, terminated):
     no_grad = np.empty(0)
     for t in range(start.shape[0]):
-        result = _episode(w, params, n_hidden, driver, LEARN_NONE, 0.0, no_grad, cyl[t], start[t],
+        result = _episode(w, demo, params, n_hidden, driver, LEARN_NONE, 0.0, no_grad, cyl[t], start[t],
                           keys[t], rec_ir[t], rec_speeds[t], rec_teach[t], rec_pose[t])
         fitness[t] = result[0]
         steps[t] = result[2]
@@ -669,12 +665,11 @@ def _inputs_batch(w, poses, cylinders, out, raw):
 
 
 @numba.njit(cache=True)
-def _demo_batch(w, poses, cylinders, out):
+def _demo_batch(demo, poses, cylinders, out):
     for k in range(poses.shape[0]):
         out[k, 0], out[k, 1] = demonstrator_speeds(
             poses[k, 0], poses[k, 1], poses[k, 2], cylinders[k, RED, 0], cylinders[k, RED, 1],
-            cylinders[k, BLUE, 0], cylinders[k, BLUE, 1], w.demo_k, w.demo_vmax, w.demo_vmin,
-            w.demo_left_positive)
+            cylinders[k, BLUE, 0], cylinders[k, BLUE, 1], demo)
 
 
 def _check_camera(config: PositioningConfig) -> None:
@@ -715,12 +710,12 @@ class FastPositioningEngine:
             vmax=float(config.max_wheel_speed), dt=float(config.dt), steps=int(config.trial_steps),
             sectors=int(config.camera_sectors),
             first_sector_centre=math.radians(config.camera_first_sector_centre_deg),
-            camera_range=float(config.camera_range), norm_fixed=config.position_norm == "fixed",
-            position_scale=float(config.position_scale), demo_k=float(config.demonstrator_k),
-            demo_vmax=float(config.demonstrator_vmax), demo_vmin=float(config.demonstrator_vmin),
-            demo_left_positive=config.demonstrator_theta == "left-positive",
+            camera_range=float(config.camera_range), norm_fixed=config.position_norm_scale > 0.0,
+            position_scale=float(config.position_norm_scale or config.position_scale),
             sensor_noise=float(config.sensor_noise), motor_noise=float(config.motor_noise),
         )
+        # Outside _World: a tuple inside the tuple is more than numba's parallel lanes kernel takes.
+        self._demo = config.demonstrator_rule
 
     @property
     def steps_per_trial(self) -> int:
@@ -754,7 +749,7 @@ class FastPositioningEngine:
         dummy = np.zeros((1, self.shape.n_params))
         fitness = np.empty((1, len(trials)))
         steps = np.empty((1, len(trials)), dtype=np.int64)
-        _evaluate_episodes(self._world, dummy, self.shape.n_hidden, int(Driver.DEMONSTRATOR),
+        _evaluate_episodes(self._world, self._demo, dummy, self.shape.n_hidden, int(Driver.DEMONSTRATOR),
                          *self._arrays(trials), fitness, steps)
         return fitness[0]
 
@@ -767,7 +762,7 @@ class FastPositioningEngine:
         new = self.shape.checked_params(params, batched=False).copy()
         n = len(trials)
         fitness, errors, steps = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
-        _learn_trials(self._world, new, self.shape.n_hidden, int(driver), LEARN_ONLINE, lr,
+        _learn_trials(self._world, self._demo, new, self.shape.n_hidden, int(driver), LEARN_ONLINE, lr,
                       *self._arrays(trials), np.empty((n, 0)), fitness, errors, steps)
         return self._learn_result(new, fitness, errors, steps)
 
@@ -777,7 +772,7 @@ class FastPositioningEngine:
         n = len(trials)
         grads = np.zeros((n, self.shape.n_params))
         fitness, errors, steps = np.empty(n), np.empty(n), np.empty(n, dtype=np.int64)
-        _learn_trials(self._world, params, self.shape.n_hidden, int(driver), LEARN_BATCH, lr,
+        _learn_trials(self._world, self._demo, params, self.shape.n_hidden, int(driver), LEARN_BATCH, lr,
                       *self._arrays(trials), grads, fitness, errors, steps)
         return self._learn_result(grads, fitness, errors, steps)
 
@@ -798,7 +793,7 @@ class FastPositioningEngine:
         fitness = np.empty(n_t)
         steps = np.empty(n_t, dtype=np.int64)
         terminated = np.empty(n_t, dtype=np.bool_)
-        _record_trials(self._world, params, self.shape.n_hidden, int(driver), *self._arrays(trials),
+        _record_trials(self._world, self._demo, params, self.shape.n_hidden, int(driver), *self._arrays(trials),
                        ir, speeds, teach, poses, fitness, steps, terminated)
         return Rollout(ir, speeds, teach, poses, fitness, steps, terminated)
 
@@ -823,5 +818,5 @@ class FastPositioningEngine:
         """The demonstrator's (left, right) wheel speeds (N, 2), m/s, at poses (N, 3)."""
         poses, cylinders = self._poses(poses, cylinders)
         out = np.empty((poses.shape[0], 2))
-        _demo_batch(self._world, poses, cylinders, out)
+        _demo_batch(self._demo, poses, cylinders, out)
         return out

@@ -132,8 +132,8 @@ class PymunkPositioningEngine(PymunkEngine):
         self._sector_width = _TWO_PI / config.camera_sectors
         self._sector_shift = 0.5 - math.radians(config.camera_first_sector_centre_deg) / self._sector_width
         self._ray_length = 2.0 * math.sqrt(2.0) * config.arena_size  # beyond every wall
-        self._norm_fixed = config.position_norm == "fixed"
-        self._left_positive = config.demonstrator_theta == "left-positive"
+        self._norm_scale = config.position_norm_scale
+        self._demonstrator = config.demonstrator_rule
         self._cylinders = np.zeros((2, 2))
         self._start = np.zeros(3)
         self._terminated = False
@@ -209,8 +209,7 @@ class PymunkPositioningEngine(PymunkEngine):
         """(2,) the wheel speeds (m/s) the demonstrator would apply from the exact current state."""
         x, y, th = self._running().pose()
         cfg, (red, blue) = self.config, self._cylinders
-        left, right = demonstrator_speeds(x, y, th, red[0], red[1], blue[0], blue[1], cfg.demonstrator_k,
-                                          cfg.demonstrator_vmax, cfg.demonstrator_vmin, self._left_positive)
+        left, right = demonstrator_speeds(x, y, th, red[0], red[1], blue[0], blue[1], self._demonstrator)
         return np.array([left, right])
 
     # --- Whole trials and parity helpers ---------------------------------------------------
@@ -271,8 +270,8 @@ class PymunkPositioningEngine(PymunkEngine):
     def _fitness(self, x: float, y: float, th: float) -> float:
         cfg, (red, blue) = self.config, self._cylinders
         return float(positioning_fitness(x, y, th, self._start[0], self._start[1], red[0], red[1], blue[0],
-                                         blue[1], cfg.robot_radius, cfg.red_radius, self._norm_fixed,
-                                         cfg.position_scale))
+                                         blue[1], cfg.robot_radius, cfg.red_radius, self._norm_scale > 0.0,
+                                         self._norm_scale or cfg.position_scale))
 
     def _sense(self, arena: Arena, noisy: bool) -> tuple[np.ndarray, np.ndarray]:
         """(network inputs (32,), clipped sensors (24,)) at the arena's robot pose.

@@ -63,12 +63,11 @@ class PositioningLayout(m.ObservationLayout):
 
 def demonstrator_policy(world: PositioningConfig) -> Callable[[np.ndarray, np.ndarray], tuple[float, float]]:
     """The paper's exact-state demonstrator: (pose, cylinders' centres) -> wheel speeds (m/s)."""
-    k, vmax, vmin = float(world.demonstrator_k), float(world.demonstrator_vmax), float(world.demonstrator_vmin)
-    left_positive = world.demonstrator_theta == "left-positive"
+    rule = world.demonstrator_rule
 
     def policy(pose: np.ndarray, cylinders: np.ndarray) -> tuple[float, float]:
         (rx, ry), (bx, by) = cylinders
         return demonstrator_speeds(float(pose[0]), float(pose[1]), float(pose[2]), float(rx), float(ry),
-                                   float(bx), float(by), k, vmax, vmin, left_positive)
+                                   float(bx), float(by), rule)
 
     return policy

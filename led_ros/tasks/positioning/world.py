@@ -60,7 +60,8 @@ Fitness.  Per trial (1 - dP)(1 - dO) at the final pose (first touch, or the end 
   ``position_norm``:
   * "initial" (default): min(1, |p - target| / |p0 - target|), the distance left as a fraction of the
     distance at the start: a robot that does not move, or moves away, scores 0;
-  * "fixed": min(1, |p - target| / ``position_scale``) with a fixed scale in m (default 1.5 m).
+  * "fixed": min(1, |p - target| / ``position_scale``) with a fixed scale in m (default 1.5 m);
+  * "arena": min(1, |p - target| / ``arena_size``), the offset in units of the arena's side.
 Demonstrator (section 4).  The destination is red + K d_l unit(red - blue) (K = ``demonstrator_k`` =
   2.5, d_l the robot's distance from the line l through red and blue).  theta in [-180, 180] deg is the
   angle from the heading to the destination and the wheel speeds are the printed piecewise formulas
@@ -74,7 +75,18 @@ Demonstrator (section 4).  The destination is red + K d_l unit(red - blue) (K = 
   when the destination is on the LEFT, the mathematical convention): theta = 0 drives straight at
   vmax/2, theta = +90 (left) gives (0, vmax/2), a left turn about the left wheel, -90 gives
   (vmax/2, 0), +-180 spins in place at (-+vmax/2, +-vmax/2).  "right-positive" is the literal text.
-  The demonstrator sees the exact world state, not the sensors.
+  The demonstrator sees the exact world state, not the sensors.  The other readings the text
+  allows (``DemonstratorRule``; docs/choices.md quotes the sentences):
+  * ``demonstrator_side``: "away-from-blue" (default) lays the destination out from red along
+    unit(red - blue), on the target's side; "toward-blue" reads alpha, "the relative angle between
+    the red and the blue cylinder", as the direction from red to blue (as the same words define the
+    target heading), so the destination lies between red and blue;
+  * ``demonstrator_alpha_frame``: "world" (default) takes alpha in the arena's frame; "robot" takes
+    it relative to the robot's heading (alpha = the red-blue direction minus the heading) and lays
+    the destination out from red in the arena's axes;
+  * ``demonstrator_line``: "line" (default) measures d_l from the infinite line through red and
+    blue; "segment" from the segment "connecting" them (beyond red, the distance to red itself);
+  * ``demonstrator_vmin``: -0.27 (the motors' minimum, default) or any other value, e.g. 0.
 Post-evaluation (section 5).  ``make_post_trials``: 180 trials, 20 robot-blue distances
   0.625, 0.75, ..., 3.0 m (``post_distances``: 0.125 m apart) x 9 (red area, robot direction) pairs.
   Trial k uses pair k % 9 (red area p // 3, robot direction p % 3) and distance index (k // 9) % 20.
@@ -95,7 +107,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -107,6 +119,7 @@ from led_ros.worlds.noise import noise_uniform
 __all__ = [
     "BLUE",
     "CAMERA_NOISE_CHANNEL",
+    "DemonstratorRule",
     "MOTOR_NOISE_CHANNEL",
     "N_IR_CHANNELS",
     "RED",
@@ -135,7 +148,10 @@ CAMERA_NOISE_CHANNEL = 24  # first noise channel of the camera values
 MOTOR_NOISE_CHANNEL = 48  # left wheel; right is 49
 _MAX_PLACEMENT_DRAWS = 10_000
 THETA_CONVENTIONS = ("left-positive", "right-positive")
-POSITION_NORMS = ("initial", "fixed")
+POSITION_NORMS = ("initial", "fixed", "arena")
+DEMONSTRATOR_SIDES = ("away-from-blue", "toward-blue")
+ALPHA_FRAMES = ("world", "robot")
+DEMONSTRATOR_LINES = ("line", "segment")
 
 # Khepera knots (IRModel defaults) with distances scaled by 2.5: walls reach 100 mm.
 _IR_SCALE = 2.5
@@ -148,6 +164,22 @@ def marxbot_ir_model() -> IRModel:
     return IRModel(wall_knots_mm=scale(base.wall_knots_mm), cylinder_knots_mm=scale(base.cylinder_knots_mm),
                    wall_exponent=base.wall_exponent, cylinder_exponent=base.cylinder_exponent,
                    table_step_mm=base.table_step_mm)
+
+
+class DemonstratorRule(NamedTuple):
+    """The demonstrator's readings (``PositioningConfig.demonstrator_rule``), compiled as one tuple.
+
+    side: +1 lays the destination out from red away from blue, -1 toward blue; alpha_robot: alpha
+    relative to the heading; segment: d_l from the segment red-blue rather than the line.
+    """
+
+    k: float
+    vmax: float
+    vmin: float
+    left_positive: bool
+    side: float
+    alpha_robot: bool
+    segment: bool
 
 
 @dataclass(frozen=True)
@@ -177,12 +209,15 @@ class PositioningConfig:
     camera_sectors: int = 12
     camera_first_sector_centre_deg: float = 0.0
     camera_range: float = 0.0  # m; 0: unlimited
-    position_norm: str = "initial"  # "initial" | "fixed"
+    position_norm: str = "initial"  # "initial" | "fixed" | "arena"
     position_scale: float = 1.5  # m, used when position_norm == "fixed"
     demonstrator_k: float = 2.5
     demonstrator_vmax: float = 0.27  # m/s
     demonstrator_vmin: float = -0.27
     demonstrator_theta: str = "left-positive"  # "left-positive" | "right-positive" (literal text)
+    demonstrator_side: str = "away-from-blue"  # "away-from-blue" | "toward-blue"
+    demonstrator_alpha_frame: str = "world"  # "world" | "robot"
+    demonstrator_line: str = "line"  # "line" | "segment"
     sensor_noise: float = 0.0
     motor_noise: float = 0.0
     # Post-evaluation (make_post_trials).
@@ -230,6 +265,19 @@ class PositioningConfig:
         """(3, 4) rectangles (xmin, ymin, xmax, ymax) of the robot's centre, left to right."""
         return self._areas(self.robot_area_bearings_deg, self.robot_distance, self.robot_area_size)
 
+    @property
+    def position_norm_scale(self) -> float:
+        """The fixed scale of dP in m, or 0 when dP is normalised by each trial's starting distance."""
+        return {"initial": 0.0, "fixed": self.position_scale, "arena": self.arena_size}[self.position_norm]
+
+    @property
+    def demonstrator_rule(self) -> DemonstratorRule:
+        """The demonstrator's readings, as the compiled ``demonstrator_speeds`` takes them."""
+        return DemonstratorRule(float(self.demonstrator_k), float(self.demonstrator_vmax),
+                                float(self.demonstrator_vmin), self.demonstrator_theta == "left-positive",
+                                1.0 if self.demonstrator_side == "away-from-blue" else -1.0,
+                                self.demonstrator_alpha_frame == "robot", self.demonstrator_line == "segment")
+
     def post_distance_values(self) -> np.ndarray:
         first, last, count = self.post_distances
         return np.linspace(first, last, int(count))
@@ -257,10 +305,11 @@ class PositioningConfig:
             raise ValueError(f"demonstrator_k must be >= 0, got {self.demonstrator_k}")
         if self.camera_range < 0:
             raise ValueError(f"camera_range must be >= 0 (0: unlimited), got {self.camera_range}")
-        if self.demonstrator_theta not in THETA_CONVENTIONS:
-            raise ValueError(f"demonstrator_theta must be one of {THETA_CONVENTIONS}, got {self.demonstrator_theta!r}")
-        if self.position_norm not in POSITION_NORMS:
-            raise ValueError(f"position_norm must be one of {POSITION_NORMS}, got {self.position_norm!r}")
+        for name, choices in (("demonstrator_theta", THETA_CONVENTIONS), ("position_norm", POSITION_NORMS),
+                              ("demonstrator_side", DEMONSTRATOR_SIDES), ("demonstrator_alpha_frame", ALPHA_FRAMES),
+                              ("demonstrator_line", DEMONSTRATOR_LINES)):
+            if getattr(self, name) not in choices:
+                raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
         for name in ("sensor_noise", "motor_noise"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
@@ -476,15 +525,29 @@ def positioning_fitness(x: float, y: float, th: float, x0: float, y0: float, rx:
 
 
 @numba.njit(cache=True, inline="always")
-def demonstrator_destination(x: float, y: float, rx: float, ry: float, bx: float, by: float,
-                             k: float) -> tuple[float, float]:
-    """red + K d_l unit(red - blue), d_l the distance of (x, y) from the line through red and blue."""
+def demonstrator_destination(x: float, y: float, th: float, rx: float, ry: float, bx: float, by: float,
+                             rule: DemonstratorRule) -> tuple[float, float]:
+    """red + side K d_l u, d_l the distance of (x, y) from the line (or segment) through red and blue.
+
+    u is unit(red - blue), or with ``rule.alpha_robot`` the direction at the angle of unit(red -
+    blue) minus the heading ``th``.
+    """
     ux, uy = rx - bx, ry - by
     norm = math.sqrt(ux * ux + uy * uy)
     ux /= norm
     uy /= norm
-    d_l = abs(ux * (y - ry) - uy * (x - rx))
-    return rx + k * d_l * ux, ry + k * d_l * uy
+    if rule.segment:
+        # Projection of the robot onto blue -> red, clipped to the segment.
+        t = min(max(1.0 + (ux * (x - rx) + uy * (y - ry)) / norm, 0.0), 1.0)
+        px, py = bx + t * (rx - bx) - x, by + t * (ry - by) - y
+        d_l = math.sqrt(px * px + py * py)
+    else:
+        d_l = abs(ux * (y - ry) - uy * (x - rx))
+    if rule.alpha_robot:
+        alpha = math.atan2(uy, ux) - th
+        ux, uy = math.cos(alpha), math.sin(alpha)
+    reach = rule.k * d_l * rule.side
+    return rx + reach * ux, ry + reach * uy
 
 
 @numba.njit(cache=True, inline="always")
@@ -518,11 +581,11 @@ def wheel_speeds_from_theta(theta: float, vmax: float, vmin: float) -> tuple[flo
 
 @numba.njit(cache=True, inline="always")
 def demonstrator_speeds(x: float, y: float, th: float, rx: float, ry: float, bx: float, by: float,
-                        k: float, vmax: float, vmin: float, left_positive: bool) -> tuple[float, float]:
+                        rule: DemonstratorRule) -> tuple[float, float]:
     """The hand-designed demonstrator: (left, right) wheel speeds in m/s from the exact state."""
-    dx, dy = demonstrator_destination(x, y, rx, ry, bx, by, k)
-    theta = turning_angle_deg(x, y, th, dx, dy, left_positive)
-    return wheel_speeds_from_theta(theta, vmax, vmin)
+    dx, dy = demonstrator_destination(x, y, th, rx, ry, bx, by, rule)
+    theta = turning_angle_deg(x, y, th, dx, dy, rule.left_positive)
+    return wheel_speeds_from_theta(theta, rule.vmax, rule.vmin)
 
 
 @numba.njit(cache=True, inline="always")
