@@ -1,4 +1,4 @@
-"""The ``led-ros`` command line: train, evaluate, reproduce, study, bench, plot-bag and node.
+"""The ``led-ros`` command line: train, evaluate, reproduce, study, calibrate, bench, plot-bag and node.
 
 Bad input (an unknown choice, a non-positive count, a missing or corrupt file, an unknown config
 key) is reported as one line on stderr with exit status 2, before anything is written.  Ctrl-C
@@ -112,6 +112,11 @@ def _build_parser() -> _Parser:
     study = sub.add_parser("study", help="run the paper's campaign under several readings and write STUDY.md")
     study.add_argument("spec", type=Path, metavar="SPEC.yaml", help="the study spec (e.g. config/study.yaml)")
     _campaign_options(study, Path("runs/study"))
+    calibrate = sub.add_parser("calibrate", help="score the demonstrator under every reading of a task's unstated "
+                                                 "details and choose one by the spec's rule (CALIBRATION.md)")
+    calibrate.add_argument("spec", type=Path, metavar="SPEC.yaml", help="the calibration spec "
+                                                                       "(e.g. config/calibration.yaml)")
+    calibrate.add_argument("--out", type=Path, default=Path("runs/calibration"))
 
     bench = sub.add_parser("bench", help="robot-steps per second of the engines")
     bench.add_argument("--seconds", type=float, default=2.0, help="minimum timing per figure (with --compare: "
@@ -199,6 +204,13 @@ def _study(args: argparse.Namespace) -> int:
     return 0
 
 
+def _calibrate(args: argparse.Namespace) -> int:
+    from led_ros.reproduce.calibration import calibrate
+
+    calibrate(args.spec, args.out, log=_print)
+    return 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     if not 0 < args.seconds < 3600:
         raise UsageError(f"--seconds must be a number of seconds in (0, 3600), got {args.seconds}")
@@ -237,8 +249,8 @@ def _node(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    commands = {"train": _train, "evaluate": _evaluate, "reproduce": _reproduce, "study": _study, "bench": _bench,
-                "plot-bag": _plot_bag, "node": _node}
+    commands = {"train": _train, "evaluate": _evaluate, "reproduce": _reproduce, "study": _study,
+                "calibrate": _calibrate, "bench": _bench, "plot-bag": _plot_bag, "node": _node}
     try:
         args = _build_parser().parse_args(argv)
         if args.command == "node":  # a node handles its signals itself, and exits 0 on them
