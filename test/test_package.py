@@ -64,10 +64,17 @@ def lane_loop(env: dict[str, str]) -> tuple[str, bool]:
 def test_kernels_compile_without_vector_gathers_unless_the_user_says():
     """led_ros compiles with LLVM's prefer-no-gather (``led_ros._compile_without_gathers``); a
     NUMBA_CPU_FEATURES of the user's wins, and with the host's plain features the same loop has
-    gathers (so this test can fail)."""
+    gathers (so this test can fail).
+
+    Whether LLVM emits a gather at all is its cost model's choice for the target CPU: it does for
+    Intel's Skylake and later (their fast-gather tuning), not for AMD's Zen 3, whatever the
+    features.  So both halves compile for a named Skylake (``NUMBA_CPU_NAME``) with the host's
+    features, and hold on an Intel or an AMD host alike.
+    """
     import llvmlite.binding as llvm
 
     env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "NUMBA_ENABLE_AVX")}
+    env["NUMBA_CPU_NAME"] = "skylake"
     host = llvm.get_host_cpu_features().flatten()
     assert lane_loop(env) == (f"{host},+prefer-no-gather", False)
     assert lane_loop({**env, "NUMBA_CPU_FEATURES": host}) == (host, True)
