@@ -22,4 +22,7 @@ selection:
 world:
   trials_per_evaluation: 9
   trial_steps: 1000        # 50 s
-  position_norm: initial
+  # dP = min(1, offset / 5 cm): chosen by the calibration against the paper's demonstrator score
+  # (docs/results/calibration/CALIBRATION.md: 0.800 over 500 random trials against its 0.79)
+  position_norm: fixed
+  position_scale: 0.05

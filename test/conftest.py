@@ -60,19 +60,28 @@ TINY = {
     "world": {"trial_steps": 60, "trials_per_evaluation": 3},
 }
 
+GRADED_POSITIONING = {"position_norm": "initial"}  # see ``tiny``
+
 # The session run's command-line choices.
 TRAINED_CONDITION = "ed"
 TRAINED_SEED = 1
 
 
 def tiny(**overrides) -> dict:
-    """The tiny config with top-level keys replaced (nested mappings are merged one level)."""
+    """The tiny config with top-level keys replaced (nested mappings are merged one level).
+
+    A positioning one scores dP against the starting distance (unless told otherwise): in 60 steps
+    no robot comes within the calibrated 5 cm of its target, so every fitness would be 0 and the
+    tests could not tell samples apart.
+    """
     data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in TINY.items()}
     for key, value in overrides.items():
         if isinstance(value, dict) and isinstance(data.get(key), dict):
             data[key].update(value)
         else:
             data[key] = value
+    if data.get("task") == "positioning":
+        data["world"] = {**GRADED_POSITIONING, **data["world"]}
     return data
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from led_ros.cli import main
 from led_ros.errors import UsageError
@@ -19,6 +20,7 @@ from led_ros.reproduce.calibration import (
     ties,
     world_of,
 )
+from led_ros.tasks.positioning.world import PositioningConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "config" / "calibration.yaml"
@@ -152,3 +154,14 @@ def test_calibrate_never_overwrites_a_users_report(tmp_path, capsys):
     assert main(["calibrate", str(spec_file(tmp_path, trials=9)), "--out", str(out)]) == 2
     assert (out / "CALIBRATION.md").read_text() == "mine"
     assert "was not written by a led_ros campaign" in capsys.readouterr().err
+
+
+def test_the_default_world_is_the_calibrations_choice():
+    """PositioningConfig's defaults and config/positioning.yaml carry the committed choice."""
+    chosen = json.loads((ROOT / "docs" / "results" / "calibration" / "calibration.json").read_text())["world"]
+    shipped = yaml.safe_load((ROOT / "config" / "positioning.yaml").read_text())["world"]
+    default = PositioningConfig()
+    for key, value in chosen.items():
+        assert getattr(default, key) == value, key
+        assert shipped.get(key, value) == value, key
+    assert (shipped["position_norm"], shipped["position_scale"]) == ("fixed", 0.05)

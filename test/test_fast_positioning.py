@@ -22,7 +22,9 @@ from led_ros.tasks.positioning.world import (
 from led_ros.worlds.drive import output_to_speed, speed_to_target
 
 SHAPE = NetworkShape(32, 6, 2)
-CFG = PositioningConfig()
+# dP against the starting distance: the mechanics tests need fitness that tells episodes apart, and
+# the calibrated 5 cm scale gives most of these short episodes 0.
+CFG = PositioningConfig(position_norm="initial")
 SHORT = dataclasses.replace(CFG, trial_steps=300)
 R, RR, RB = CFG.robot_radius, CFG.red_radius, CFG.blue_radius
 
@@ -66,7 +68,7 @@ def final_poses(rollout):
 
 def fitness_at(poses, trials):
     return np.array([positioning_fitness(p[0], p[1], p[2], s[0], s[1], c[0, 0], c[0, 1], c[1, 0], c[1, 1],
-                                         R, RR, False, 1.0)
+                                         R, RR, CFG.position_norm_scale > 0, CFG.position_norm_scale)
                      for p, s, c in zip(poses, trials.start, trials.cylinders)])
 
 

@@ -26,7 +26,7 @@ from led_ros.core.xnes import XNES, SpecialSample, XNESParams, utilities
 from led_ros.errors import UsageError
 from led_ros.tasks import make_task, tasks_wrapped
 
-from conftest import tiny
+from conftest import GRADED_POSITIONING, tiny
 
 LR = 0.2
 
@@ -34,7 +34,7 @@ LR = 0.2
 def tiny_ed(task: str = "exploration", **overrides):
     data = tiny(condition="ed", task=task, **overrides)
     if task == "positioning":
-        data["world"] = {"trial_steps": 60, "trials_per_evaluation": 3}
+        data["world"] = {**GRADED_POSITIONING, "trial_steps": 60, "trials_per_evaluation": 3}
     return load_run_config(None, data)
 
 

@@ -15,7 +15,7 @@ from led_ros.config import CONDITIONS, load_run_config
 from led_ros.core.training import train
 from led_ros.tasks import paper_tasks
 
-from conftest import tiny
+from conftest import GRADED_POSITIONING, tiny
 
 QUIET = lambda _line: None  # noqa: E731
 PAPER_TASKS = paper_tasks()  # the learning conditions are pinned on the paper's tasks (avoidance: test_avoidance.py)
@@ -24,7 +24,7 @@ PAPER_TASKS = paper_tasks()  # the learning conditions are pinned on the paper's
 def config_for(task: str, condition: str, **overrides):
     data = tiny(task=task, condition=condition, **overrides)
     if task == "positioning":
-        data["world"] = {"trial_steps": 60, "trials_per_evaluation": 3}
+        data["world"] = {**GRADED_POSITIONING, "trial_steps": 60, "trials_per_evaluation": 3}
     return load_run_config(None, data)
 
 

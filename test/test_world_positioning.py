@@ -229,8 +229,9 @@ def test_the_demonstrator_rule_carries_every_reading():
 
 
 def test_position_scales_of_each_normalisation():
-    assert PositioningConfig().position_norm_scale == 0.0
-    assert PositioningConfig(position_norm="fixed", position_scale=0.05).position_norm_scale == 0.05
+    assert PositioningConfig().position_norm_scale == 0.05  # the calibration's choice
+    assert PositioningConfig(position_norm="initial").position_norm_scale == 0.0
+    assert PositioningConfig(position_norm="fixed", position_scale=0.29).position_norm_scale == 0.29
     assert PositioningConfig(position_norm="arena").position_norm_scale == 5.0
 
 

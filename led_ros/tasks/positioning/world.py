@@ -58,9 +58,12 @@ Fitness.  Per trial (1 - dP)(1 - dO) at the final pose (first touch, or the end 
   over trials.  Target position: red + (robot_radius + red_radius) * unit(red - blue); target heading:
   the direction from red to blue.  dO = |wrapped heading error| / pi, in [0, 1].  dP, with
   ``position_norm``:
-  * "initial" (default): min(1, |p - target| / |p0 - target|), the distance left as a fraction of the
+  * "fixed" (default): min(1, |p - target| / ``position_scale``) with a fixed scale in m, by default
+    5 cm: the calibration's choice (docs/results/calibration), under which the demonstrator scores
+    0.80 over 500 random trials against the paper's 0.79.  A robot 5 cm or more from the target
+    scores 0, whatever its heading;
+  * "initial": min(1, |p - target| / |p0 - target|), the distance left as a fraction of the
     distance at the start: a robot that does not move, or moves away, scores 0;
-  * "fixed": min(1, |p - target| / ``position_scale``) with a fixed scale in m (default 1.5 m);
   * "arena": min(1, |p - target| / ``arena_size``), the offset in units of the arena's side.
 Demonstrator (section 4).  The destination is red + K d_l unit(red - blue) (K = ``demonstrator_k`` =
   2.5, d_l the robot's distance from the line l through red and blue).  theta in [-180, 180] deg is the
@@ -209,8 +212,8 @@ class PositioningConfig:
     camera_sectors: int = 12
     camera_first_sector_centre_deg: float = 0.0
     camera_range: float = 0.0  # m; 0: unlimited
-    position_norm: str = "initial"  # "initial" | "fixed" | "arena"
-    position_scale: float = 1.5  # m, used when position_norm == "fixed"
+    position_norm: str = "fixed"  # "fixed" | "initial" | "arena"; calibrated (docs/results/calibration)
+    position_scale: float = 0.05  # m, used when position_norm == "fixed"
     demonstrator_k: float = 2.5
     demonstrator_vmax: float = 0.27  # m/s
     demonstrator_vmin: float = -0.27
