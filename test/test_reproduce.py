@@ -13,7 +13,6 @@ from pathlib import Path
 import pytest
 
 from led_ros.reproduce.campaign import Budget, Job, plan, run_campaign
-from led_ros.reproduce.report import demonstrator_blocks as _blocks
 from led_ros.reproduce.stats import mann_whitney
 from deadlines import deadline
 from domains import domain_id
@@ -45,8 +44,19 @@ class TestMannWhitney:
             mann_whitney([], [1.0])
 
 
-def test_demonstrator_blocks_interleave_the_trials():
-    assert _blocks([1, 2, 3, 4, 5, 6], 3) == [2.5, 3.5, 4.5]
+def test_the_demonstrator_is_post_evaluated_on_a_set_of_its_own_per_replication(tmp_path):
+    from led_ros.reproduce.postevaluation import POST_SEED, cached_demonstrator, demonstrator_replications, post_evaluate
+
+    scores = demonstrator_replications("positioning", 3)
+    assert len(set(scores)) == 3  # three different trial sets
+    assert scores[1] == post_evaluate("positioning", None, key=(POST_SEED, 9, 2))["mean"]
+    assert post_evaluate("positioning", None)["mean"] not in scores  # none is the robots' own set
+    cached = tmp_path / "demonstrator-positioning.json"
+    assert cached_demonstrator(cached, "positioning", 2)["replications"] == scores[:2]
+    assert cached_demonstrator(cached, "positioning", 3)["replications"] == scores  # extended, not redrawn
+    assert json.loads(cached.read_text())["replications"] == scores
+    assert cached_demonstrator(cached, "positioning", 1)["replications"] == scores[:1]
+    assert len(json.loads(cached.read_text())["replications"]) == 3  # a shorter request keeps the file
 
 
 def test_plan_covers_the_study_most_expensive_first():
@@ -77,14 +87,13 @@ def test_quick_end_to_end(tmp_path):
     results = json.loads((out / "results.json").read_text())
     assert len(results["results"]) == 24
     claims = results["claims"]
-    assert [c["claim"].split(" (")[0] for c in claims] == [
-        "E&D beats E and D in both tasks", "E beats D in positioning",
-        "E robots are lateralised while D and E&D robots are not", "E&D is above the demonstrator in positioning",
-        "E&D acts closer to the demonstrator than D in positioning"]
+    assert [c["claim"].split(" (")[0] for c in claims] == CLAIMS
     for claim in claims:
         assert claim["reproduces"] == all(t["holds"] for t in claim["tests"])
+        assert claim["verdict"] in ("reproduces", "refuted", "undecided") and f"**{claim['verdict']}**" in report
         for test in claim["tests"]:
-            assert 0 <= test["p"] <= 1 and f"p={test['p']:.3g}" in report
+            assert 0 <= test["p"] <= 1 and f"| {test['p']:.3g} |" in report
+            assert len(test["halves"]) == 0  # 3 replications: too few to halve
     for figure in ("boxplot_exploration", "boxplot_positioning", "learning_exploration", "learning_positioning",
                    "trajectories_exploration", "trajectories_positioning", "action_difference"):
         path = out / "figures" / f"{figure}.png"
@@ -154,59 +163,92 @@ def test_ties_use_the_tie_corrected_approximation():
     assert mann_whitney(a, b).p == pytest.approx(expected.pvalue)
 
 
+CLAIMS = ["E&D beats E and D in both tasks", "E beats D in positioning",
+          "E robots are lateralised while D and E&D robots are not", "E&D is above the demonstrator in positioning",
+          "E&D acts closer to the demonstrator than D in positioning",
+          "E&D beats E and D at the end of training in positioning",
+          "E and D differ at the end of training in positioning",
+          "E acts farther from the demonstrator than D and E&D in positioning"]
+
+
 def synthetic(ed_shift: float) -> tuple[dict, dict]:
     """Ten replications per condition: E&D sits ed_shift above E, which sits above D.
 
-    Returns (values[task][measure][condition], the demonstrator's per-trial fitness per task).
+    Returns (values[task][measure][condition], the demonstrator's score per replication per task).
     """
     base = [float(v) for v in range(10)]
     post = {"e": [v + 20 for v in base], "d-offline": base, "d-online": base, "ed": [v + 20 + ed_shift for v in base]}
-    lat = {"e": [95.0 + v / 10 for v in base], "d-offline": [5.0 + v for v in base], "ed": [5.0 + v for v in base],
+    lat = {"e": [95.0 + v / 10 for v in base], "d-offline": [5.0 + v for v in base], "ed": [1.0 + v / 10 for v in base],
            "d-online": base}
     actdiff = {"e": [0.2] * 10, "d-online": [0.05 + v / 1000 for v in base], "ed": [0.01 + v / 1000 for v in base],
                "d-offline": [0.05] * 10}
-    values = {"exploration": {"mean": dict(post), "lateralisation": lat, "action_difference": dict(actdiff)},
-              "positioning": {"mean": dict(post), "lateralisation": {}, "action_difference": actdiff}}
-    # 100 trials: ten interleaved blocks whose means are 10.0 .. 10.9
-    demo = [10.0 + (k % 10) / 10 for k in range(100)]
+    values = {"exploration": {"mean": dict(post), "lateralisation": lat, "action_difference": dict(actdiff),
+                              "final": dict(post)},
+              "positioning": {"mean": dict(post), "lateralisation": {}, "action_difference": actdiff,
+                              "final": dict(post)}}
+    demo = [10.0 + k / 10 for k in range(10)]  # 10.0 .. 10.9
     return values, {"exploration": demo, "positioning": demo}
 
 
-def test_claims_hold_only_in_the_papers_direction_at_its_level():
+def by_claim(found: list[dict]) -> dict[str, dict]:
+    return {c["claim"].split(" (")[0]: c for c in found}
+
+
+def test_claims_reproduce_only_in_the_papers_direction_at_its_level():
     from led_ros.reproduce.report import claims
 
     values, demo = synthetic(ed_shift=20)
     found = claims(values, demo)
-    assert [c["claim"].split(" (")[0] for c in found] == [
-        "E&D beats E and D in both tasks", "E beats D in positioning",
-        "E robots are lateralised while D and E&D robots are not", "E&D is above the demonstrator in positioning",
-        "E&D acts closer to the demonstrator than D in positioning"]
-    assert [len(c["tests"]) for c in found] == [4, 1, 2, 1, 1]
-    assert [c["reproduces"] for c in found] == [True] * 5
-    # E&D below E by as much: the same p, the wrong direction, so the first claim fails.
+    assert [c["claim"].split(" (")[0] for c in found] == CLAIMS
+    assert [len(c["tests"]) for c in found] == [4, 1, 3, 1, 1, 2, 1, 2]
+    assert [c["verdict"] for c in found] == ["reproduces"] * 8
+    assert [c["paper_level"] for c in found] == [True, True, False, True, False, True, True, False]
+    # E&D below E by as much: the wrong direction, and its interval excludes the paper's: refuted.
     values, demo = synthetic(ed_shift=-15)
     first = claims(values, demo)[0]
-    assert not first["reproduces"]
+    assert first["verdict"] == "refuted" and not first["reproduces"]
     e_vs_ed = [t for t in first["tests"] if t["label"].endswith("E&D vs E")]
-    assert len(e_vs_ed) == 2 and all(t["p"] < 0.01 and not t["holds"] for t in e_vs_ed)
-    # Overlapping samples: the right direction but not at p < .01.
+    assert len(e_vs_ed) == 2 and all(t["p"] < 0.01 and t["verdict"] == "refuted" for t in e_vs_ed)
+    assert all(t["interval"][1] < 0.5 for t in e_vs_ed)
+    # Overlapping samples: the right direction but not at p < .01: undecided, with what would decide.
     values, demo = synthetic(ed_shift=2)
     first = claims(values, demo)[0]
     e_vs_ed = [t for t in first["tests"] if t["label"].endswith("E&D vs E")]
-    assert all(t["U"] > 50 and t["p"] > 0.01 and not t["holds"] for t in e_vs_ed)
-    # Lateralised E&D: the third claim fails on its E vs E&D test only.
+    assert all(t["U"] > 50 and t["p"] > 0.01 and t["verdict"] == "undecided" for t in e_vs_ed)
+    assert all(t["needed"] is not None and t["needed"] > 10 for t in e_vs_ed)
+    assert first["verdict"] == "undecided" and first["needed"] == max(t["needed"] for t in e_vs_ed)
+    # As lateralised as E: E vs E&D undecided, and E&D above D (the paper's E&D is below it) refuted.
     values, demo = synthetic(ed_shift=20)
     values["exploration"]["lateralisation"]["ed"] = values["exploration"]["lateralisation"]["e"]
-    third = claims(values, demo)[2]
-    assert [t["holds"] for t in third["tests"]] == [True, False]
-    # The action difference is a "lower is closer" test: E&D above D fails the fifth claim.
+    third = by_claim(claims(values, demo))["E robots are lateralised while D and E&D robots are not"]
+    assert [t["verdict"] for t in third["tests"]] == ["reproduces", "undecided", "refuted"]
+    assert third["verdict"] == "refuted"
+    # The action difference is a "lower is closer" test: E&D above D refutes the fifth claim.
     values["positioning"]["action_difference"]["ed"] = [0.2 + v / 1000 for v in range(10)]
-    assert not claims(values, demo)[4]["reproduces"]
-    # The demonstrator test uses its trials in as many blocks as E&D has replications: an E&D
-    # inside the blocks' range fails the fourth claim.
+    assert by_claim(claims(values, demo))["E&D acts closer to the demonstrator than D in positioning"][
+        "verdict"] == "refuted"
+    # E&D among the demonstrator's scores: not above it.
     values, demo = synthetic(ed_shift=-19.5)
-    values["positioning"]["mean"]["ed"] = [10.0 + v / 10 for v in range(10)]
-    assert not claims(values, demo)[3]["reproduces"]
+    values["positioning"]["mean"]["ed"] = [10.05 + v / 10 for v in range(10)]
+    assert not by_claim(claims(values, demo))["E&D is above the demonstrator in positioning"]["reproduces"]
+    # At the end of training the claims read the final scores, not the post-evaluated ones.
+    values, demo = synthetic(ed_shift=20)
+    values["positioning"]["final"]["ed"] = values["positioning"]["final"]["e"]
+    values["positioning"]["final"]["d-online"] = values["positioning"]["final"]["e"]
+    found = by_claim(claims(values, demo))
+    assert found["E&D beats E and D at the end of training in positioning"]["verdict"] == "undecided"
+    assert found["E and D differ at the end of training in positioning"]["verdict"] == "undecided"
+    assert found["E&D beats E and D in both tasks"]["verdict"] == "reproduces"
+
+
+def test_each_half_of_the_seeds_is_decided_alone():
+    from led_ros.reproduce.report import claims
+
+    values, demo = synthetic(ed_shift=20)
+    # E&D far above E in seeds 1-5 only.
+    values["exploration"]["mean"]["ed"] = [v + 40 for v in range(5)] + [v + 20 for v in range(5, 10)]
+    test = next(t for t in claims(values, demo)[0]["tests"] if t["label"] == "exploration: E&D vs E")
+    assert test["halves"] == ["reproduces", "undecided"]
 
 
 def test_a_claim_is_tested_only_with_every_task_it_needs():
@@ -215,7 +257,20 @@ def test_a_claim_is_tested_only_with_every_task_it_needs():
     values, demo = synthetic(ed_shift=20)
     only = claims({"exploration": values["exploration"]}, demo)
     # Exploration alone: the lateralisation claim only (the first needs positioning too).
-    assert [c["claim"] for c in only] == ["E robots are lateralised while D and E&D robots are not (p < .01)"]
+    assert [c["claim"] for c in only] == [
+        "E robots are lateralised while D and E&D robots are not (Table 1; level ours: p < .01)"]
+
+
+def test_failures_are_counted_below_each_tasks_threshold():
+    from led_ros.reproduce.report import failures
+
+    exploration = failures("exploration", {"e": [45.0, 49.9, 50.0, 61.0], "ed": [59.0] * 4}, 54.0)
+    assert exploration["e"]["failed"] == 2 and exploration["e"]["threshold"] == 50.0
+    assert exploration["ed"]["failed"] == 0 and exploration["ed"]["interval"][0] == 0.0
+    # Positioning: below half the demonstrator's score.
+    positioning = failures("positioning", {"e": [0.1, 0.39, 0.41]}, 0.8)
+    assert positioning["e"]["threshold"] == pytest.approx(0.4) and positioning["e"]["failed"] == 2
+    assert failures("avoidance", {"e": [0.1]}, 0.7) == {}
 
 
 def test_tasks_sharing_a_claim_state_it_alike():
@@ -225,7 +280,7 @@ def test_tasks_sharing_a_claim_state_it_alike():
     for task in TASK_NAMES:
         for test in get_task(task).report.claims:
             texts.setdefault(test.order, set()).add(test.claim)
-            assert test.measure in ("mean", "lateralisation", "action_difference")
+            assert test.measure in ("mean", "lateralisation", "action_difference", "final")
     assert all(len(t) == 1 for t in texts.values()), texts
 
 

@@ -37,10 +37,10 @@ def test_shipped_grid_runs_each_distinct_run_once():
     study_plan = plan_study(spec)
     names = [j.name for j in study_plan.jobs]
     assert len(names) == len(set(names))
-    # sequential (the shipped default since the study): all five conditions, 20 replications;
-    # sequential-batch and trial-mean: their E&D; baseline: E, E&D and D-then-E; plus the two
-    # positioning sensitivity readings of E.
-    assert len(study_plan.jobs) == 2 * (5 * 20 + 10 + 10 + 3 * 10) + 2 * 10
+    # Per task: sequential (the shipped default) all five conditions; sequential-batch and
+    # trial-mean their E&D; baseline E, E&D and D-then-E; eta-cov-paper E and E&D.  Positioning
+    # adds position-initial (E, D online, E&D) and noise (E, E&D).  10 replications each.
+    assert len(study_plan.jobs) == 2 * (5 + 1 + 1 + 3 + 2) * 10 + (3 + 2) * 10
     members = study_plan.members
     for task in ("exploration", "positioning"):
         for condition in ("e", "d-offline", "d-online", "d-then-e"):  # none of them reads ed.*
@@ -50,7 +50,8 @@ def test_shipped_grid_runs_each_distinct_run_once():
         assert members[("trial-mean", task, "ed")][0] == Job(task, "ed", 1, "trial-mean",
                                                             (("ed.accumulation", "trial-mean"),))
         assert members[("sequential", task, "ed")][0] == Job(task, "ed", 1)  # the shipped default's layout
-        assert [j.seed for j in members[("sequential", task, "e")]] == list(range(1, 21))
+        assert [j.seed for j in members[("sequential", task, "e")]] == list(range(1, 11))
+        assert members[("eta-cov-paper", task, "e")][0].name == f"{task}-e-eta-cov-paper-seed1"
     # Tasks one after the other, so a half-run study has whole readings of the first.
     tasks = [j.task for j in study_plan.jobs]
     assert tasks == sorted(tasks)
@@ -126,15 +127,16 @@ def test_quick_study_of_the_shipped_grid_end_to_end(tmp_path):
     assert f"{n_runs} distinct runs" in result.stdout
     assert result.stdout.count("] ") >= n_runs  # one progress line per run
     report = (out / "STUDY.md").read_text()
-    claim_rows = [line for line in report.splitlines() if line.startswith("| ") and " of 5 |" in line]
-    # One claims row per reading that has both tasks and the paper's conditions.
-    assert [row.split(" | ")[0][2:] for row in claim_rows] == ["sequential", "sequential-batch", "trial-mean", "baseline"]
-    for row in claim_rows:
-        assert row.count("U=") == 9  # 4 + 1 + 2 + 1 + 1 tests
+    totals = [line for line in report.splitlines() if "| **reproduced** |" in line]
+    # One claims table per reading that has both tasks and the paper's conditions.
+    assert [row.split(" | ")[0][2:] for row in totals] == ["sequential", "sequential-batch", "trial-mean", "baseline"]
+    assert all(" of 8** |" in row for row in totals)
+    rows = [line for line in report.splitlines() if line.startswith("| sequential | ") and "A12=" in line]
+    assert len(rows) == 8 and sum(row.count("U=") for row in rows) == 15  # 4 + 1 + 3 + 1 + 1 + 2 + 1 + 2 tests
     assert "**The default by the spec's rule**" in report
     assert summary_default(out) in ("sequential", "sequential-batch", "trial-mean")
     assert "## exploration: mean post-evaluated score per condition" in report
-    assert "| position-fixed |" in report and "| noise |" in report
+    assert "| position-initial |" in report and "| noise |" in report
     for task in ("exploration", "positioning"):
         assert (out / "figures" / f"study_{task}.png").stat().st_size > 10_000
     summary = json.loads((out / "study.json").read_text())

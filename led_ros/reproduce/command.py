@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from pathlib import Path
 from typing import Callable, Sequence
 
-from led_ros.core.controller import atomic_write_text
 from led_ros.reproduce.campaign import FULL, QUICK, claim_campaign_dir, plan, record_invocation, run_campaign
-from led_ros.reproduce.postevaluation import post_evaluate
+from led_ros.reproduce.postevaluation import cached_demonstrator
 from led_ros.reproduce.report import write_report
 from led_ros.tasks import paper_tasks
 
@@ -33,12 +31,8 @@ def reproduce(out: Path, quick: bool = False, executor: str = "local", workers: 
     started = time.perf_counter()
     untrained = sum(not (out / "runs" / job.name / "summary.json").exists() for job in jobs)
     results = run_campaign(jobs, budget, out, executor=executor, workers=workers, address=address, log=log)
-    demonstrators = {}
-    for task in tasks:
-        cached = out / f"demonstrator-{task}.json"
-        if not cached.exists():
-            atomic_write_text(cached, json.dumps(post_evaluate(task, None, budget.random_post_trials)))
-        demonstrators[task] = json.loads(cached.read_text())
+    demonstrators = {task: cached_demonstrator(out / f"demonstrator-{task}.json", task, budget.replications,
+                                               budget.random_post_trials) for task in tasks}
     command = (f"led-ros reproduce{' --quick' if quick else ''} --tasks {' '.join(tasks)}"
                f"{f' --replications {replications}' if replications is not None else ''} --jobs {workers}")
     invocations = record_invocation(out, command, untrained, time.perf_counter() - started)

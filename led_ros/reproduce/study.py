@@ -51,8 +51,8 @@ from led_ros.errors import UsageError
 from led_ros.evaluation import DEMONSTRATOR_REFERENCE_TRIALS
 from led_ros.reproduce import figures
 from led_ros.reproduce.campaign import FULL, QUICK, Budget, Job, claim_campaign_dir, job_config, run_campaign
-from led_ros.reproduce.postevaluation import POST_SEED, post_evaluate
-from led_ros.reproduce.report import MEASURES, claims
+from led_ros.reproduce.postevaluation import POST_SEED, cached_demonstrator
+from led_ros.reproduce.report import MEASURES, claims, measure_of
 from led_ros.reproduce.stats import mann_whitney
 from led_ros.tasks import get_task, paper_tasks
 
@@ -192,19 +192,20 @@ def plan_study(spec: StudySpec, budget: Budget | None = None) -> StudyPlan:
 
 
 def _demonstrator(task: str, reading: Reading, budget: Budget, root: Path) -> dict[str, Any]:
-    """The demonstrator post-evaluated in the reading's world (cached per distinct world)."""
+    """The demonstrator post-evaluated in the reading's world (cached per distinct world), with its
+    score on a set of its own per replication and over the paper's 500 random trials."""
     world = job_config(Job(task, "e", 1, reading.label, reading.overrides), budget).world
     default = job_config(Job(task, "e", 1), budget).world
     cached = root / (f"demonstrator-{task}.json" if world == default else f"demonstrator-{task}-{reading.label}.json")
-    if not cached.exists():
-        atomic_write_text(cached, json.dumps(post_evaluate(task, None, budget.random_post_trials, world=world)))
-    result = json.loads(cached.read_text())
+    replications = budget.replications if budget is QUICK else reading.replications
+    result = cached_demonstrator(cached, task, replications, budget.random_post_trials, world)
     if "random_500" not in result:  # the figure the paper quotes for positioning (0.79): 500 random trials
         spec = get_task(task)
         engine = spec.fast_engine(world, NetworkShape(world.network_inputs, 6, 2))
         trials = spec.make_trials(world, POST_SEED, DEMONSTRATOR_REFERENCE_TRIALS)
-        result["random_500"] = float(engine.evaluate_demonstrator(trials).mean())
-        atomic_write_text(cached, json.dumps(result))
+        stored = json.loads(cached.read_text())
+        stored["random_500"] = result["random_500"] = float(engine.evaluate_demonstrator(trials).mean())
+        atomic_write_text(cached, json.dumps(stored))
     return result
 
 
@@ -229,9 +230,9 @@ def study(spec_path: Path, out: Path, quick: bool = False, executor: str = "loca
 
 def _values(study_plan: StudyPlan, by_job: dict[Job, dict], reading: str, task: str, condition: str,
             key: str) -> list[float]:
-    """The post-evaluation values ``key`` of the reading's runs (none where the task lacks the measure)."""
-    return [by_job[j]["post"][key] for j in study_plan.members.get((reading, task, condition), [])
-            if key in by_job[j]["post"]]
+    """The values of measure ``key`` of the reading's runs, in seed order (none where the task lacks it)."""
+    values = [measure_of(by_job[j], key) for j in study_plan.members.get((reading, task, condition), [])]
+    return [v for v in values if v is not None]
 
 
 def _reading_claims(spec_reading: Reading, study_plan: StudyPlan, by_job: dict[Job, dict],
@@ -242,13 +243,11 @@ def _reading_claims(spec_reading: Reading, study_plan: StudyPlan, by_job: dict[J
         return None
     values = {t: {m: {c: _values(study_plan, by_job, label, t, c, m) for c in PAPER_CONDITIONS} for m in MEASURES}
               for t in paper_tasks()}
-    return claims(values, {t: demonstrators[(label, t)]["fitness"] for t in paper_tasks()})
+    return claims(values, {t: demonstrators[(label, t)]["replications"] for t in paper_tasks()})
 
 
-def _short(claim: dict) -> str:
-    tests = "; ".join(f"{t['label'].split(': ', 1)[-1] if len(claim['tests']) == 1 else t['label']}: "
-                      f"U={t['U']:.0f}, p={t['p']:.2g}" for t in claim["tests"])
-    return f"{'**yes**' if claim['reproduces'] else 'no'} ({tests})"
+def _tests(claim: dict) -> str:
+    return "; ".join(f"{t['label']}: U={t['U']:.0f}, p={t['p']:.2g}, A12={t['a12']:.2f}" for t in claim["tests"])
 
 
 def _mean(values: list[float], digits: int) -> str:
@@ -275,18 +274,16 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
         overrides = ", ".join(f"`{k}: {v}`" for k, v in r.overrides) or "none (the shipped configs)"
         n = len(next(iter(study_plan.members.get((r.label, t, c)) for t in r.tasks for c in r.conditions)))
         lines.append(f"| {r.label} | {overrides} | {', '.join(r.tasks)} | {', '.join(r.conditions)} | {n} |")
-    claim_names = ["E&D beats E and D", "E beats D (positioning)", "E lateralised, D and E&D not",
-                   "E&D above the demonstrator (positioning)", "E&D closer to the demonstrator than D"]
-    lines += ["", "## The paper's five claims under each reading", "",
-              "Mann-Whitney U, two-sided, on the post-evaluated best robot of each replication; a claim "
-              "reproduces when every test goes the paper's way at the paper's level (REPORT.md's rules).", "",
-              "| reading | reproduced | " + " | ".join(claim_names) + " |", "|---|---|" + "---|" * len(claim_names)]
+    lines += ["", "## The paper's claims under each reading", "",
+              "Each claim decided as REPORT.md decides it (reproduces, refuted or undecided; Mann-Whitney U, "
+              "two-sided, and A12, the probability that a run of A beats one of B).", "",
+              "| reading | claim | verdict | tests |", "|---|---|---|---|"]
     for r in spec.readings:
         found = per_reading[r.label]
         if found is None:
             continue
-        lines.append(f"| {r.label} | {sum(c['reproduces'] for c in found)} of {len(found)} | "
-                     + " | ".join(_short(c) for c in found) + " |")
+        lines += [f"| {r.label} | {c['claim']} | {c['verdict']} | {_tests(c)} |" for c in found]
+        lines.append(f"| {r.label} | **reproduced** | **{sum(c['reproduces'] for c in found)} of {len(found)}** | |")
     decision = chosen_default(spec, per_reading)
     if decision is not None:
         lines += ["", f"**The default by the spec's rule** (`choose_default`, fixed before the results): "

@@ -28,11 +28,15 @@ class ClaimTest:
     """One Mann-Whitney test of one of the paper's claims, on one task's results.
 
     ``claim`` is numbered by ``order`` among the paper's claims; tests of several tasks may share a
-    claim (same order, same text), which reproduces when every one of its tests holds.  The test
-    compares ``measure`` (a post-evaluation key: ``mean``, ``lateralisation``, ``action_difference``)
-    of condition ``a`` with condition ``b``, or with ``"demonstrator"``: its post-evaluation trials
-    in as many interleaved blocks as ``a`` has replications.  It holds when ``a`` lies on the
-    ``a_greater`` side and p < ``level``.
+    claim (same order, same text), which reproduces when every one of its tests does.  The test
+    compares ``measure`` of condition ``a``'s replications with condition ``b``'s, or with
+    ``"demonstrator"``: the demonstrator post-evaluated once per replication of ``a``, each time on
+    trials of its own (``led_ros.reproduce.postevaluation.demonstrator_replications``).  Measures:
+    a post-evaluation key (``mean``, ``lateralisation``, ``action_difference``) or ``final``, the
+    score at the end of training (the held-out selection score of the run's best controller).
+    The paper's side is ``a_greater`` (None: the two merely differ, in either direction), at
+    ``level``; ``paper_level`` says whether the level is the paper's or ours, where the paper
+    tests nothing (Table 1's turns, Figure 6).
     """
 
     order: int
@@ -41,8 +45,9 @@ class ClaimTest:
     measure: str
     a: str
     b: str
-    a_greater: bool
+    a_greater: bool | None
     level: float
+    paper_level: bool = True
 
 
 @dataclass(frozen=True)
@@ -60,7 +65,9 @@ class TaskReport:
     better mode where it has the task).  ``claims``: the paper's claims this task's results test.
     ``paper_columns``: (heading, {condition or "demonstrator": the paper's value}) columns put
     beside ours.  ``post_protocol``: how the post-evaluation trials are chosen, when not at random.
-    ``note``: printed under the task's table.
+    ``note``: printed under the task's table.  A replication *fails* when its best robot's
+    post-evaluated score is below ``failure_below``, or below ``failure_below_demonstrator`` times the
+    demonstrator's post-evaluated score (the report gives each condition's failure rate).
     """
 
     title: str
@@ -75,6 +82,16 @@ class TaskReport:
     paper_columns: tuple[tuple[str, dict[str, str]], ...] = ()
     post_protocol: str | None = None
     note: str = ""
+    failure_below: float | None = None
+    failure_below_demonstrator: float | None = None
+
+    def failure_threshold(self, demonstrator_score: float) -> float | None:
+        """The post-evaluated score below which a replication fails, or None if the task has none."""
+        if self.failure_below is not None:
+            return self.failure_below
+        if self.failure_below_demonstrator is not None:
+            return self.failure_below_demonstrator * demonstrator_score
+        return None
 
     def cylinder_styles(self, world: Any, n: int) -> list[tuple[str, float]]:
         """(colour, radius) of each of ``n`` cylinders of ``world``."""

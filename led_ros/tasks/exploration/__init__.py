@@ -5,7 +5,7 @@ from led_ros.tasks.exploration.world import ExplorationConfig
 from led_ros.worlds.arena import make_trials
 
 _BEATS = "E&D beats E and D in both tasks (p < .01)"
-_LATERALISED = "E robots are lateralised while D and E&D robots are not (p < .01)"
+_LATERALISED = "E robots are lateralised while D and E&D robots are not (Table 1; level ours: p < .01)"
 
 TASK = TaskDefinition(
     name="exploration",
@@ -22,8 +22,12 @@ TASK = TaskDefinition(
             ClaimTest(1, _BEATS, "exploration: E&D vs E", "mean", "ed", "e", True, 0.01),
             ClaimTest(1, _BEATS, "exploration: E&D vs D", "mean", "ed", "d-offline", True, 0.01),
             ClaimTest(3, _LATERALISED, "exploration turns: E vs D offline", "lateralisation", "e", "d-offline",
-                      True, 0.01),
-            ClaimTest(3, _LATERALISED, "exploration turns: E vs E&D", "lateralisation", "e", "ed", True, 0.01),
+                      True, 0.01, paper_level=False),
+            ClaimTest(3, _LATERALISED, "exploration turns: E vs E&D", "lateralisation", "e", "ed", True, 0.01,
+                      paper_level=False),
+            # Table 1: E&D turns 0.88 % of the time to its preferred side, D 11.72 %.
+            ClaimTest(3, _LATERALISED, "exploration turns: E&D vs D offline", "lateralisation", "ed", "d-offline",
+                      False, 0.01, paper_level=False),
         ),
         # Table 1: the best robot and the mean of the 10 replications' best, for the paper's D mode.
         paper_columns=(
@@ -32,6 +36,7 @@ TASK = TaskDefinition(
         ),
         note="The paper's D row is its better mode (offline). Turns: 100 |L - R| / (L + R) over "
              "obstacle-avoidance turns (see led_ros/analysis.py).",
+        failure_below=50.0,  # issue 27: E's stuck seeds score 45 to 47 cells, its others 59 to 62
     ),
     campaign_cost={"e": 3.0, "ed": 3.4, "d-offline": 0.4, "d-online": 0.4, "d-then-e": 1.7},
     in_paper=True,
