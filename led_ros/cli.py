@@ -14,9 +14,9 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from led_ros.config import CONDITIONS, TASKS, check_seed, load_run_config
+from led_ros.config import CONDITIONS, TASKS, RunConfig, check_seed, load_run_config
 from led_ros.evaluation import PROTOCOLS
-from led_ros.errors import UsageError, sigterm_as_interrupt
+from led_ros.errors import UsageError, os_error_line, sigterm_as_interrupt
 from led_ros.tasks import DEFAULT_TASK
 
 __all__ = ["main"]
@@ -29,6 +29,16 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:  # type: ignore[override]
         raise UsageError(message)
+
+
+class _DefaultsFormatter(argparse.HelpFormatter):
+    """--help with each option's default, where it has one its help does not already state."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if not action.option_strings or action.default in (None, False, argparse.SUPPRESS) or "default" in text:
+            return text
+        return f"{text} (default: %(default)s)".lstrip()
 
 
 def _positive(text: str) -> int:
@@ -72,10 +82,11 @@ def _build_parser() -> _Parser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     train = sub.add_parser("train", help="train a controller and write its run directory")
-    train.add_argument("--task", choices=TASKS)
-    train.add_argument("--condition", choices=CONDITIONS)
-    train.add_argument("--seed", type=_seed)
-    train.add_argument("--iterations", type=_positive)
+    defaults = RunConfig()
+    train.add_argument("--task", choices=TASKS, help=f"default: the config file's, else {defaults.task}")
+    train.add_argument("--condition", choices=CONDITIONS, help=f"default: the config file's, else {defaults.condition}")
+    train.add_argument("--seed", type=_seed, help=f"default: the config file's, else {defaults.seed}")
+    train.add_argument("--iterations", type=_positive, help=f"default: the config file's, else {defaults.iterations}")
     train.add_argument("--threads", type=_positive, help="numba threads for evaluation (default 1)")
     train.add_argument("--config", type=Path, help="YAML file of RunConfig keys")
     train.add_argument("--out", type=Path, help="run directory (default runs/<task>-<condition>-seed<N>)")
@@ -89,7 +100,8 @@ def _build_parser() -> _Parser:
                             "the built-in demonstrator")
 
     evaluate = sub.add_parser("evaluate", help="score a controller or the demonstrator")
-    evaluate.add_argument("--task", choices=TASKS, default=DEFAULT_TASK)
+    evaluate.add_argument("--task", choices=TASKS,
+                          help=f"default: the controller file's own task ({DEFAULT_TASK} for the demonstrator)")
     evaluate.add_argument("--controller", required=True, help="'demonstrator' or a best.npz path")
     evaluate.add_argument("--trials", type=_positive,
                           help="number of trials (default 100 random, 180 systematic)")
@@ -137,6 +149,8 @@ def _build_parser() -> _Parser:
     node.add_argument("name", choices=NODES)
     node.add_argument("node_args", nargs=argparse.REMAINDER, metavar="...",
                       help="the node's arguments, e.g. --ros-args -p task:=positioning")
+    for command in sub.choices.values():
+        command.formatter_class = _DefaultsFormatter
     return parser
 
 
@@ -178,7 +192,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         print(json.dumps(result))
     else:
         s = result["summary"]
-        print(f"{result['controller']} on {result['trials']} {args.protocol} {args.task} trials (seed {args.seed}, "
+        print(f"{result['controller']} on {result['trials']} {args.protocol} {result['task']} trials (seed {args.seed}, "
               f"{args.engine} engine): mean {s['mean']:.3f}  median {s['median']:.3f}  "
               f"quartiles {s['q1']:.3f} .. {s['q3']:.3f}  min {s['min']:.3f}  max {s['max']:.3f}  "
               f"action difference from the demonstrator {result['action_difference']:.4f}")
@@ -263,6 +277,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("led-ros: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # mid-run (a full disk): what was written before is whole (atomic writes)
+        print(f"led-ros: error: {os_error_line(exc)}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import errno
 import signal
 import threading
 from contextlib import contextmanager
 from typing import Any, Iterator
 
-__all__ = ["UsageError", "raise_interrupt", "sigterm_as_interrupt"]
+__all__ = ["UsageError", "errno_name", "os_error_line", "raise_interrupt", "sigterm_as_interrupt"]
 
 
 class UsageError(Exception):
@@ -16,6 +17,17 @@ class UsageError(Exception):
     The command line prints ``led-ros: error: <message>`` and exits with status 2, without a
     traceback and before anything on disk is changed.
     """
+
+
+def errno_name(exc: OSError) -> str:
+    """The symbolic name of an OS error's errno (ENOSPC, EACCES, ...)."""
+    return errno.errorcode.get(exc.errno, str(exc.errno)) if exc.errno is not None else type(exc).__name__
+
+
+def os_error_line(exc: OSError) -> str:
+    """An OS error as one line: the path, what went wrong and the errno's name."""
+    where = f"{exc.filename}: " if exc.filename is not None else ""
+    return f"{where}{exc.strerror or exc} ({errno_name(exc)})"
 
 
 def raise_interrupt(_signum: int, _frame: Any) -> None:

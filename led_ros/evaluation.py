@@ -23,7 +23,7 @@ from led_ros.config import RunConfig, from_dict
 from led_ros.core.controller import load_controller
 from led_ros.core.network import NetworkShape
 from led_ros.errors import UsageError
-from led_ros.tasks import get_task
+from led_ros.tasks import DEFAULT_TASK, get_task
 
 __all__ = ["PROTOCOLS", "evaluate_controller", "summarize"]
 
@@ -38,17 +38,20 @@ def summarize(values: np.ndarray) -> dict[str, float]:
             "min": float(values.min()), "max": float(values.max())}
 
 
-def _controller_world(task: str, controller: str):
-    """(world, params or None, network shape, label) for 'demonstrator' or a controller file.
+def _controller_world(task: str | None, controller: str):
+    """(task, world, params or None, network shape, label) for 'demonstrator' or a controller file.
 
-    A controller is evaluated in the world it was trained in (its own resolved config).
+    A controller is evaluated in the world it was trained in (its own resolved config), on its own
+    task unless ``task`` names it too; the demonstrator on ``task`` (default: the default task).
     """
     if controller == "demonstrator":
+        task = task or DEFAULT_TASK
         world = RunConfig(task=task).world
-        return world, None, NetworkShape(world.network_inputs, 6, 2), "demonstrator"
+        return task, world, None, NetworkShape(world.network_inputs, 6, 2), "demonstrator"
     loaded = load_controller(Path(controller))
-    if loaded.task != task:
+    if task is not None and loaded.task != task:
         raise UsageError(f"controller {controller} was trained on task {loaded.task!r}, not {task!r}")
+    task = loaded.task
     try:
         run = from_dict(RunConfig, loaded.config)
         run.validate()
@@ -57,19 +60,20 @@ def _controller_world(task: str, controller: str):
     if loaded.shape.n_inputs != run.world.network_inputs or loaded.shape.n_outputs != 2:
         raise UsageError(f"controller file {controller} holds a {loaded.shape} network; the {task} "
                          f"task needs {run.world.network_inputs}-H-2")
-    return run.world, loaded.params, loaded.shape, controller
+    return task, run.world, loaded.params, loaded.shape, controller
 
 
-def evaluate_controller(task: str, controller: str, trials: int | None, seed: int, engine: str,
+def evaluate_controller(task: str | None, controller: str, trials: int | None, seed: int, engine: str,
                         protocol: str = "random", record: Path | None = None, force: bool = False) -> dict:
     """Per-trial fitness and the action difference of ``controller`` on the chosen trial set.
 
-    ``record``: also write the episodes as a recording there (see the module docstring).
+    ``task`` None: the controller file's own (the default task for the demonstrator).  ``record``:
+    also write the episodes as a recording there (see the module docstring).
     """
+    task, world, params, shape, label = _controller_world(task, controller)
     spec = get_task(task)
     if protocol == "systematic" and spec.post_trials is None:
         raise UsageError(f"the {task} task has no systematic protocol; valid protocols: random")
-    world, params, shape, label = _controller_world(task, controller)
     if record is not None:
         from led_ros.bags.writer import check_target
 

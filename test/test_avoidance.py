@@ -148,7 +148,7 @@ def test_a_campaign_of_the_task_reports_it(tmp_path):
     """``reproduce --tasks avoidance`` on a tiny budget: every condition, the task's table and
     figures, and no claim of the paper (it has none on this task)."""
     from led_ros.reproduce.campaign import Budget, plan, run_campaign
-    from led_ros.reproduce.postevaluation import post_evaluate
+    from led_ros.reproduce.postevaluation import cached_demonstrator
     from led_ros.reproduce.report import write_report
 
     budget = Budget(replications=2, iterations=2, random_post_trials=10, selection_trials=3,
@@ -156,7 +156,7 @@ def test_a_campaign_of_the_task_reports_it(tmp_path):
     jobs = plan(budget, ["avoidance"])
     assert sorted({j.condition for j in jobs}) == ["d-offline", "d-online", "e", "ed"] and len(jobs) == 8
     results = run_campaign(jobs, budget, tmp_path, workers=1, log=lambda _line: None)
-    demo = post_evaluate("avoidance", None, 10)
+    demo = cached_demonstrator(tmp_path / "demonstrator-avoidance.json", "avoidance", 2, 10)
     invocations = [{"command": "led-ros reproduce --tasks avoidance", "trained": 8, "wall_seconds": 90.0}]
     report = write_report(results, {"avoidance": demo}, tmp_path, invocations, quick=True).read_text()
     assert "## Obstacle avoidance (Floreano & Mondada 1994)" in report

@@ -241,10 +241,14 @@ CASES = {
         "--address needs --executor ray"),
     "reproduce --out below a regular file": case(
         "reproduce", lambda w: led("reproduce", "--quick", "--out", f"{w.file('blocker', 'mine')}/out"),
-        "cannot create --out blocker/out", "Not a directory"),
+        "cannot write in --out blocker/out", "Not a directory (ENOTDIR)"),
+    "reproduce --out a user's directory": case(
+        "reproduce", lambda w: led("reproduce", "--quick", "--out", w.file("mine/results.json", "{}").split("/")[0]),
+        "mine is not empty and is not a led_ros campaign directory"),
     "reproduce --out a campaign dir holding a user's run directory": case(
         "reproduce", lambda w: led("reproduce", "--quick", "--jobs", "1", "--out",
-                                   w.file("camp/runs/exploration-ed-seed1/progress.csv", "mine\n").split("/")[0]),
+                                   w.file("camp/led_ros-campaign.json", '{"format": 2, "files": []}').split("/")[0]
+                                   if w.file("camp/runs/exploration-ed-seed1/progress.csv", "mine\n") else ""),
         "run exploration-ed-seed1", "not a led_ros run directory"),
     # --- led-ros study ---------------------------------------------------------------------------
     "study a spec file that does not exist": case(
@@ -274,7 +278,7 @@ CASES = {
         "study", lambda w: led("study", w.file("ok.yaml", "tasks: [exploration]\nconditions: [e]\n"
                                                           "readings: [{label: a}]\n"),
                                "--quick", "--out", f"{w.file('blocker', 'mine')}/out"),
-        "cannot create --out blocker/out", "Not a directory"),
+        "cannot write in --out blocker/out", "Not a directory (ENOTDIR)"),
     # --- led-ros plot-bag ------------------------------------------------------------------------
     "plot-bag a bag that does not exist": case(
         "plot-bag", lambda w: led("plot-bag", "absent-bag"),

@@ -153,7 +153,7 @@ def test_calibrate_never_overwrites_a_users_report(tmp_path, capsys):
     (out / "CALIBRATION.md").write_text("mine")
     assert main(["calibrate", str(spec_file(tmp_path, trials=9)), "--out", str(out)]) == 2
     assert (out / "CALIBRATION.md").read_text() == "mine"
-    assert "was not written by a led_ros campaign" in capsys.readouterr().err
+    assert "is not empty and is not a led_ros campaign directory" in capsys.readouterr().err
 
 
 def test_the_default_world_is_the_calibrations_choice():

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from led_ros.reproduce.campaign import Budget, Job, plan, run_campaign
+from led_ros.errors import UsageError
 from led_ros.reproduce.stats import mann_whitney
 from deadlines import deadline
 from domains import domain_id
@@ -290,5 +291,28 @@ def test_a_report_we_did_not_write_is_never_overwritten(tmp_path, run_cli):
     (out / "REPORT.md").write_text("my report")
     result = run_cli("reproduce", "--quick", "--out", out)
     assert result.returncode == 2 and result.stderr.count("\n") == 1
-    assert "REPORT.md was not written by a led_ros campaign" in result.stderr
+    assert f"{out} is not empty and is not a led_ros campaign directory" in result.stderr
     assert (out / "REPORT.md").read_text() == "my report" and sorted(p.name for p in out.iterdir()) == ["REPORT.md"]
+
+
+def test_a_campaign_replaces_only_the_files_its_marker_lists(tmp_path):
+    from led_ros.reproduce.campaign import CAMPAIGN_MARKER, claim_campaign_dir
+
+    out = tmp_path / "campaign"
+    claim_campaign_dir(out, ["REPORT.md", "figures/a.png"], [], TINY)
+    assert json.loads((out / CAMPAIGN_MARKER).read_text())["files"] == ["REPORT.md", "figures/a.png"]
+    (out / "REPORT.md").write_text("ours")
+    (out / "notes.txt").write_text("mine")  # a user's file beside ours: left alone, and no obstacle
+    claim_campaign_dir(out, ["REPORT.md", "figures/a.png"], [], TINY)
+    (out / "study.json").write_text("mine too")  # at a path a later command would write: refused
+    with pytest.raises(UsageError, match="study.json was not written by a led_ros campaign"):
+        claim_campaign_dir(out, ["STUDY.md", "study.json"], [], TINY)
+    assert (out / "study.json").read_text() == "mine too" and (out / "notes.txt").read_text() == "mine"
+    # A marker of format 1 (before the list) owns the outputs it has.
+    (out / CAMPAIGN_MARKER).write_text(json.dumps({"format": 1, "invocations": []}))
+    claim_campaign_dir(out, ["REPORT.md", "results.json"], [], TINY)
+    marker = json.loads((out / CAMPAIGN_MARKER).read_text())
+    assert marker["format"] == 2 and marker["files"] == ["REPORT.md", "results.json"] and marker["invocations"] == []
+    (out / CAMPAIGN_MARKER).write_text("{cut")
+    with pytest.raises(UsageError, match="is damaged"):
+        claim_campaign_dir(out, ["REPORT.md"], [], TINY)

@@ -216,5 +216,5 @@ def test_a_study_report_we_did_not_write_is_never_overwritten(tmp_path, run_cli)
     spec = spec_file(tmp_path, {"tasks": ["exploration"], "conditions": ["e"], "readings": [{"label": "a"}]})
     result = run_cli("study", spec, "--quick", "--out", out)
     assert result.returncode == 2 and result.stderr.count("\n") == 1
-    assert "STUDY.md was not written by a led_ros campaign" in result.stderr
+    assert f"{out} is not empty and is not a led_ros campaign directory" in result.stderr
     assert sorted(p.name for p in out.iterdir()) == ["STUDY.md"] and (out / "STUDY.md").read_text() == "my notes"

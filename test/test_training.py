@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import csv
+import fcntl
 import json
 import math
+import os
 import re
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -20,11 +23,12 @@ from led_ros.cli import main
 from led_ros.config import CONDITIONS, load_run_config
 from led_ros.core.conditions import SELECTION_STREAM, TRAIN_STREAM, IterationRecord
 from led_ros.core.controller import load_controller
-from led_ros.core.training import RUN_FILES, check_run_dir, train
+from led_ros.core.training import GRAPH_RUN_FILE, RUN_FILES, check_run_dir, train
 from led_ros.core.xnes import XNES, default_popsize
 from led_ros.errors import UsageError
 from led_ros.tasks import make_task
 from deadlines import deadline
+from domains import domain_id
 
 CONTROLLER_KEYS = {"params", "shape", "task", "condition", "seed", "selection_fitness", "config"}
 SUMMARY_KEYS = {"task", "condition", "seed", "iterations", "evaluation_steps", "demonstration_steps",
@@ -74,7 +78,9 @@ def test_run_directory(tmp_path, tiny_config, condition):
     lines: list[str] = []
     summary = train(config, out, log=lines.append)
 
-    assert sorted(p.name for p in out.iterdir()) == sorted(RUN_FILES)  # no temporary files left
+    # Every file led_ros writes there but a campaign's post.json, and no temporary left.
+    written = {name.split("/")[0] for name in RUN_FILES} - {"post.json", GRAPH_RUN_FILE}  # the campaign's, the learner's
+    assert sorted(p.name for p in out.iterdir()) == sorted(written)
     # config.yaml: the full resolved configuration.
     assert yaml.safe_load((out / "config.yaml").read_text()) == config.resolved()
     assert load_run_config(out / "config.yaml", {}) == config
@@ -528,18 +534,64 @@ def test_a_run_killed_in_its_first_write_starts_where_it_was(tmp_path, tiny_conf
         train(config, theirs, log=lambda _line: None)
 
 
-def test_force_trains_into_a_foreign_directory_and_keeps_other_files(tmp_path, tiny_config):
+def test_force_trains_into_a_foreign_directory_and_keeps_other_files(tmp_path, tiny_config, snapshot):
     out = tmp_path / "theirs"
-    out.mkdir()
+    (out / "bags" / "my_teleop_2025").mkdir(parents=True)
+    (out / "bags" / "my_teleop_2025" / "my_teleop_2025_0.mcap").write_bytes(b"\x89MCAP0\r\n mine")
+    (out / "bags" / "best").mkdir()
+    (out / "bags" / "best" / "old.mcap").write_bytes(b"an earlier run's")
     (out / "summary.json").write_text("{}")
     (out / "notes.txt").write_text("mine")
+    (out / "results.json").write_text("[1, 2]")
+    theirs = {k: v for k, v in snapshot(out).items() if not k.startswith(("bags/best", "summary.json"))}
     lines: list[str] = []
     summary = train(tiny_run_config(tiny_config, "e"), out, log=lines.append, force=True)
     assert summary["iterations"] == 3 and (out / "best.npz").is_file()
-    assert (out / "notes.txt").read_text() == "mine"
+    after = snapshot(out)
+    assert {k: after.get(k) for k in theirs} == theirs  # the user's files, byte for byte
+    assert not (out / "bags" / "best" / "old.mcap").exists()  # bags/best is a run file: replaced
     assert any("--force" in line for line in lines)
     train(tiny_run_config(tiny_config, "e"), tmp_path / "clean", log=lambda _line: None)
     assert (out / "progress.csv").read_bytes() == (tmp_path / "clean" / "progress.csv").read_bytes()
+
+
+def test_force_removes_bags_only_if_nothing_of_the_users_is_in_it(tmp_path, tiny_config):
+    from led_ros.core.training import _remove_run_files
+
+    out = tmp_path / "run"
+    train(tiny_run_config(tiny_config, "e"), out, log=lambda _line: None)
+    _remove_run_files(out)
+    assert sorted(p.name for p in out.iterdir()) == ["led_ros-run.lock"]
+
+
+def test_a_second_training_of_the_same_directory_fails_at_once_naming_the_first(tmp_path, tiny_config):
+    """One writer per run directory: the lock is held for the whole training (a real second process)."""
+    config_file = tmp_path / "long.yaml"
+    config_file.write_text(yaml.safe_dump({**yaml.safe_load(tiny_config.read_text()), "iterations": 400}))
+    out = tmp_path / "run"
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(domain_id("lock"))}
+    command = [sys.executable, "-m", "led_ros", "train", "--config", str(config_file), "--condition", "e",
+               "--out", str(out), "--quiet"]
+    first = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        limit = time.monotonic() + deadline(120)
+        while not (out / "checkpoint.npz").exists():  # the first holds the lock and trains
+            assert first.poll() is None and time.monotonic() < limit, first.stderr.read() if first.stderr else ""
+            time.sleep(0.05)
+        started = time.monotonic()
+        second = subprocess.run(command, env=env, capture_output=True, text=True, timeout=deadline(120))
+        assert second.returncode == 2 and second.stderr.count("\n") == 1, second.stderr
+        assert f"is being trained by process {first.pid}" in second.stderr
+        assert time.monotonic() - started < deadline(30)
+        assert first.poll() is None  # the first goes on, undisturbed
+    finally:
+        first.send_signal(signal.SIGINT)
+        first.wait(timeout=deadline(60))
+    assert first.returncode == 130
+    # The lock is gone with its holder (the file stays, naming it).
+    with open(out / "led_ros-run.lock") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        assert handle.read().strip() == str(first.pid)
 
 
 def test_a_run_of_another_configuration_is_replaced_only_with_force(tmp_path, tiny_config, snapshot):

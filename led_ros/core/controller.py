@@ -12,10 +12,12 @@ Controller files travel between people, so loading one never runs code: ``np.loa
 
 from __future__ import annotations
 
+import contextlib
 import os
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO, Callable
 
 import numpy as np
 import yaml
@@ -45,13 +47,7 @@ def temporary_path(path: Path) -> Path:
 def atomic_write_text(path: Path, text: str) -> None:
     """Write ``text`` so that ``path`` holds either the old file or the whole new one, as
     ``atomic_savez`` does: a kill -9 at any moment never leaves a file cut short."""
-    path = Path(path)
-    tmp = temporary_path(path)
-    with open(tmp, "w") as handle:
-        handle.write(text)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
+    _atomic_write(Path(path), lambda handle: handle.write(text.encode()))
 
 
 def atomic_savez(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -60,13 +56,25 @@ def atomic_savez(path: Path, arrays: dict[str, np.ndarray]) -> None:
     The data goes to a temporary file in the same directory, is flushed to disk, and then replaces
     ``path`` in one rename; a kill -9 at any moment leaves a readable file.
     """
-    path = Path(path)
+    _atomic_write(Path(path), lambda handle: np.savez(handle, **arrays))
+
+
+def _atomic_write(path: Path, write: Callable[[BinaryIO], object]) -> None:
+    """``write`` into the temporary, flush it to disk, rename it over ``path``; on any error (a full
+    disk, a signal) the temporary is removed and ``path`` is left as it was."""
     tmp = temporary_path(path)
-    with open(tmp, "wb") as handle:
-        np.savez(handle, **arrays)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as handle:
+            write(handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        if isinstance(exc, OSError) and exc.filename is None:  # a failed write names no file: this one
+            exc.filename = str(path)
+        raise
 
 
 def save_controller(path: Path, controller: Controller) -> None:

@@ -4,7 +4,10 @@ A run directory holds:
 
 * ``led_ros-run.json``: the marker that makes it a led_ros run directory (format version and the
   results fingerprint of its configuration).  A directory that is not empty and has no marker is
-  not ours and is refused, unless ``force``;
+  not ours and is refused, unless ``force``, which then replaces only the files listed here;
+* ``led_ros-run.lock``: the advisory lock (``fcntl.flock``) that a training holds while it runs,
+  holding its PID: a second training of the same directory (another ``train``, a campaign's
+  worker, the learner) fails at once, naming that process;
 * ``config.yaml``: the resolved configuration (every default filled in);
 * ``progress.csv``: one row per iteration (``IterationRecord`` fields), written with the checkpoint
   (so it never runs ahead of it);
@@ -13,6 +16,7 @@ A run directory holds:
   the run stops on an exception (Ctrl-C, SIGTERM by way of the command line, a campaign's stop);
 * ``best.npz``: the chosen controller (see ``led_ros.core.controller``);
 * ``summary.json``: task, condition, seed, iterations, steps, best fitness, wall seconds;
+* ``post.json``: a campaign's post-evaluation of ``best.npz`` (``led_ros.reproduce``);
 * ``bags/best/``: the best controller's episodes on the first ``RECORDED_TRIALS`` trials of
   ``led-ros evaluate --seed <seed>`` (the systematic post-evaluation for positioning), recorded by
   the fast engine as the node graph would record them (``led_ros.bags.rollouts``; needs the ROS 2
@@ -33,31 +37,40 @@ iteration, that cost 5 to 8 ms, a sixth of a positioning iteration (issue 13).
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
+import fcntl
 import hashlib
 import io
 import json
+import os
 import shutil
 import time
 import zipfile
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 import yaml
 from threadpoolctl import threadpool_limits
 
 from led_ros.config import RunConfig, from_dict
-from led_ros.core.conditions import SELECTION_STREAM, IterationRecord, make_condition, results_fingerprint
+from led_ros.core.conditions import SELECTION_STREAM, Condition, IterationRecord, make_condition, results_fingerprint
 from led_ros.core.controller import Controller, atomic_savez, atomic_write_text, save_controller, temporary_path
-from led_ros.errors import UsageError
-from led_ros.tasks import make_task
+from led_ros.errors import UsageError, errno_name
+from led_ros.tasks import Task, make_task
 
-__all__ = ["RUN_FILES", "check_run_dir", "train"]
+__all__ = ["GRAPH_RUN_FILE", "RUN_FILES", "check_run_dir", "train"]
 
 MANIFEST = "led_ros-run.json"
 MANIFEST_FORMAT = 1
-RUN_FILES = (MANIFEST, "config.yaml", "progress.csv", "checkpoint.npz", "best.npz", "summary.json", "bags")
+LOCK = "led_ros-run.lock"
+GRAPH_RUN_FILE = "backend-graph"  # the learner's mark of a run trained through the node graph
+# Every path led_ros writes in a run directory (relative to it): all that --force replaces.
+RUN_FILES = (MANIFEST, LOCK, "config.yaml", "progress.csv", "checkpoint.npz", "best.npz", "summary.json", "post.json",
+             GRAPH_RUN_FILE, "bags/best")
+FORCE = "--force (-p force:=true for the learner node)"  # what replaces a directory's run files
 RECORDED_TRIALS = 3  # episodes of the best controller recorded into bags/best
 CHECKPOINT_SECONDS = 1.0  # the most training time between checkpoints (module docstring)
 
@@ -89,7 +102,7 @@ def _manifest_says(out: Path, fingerprint: str) -> bool | None:
         theirs = json.loads(manifest.read_text())
         return theirs["format"] == MANIFEST_FORMAT and theirs["fingerprint"] == _digest(fingerprint)
     except (OSError, ValueError, KeyError, TypeError):
-        raise UsageError(f"{manifest} is damaged; move it away, or pass --force to train into {out} afresh") from None
+        raise UsageError(f"{manifest} is damaged; move it away, or pass {FORCE} to train into {out} afresh") from None
 
 
 def _legacy_run(out: Path, fingerprint: str) -> bool | None:
@@ -105,10 +118,74 @@ def _legacy_run(out: Path, fingerprint: str) -> bool | None:
 
 
 def _nothing_written(out: Path) -> bool:
-    """Whether the directory ``out`` holds nothing but a run file's temporary, left by a run killed
-    in its very first write: a run not yet started, which may start there."""
-    temporaries = {temporary_path(out / name).name for name in RUN_FILES}
-    return all(entry.name in temporaries for entry in out.iterdir())
+    """Whether the directory ``out`` holds nothing but its lock or a run file's temporary, left by a
+    run killed in its very first write: a run not yet started, which may start there."""
+    ours = {temporary_path(out / name).name for name in RUN_FILES} | {LOCK}
+    return all(entry.name in ours for entry in out.iterdir())
+
+
+def _remove_run_files(out: Path) -> None:
+    """Remove what led_ros wrote in ``out`` (``RUN_FILES`` and their temporaries), and nothing else:
+    a user's files beside them, ``bags/`` of their own among them, stay."""
+    for name in RUN_FILES:
+        if name == LOCK:  # held by this very training
+            continue
+        for target in (out / name, temporary_path(out / name)):
+            if target.is_dir() and not target.is_symlink():
+                shutil.rmtree(target)
+            elif target.exists() or target.is_symlink():
+                target.unlink()
+    with contextlib.suppress(OSError):  # bags/ itself only if nothing of the user's is left in it
+        (out / "bags").rmdir()
+
+
+@contextlib.contextmanager
+def _run_lock(out: Path) -> Iterator[Callable[[], None]]:
+    """Hold ``out``'s advisory lock while the block runs: one training per run directory.  The
+    block gets a function that writes this process's PID into the lock file, for a second
+    process's message.
+
+    The lock file is never replaced (a rename would leave a second process locking another inode)
+    and stays behind, holding the last holder's PID.
+    """
+    handle = open(out / LOCK, "a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        handle.seek(0)
+        holder = handle.read().strip() or "another process"
+        handle.close()
+        if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+            raise UsageError(f"{out} is being trained by process {holder}; wait for it to end, or choose another "
+                             "out directory") from None
+        raise
+    def name_the_holder() -> None:
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+
+    try:
+        yield name_the_holder
+    finally:
+        handle.close()
+
+
+def _writable(out: Path) -> None:
+    """Create ``out`` if need be and prove it writable, before anything is trained: an OS error
+    here is bad input (UsageError naming the path and the error), not a failure mid-run."""
+    probe = temporary_path(out / LOCK)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with open(probe, "w") as handle:
+            handle.write("probe")
+            handle.flush()
+            os.fsync(handle.fileno())
+        probe.unlink()
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            probe.unlink()
+        raise UsageError(f"cannot write in --out {out}: {exc.strerror} ({errno_name(exc)})") from None
 
 
 def _claim(out: Path, fingerprint: str, force: bool) -> bool:
@@ -118,6 +195,8 @@ def _claim(out: Path, fingerprint: str, force: bool) -> bool:
     sections its condition never reads say (an E run does not depend on ``ed.*``), so a campaign
     under a new E&D default reuses its E and D runs.  Nothing is written here.
     """
+    if out.is_symlink() and not out.exists():
+        raise UsageError(f"--out {out} is a symbolic link to {os.readlink(out)}, which does not exist")
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a directory")
     if not out.exists() or _nothing_written(out):
@@ -137,9 +216,9 @@ def _claim(out: Path, fingerprint: str, force: bool) -> bool:
         return True
     if same is None:
         raise UsageError(f"{out} is not empty and is not a led_ros run directory; choose another out directory, "
-                         "or pass --force to train into it")
+                         f"or pass {FORCE} to train into it")
     raise UsageError(f"{out} holds a run with a different configuration; choose another out directory, "
-                     "or pass --force to replace it")
+                     f"or pass {FORCE} to replace it")
 
 
 def check_run_dir(config: RunConfig, out: Path) -> None:
@@ -175,13 +254,26 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
     config.validate()
     out = Path(out)
     fingerprint = results_fingerprint(config)
-    if _claim(out, fingerprint, force):
-        for name in RUN_FILES:
-            target = out / name
-            if target.is_dir():
-                shutil.rmtree(target)
-            elif target.exists():
-                target.unlink()
+    if not _claim(out, fingerprint, force) and (out / "summary.json").exists():
+        log(f"{out}: run already complete")  # nothing written, so a finished run reads anywhere
+        return json.loads((out / "summary.json").read_text())
+    task = make_task(config)
+    condition = make_condition(config, task)  # a bad demonstration recording is refused here
+    # After every refusal: the directory is created only for a run that may go there.
+    _writable(out)
+    with _run_lock(out) as lock:
+        return _train_locked(config, out, fingerprint, task, condition, lock, log, on_iteration, force, on_create,
+                             checkpoint_seconds)
+
+
+def _train_locked(config: RunConfig, out: Path, fingerprint: str, task: Task, condition: Condition,
+                  lock: Callable[[], None], log: Callable[[str], None],
+                  on_iteration: Callable[[IterationRecord, np.ndarray], None] | None, force: bool,
+                  on_create: Callable[[Path], None] | None, checkpoint_seconds: float) -> dict:
+    """The training, once ``out``'s lock is held; ``lock()`` writes this process's PID into it, as
+    soon as the run is known to go ahead (a refused run changes nothing)."""
+    if _claim(out, fingerprint, force):  # again, now that no other training can change the directory
+        _remove_run_files(out)
         log(f"{out}: --force: its run files are replaced by this run's")
     elif out.is_dir() and not _nothing_written(out) and not _manifest_says(out, fingerprint):
         _write_manifest(out, fingerprint)  # a run of an earlier version, adopted
@@ -190,8 +282,6 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
         log(f"{out}: run already complete")
         return json.loads(summary_file.read_text())
 
-    task = make_task(config)
-    condition = make_condition(config, task)
     n_params = task.shape.n_params
     label = f"[{config.task} {config.condition} seed {config.seed}]"
     for note in condition.notes:  # what a demonstration recording provided
@@ -214,12 +304,10 @@ def _train(config: RunConfig, out: Path, log: Callable[[str], None],
             reason = f"missing {exc}" if isinstance(exc, KeyError) else type(exc).__name__
             raise UsageError(f"{checkpoint} is damaged or not a led_ros checkpoint ({reason}); move it away "
                              "to start the run again") from None
+        lock()
         log(f"{label} resuming after iteration {len(rows)} of {config.iterations}")
     else:
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UsageError(f"cannot create --out {out}: {exc.strerror}") from None
+        lock()
         _write_manifest(out, fingerprint)
         atomic_write_text(out / "config.yaml", yaml.safe_dump(config.resolved(), sort_keys=False))
         if on_create is not None:

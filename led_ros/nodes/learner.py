@@ -66,6 +66,7 @@ from rclpy.validate_topic_name import validate_topic_name
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from led_ros.config import MAX_COUNT, MAX_SEED
+from led_ros.core.training import GRAPH_RUN_FILE
 from led_ros.errors import UsageError
 from led_ros import messages as m
 from led_ros.nodes import qos
@@ -88,7 +89,7 @@ BACKENDS = ("fast", "graph")
 TOPIC_PROGRESS = "training/progress"
 PROGRESS_FIELDS = ("iteration", "best", "mean", "special", "demo_mse", "eval_steps", "demo_steps")
 PROGRESS_LABEL = " ".join(PROGRESS_FIELDS)  # the layout's one dimension names its elements
-GRAPH_MARKER = "backend-graph"  # in the out directory of a backend:=graph run
+GRAPH_MARKER = GRAPH_RUN_FILE  # in the out directory of a backend:=graph run
 INTERRUPTED = 130  # exit status of an interrupted training (128 + SIGINT)
 STARTUP_WAIT = 10.0  # s: the shortest wait for the sim at start-up, whatever sim_timeout is
 
@@ -115,6 +116,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "sim_timeout": (10.0, "s > 0 of wall time: the longest wait for the sim (a service answer, the next "
                           "lockstep observation; at start-up, for its reset service, at least 10 s)"),
     "exit_when_done": (False, "bool: exit once the training is done; false keeps the graph up until Ctrl-C"),
+    "force": (False, "bool: train into an out directory that is not this run's, replacing only the files led_ros "
+                     "writes there (as led-ros train --force)"),
 }
 
 
@@ -130,6 +133,7 @@ class LearnerSettings:
     backend: str
     sim_timeout: float
     exit_when_done: bool
+    force: bool = False
 
 
 def settings_from_values(values: dict[str, Any]) -> LearnerSettings:
@@ -174,7 +178,7 @@ def settings_from_values(values: dict[str, Any]) -> LearnerSettings:
     except InvalidTopicNameException:
         raise UsageError(f"teacher must be a topic name, got {teacher!r}") from None
     return LearnerSettings(config, out, bool(values["use_external_sim"]), teacher, int(values["show_every"]), backend,
-                           float(values["sim_timeout"]), bool(values["exit_when_done"]))
+                           float(values["sim_timeout"]), bool(values["exit_when_done"]), bool(values["force"]))
 
 
 def world_differences(config: Any) -> list[str]:
@@ -198,11 +202,12 @@ def progress_msg(record: Any) -> Float64MultiArray:
 
 
 def train_with_graph(config: Any, out: Path, *, backend: str, client: Any, log: Callable[[str], None],
-                     on_iteration: Callable | None = None, on_evaluate: Callable | None = None) -> dict:
+                     on_iteration: Callable | None = None, on_evaluate: Callable | None = None,
+                     force: bool = False) -> dict:
     """``led_ros.core.training.train``, with the fitness evaluations on the graph if ``backend`` is graph.
 
     ``client``: a ``graph_episodes.EpisodeClient`` (used by backend graph only); ``on_evaluate``:
-    see ``graph_episodes.GraphEngine``.
+    see ``graph_episodes.GraphEngine``; ``force``: as ``train``'s.
     """
     from led_ros.core.training import train
     from led_ros.nodes.graph_episodes import graph_task
@@ -211,14 +216,15 @@ def train_with_graph(config: Any, out: Path, *, backend: str, client: Any, log: 
     # A checkpoint after every iteration: the learner's stop ends the training thread wherever it
     # is, so nothing is saved at the stop (``train``'s checkpoint_seconds).
     if backend == "fast":
-        return train(config, out, log=log, on_iteration=on_iteration, checkpoint_seconds=0.0)
+        return train(config, out, log=log, on_iteration=on_iteration, checkpoint_seconds=0.0, force=force)
 
     def mark(run: Path) -> None:
         (run / GRAPH_MARKER).write_text("This run's fitness evaluations ran through the node graph "
                                         "(learner backend:=graph), on the sim's trial sets.\n")
 
     with tasks_wrapped(lambda task: graph_task(task, client, on_evaluate)):
-        return train(config, out, log=log, on_iteration=on_iteration, on_create=mark, checkpoint_seconds=0.0)
+        return train(config, out, log=log, on_iteration=on_iteration, on_create=mark, checkpoint_seconds=0.0,
+                     force=force)
 
 
 class LearnerNode(Node):
@@ -273,7 +279,7 @@ class _Training:
             self._load_best_so_far()
             self.phase = "training"
             summary = train_with_graph(s.config, s.out, backend=s.backend, client=self.node.client,
-                                       log=self.log.info, on_iteration=self._on_iteration)
+                                       log=self.log.info, on_iteration=self._on_iteration, force=s.force)
             self.finished = s.config.iterations
             if s.show_every:
                 self._show_final()

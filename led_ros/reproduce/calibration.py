@@ -243,7 +243,7 @@ def write_calibration(spec: CalibrationSpec, scored: list[Combination], root: Pa
 def calibrate(spec_path: Path, out: Path, log: Callable[[str], None] = print) -> Path:
     """Score every combination of the spec into ``out`` and return the path of its CALIBRATION.md."""
     spec = load_calibration_spec(spec_path)
-    claim_campaign_dir(out, "CALIBRATION.md", [], FULL)
+    claim_campaign_dir(out, ["CALIBRATION.md", "calibration.json"], [], FULL)
     log(f"calibrate: {len(_choices(spec))} combinations of {len(spec.dimensions)} dimensions, "
         f"{spec.trials} trials each, into {out}")
     report = write_calibration(spec, score_combinations(spec, log), out)

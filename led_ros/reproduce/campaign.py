@@ -23,12 +23,12 @@ from concurrent.futures import ProcessPoolExecutor, as_completed, wait
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Sequence
 
 from led_ros.config import PAPER_CONDITIONS, RunConfig, load_run_config, resolve_config
 from led_ros.core.controller import atomic_write_text
 from led_ros.core.training import check_run_dir, train
-from led_ros.errors import UsageError, raise_interrupt, sigterm_as_interrupt
+from led_ros.errors import UsageError, errno_name, raise_interrupt, sigterm_as_interrupt
 from led_ros.reproduce.postevaluation import post_evaluate
 from led_ros.tasks import get_task, paper_tasks
 
@@ -153,17 +153,31 @@ def run_job(job: Job, budget: Budget, root: str,
 
 
 CAMPAIGN_MARKER = "led_ros-campaign.json"
+CAMPAIGN_FORMAT = 2  # 2: the marker lists the files the campaign writes; 1 did not
+
+
+def _read_marker(root: Path) -> dict[str, Any] | None:
+    """The campaign marker of ``root``, or None without one (UsageError if it is damaged)."""
+    marker = root / CAMPAIGN_MARKER
+    if not marker.exists():
+        return None
+    try:
+        data = json.loads(marker.read_text())
+        if not isinstance(data, dict) or not isinstance(data.get("files", []), list):
+            raise ValueError
+    except (OSError, ValueError):
+        raise UsageError(f"{marker} is damaged; move it away, or choose another --out") from None
+    return data
 
 
 def record_invocation(root: Path, command: str, trained: int, wall_seconds: float) -> list[dict[str, Any]]:
     """Add an invocation (its command line, the runs it trained, its wall time) to the campaign's
     marker; return every invocation so far, the first first.  A campaign resumed or extended over
     several invocations reports them all."""
-    marker = root / CAMPAIGN_MARKER
-    data = json.loads(marker.read_text())
+    data = _read_marker(root) or {"format": CAMPAIGN_FORMAT}
     data.setdefault("invocations", []).append({"command": command, "trained": int(trained),
                                                "wall_seconds": float(wall_seconds)})
-    atomic_write_text(marker, json.dumps(data) + "\n")
+    atomic_write_text(root / CAMPAIGN_MARKER, json.dumps(data) + "\n")
     return data["invocations"]
 
 
@@ -173,29 +187,37 @@ def check_campaign_dir(root: Path) -> None:
         raise UsageError(f"--out {root} exists and is not a directory")
 
 
-def claim_campaign_dir(root: Path, report: str, jobs: list[Job], budget: Budget) -> None:
-    """Make ``root`` a campaign directory of ours, refusing one whose ``report`` we did not write,
-    or whose run directories ``jobs`` could not train in; nothing is written before the checks.
+def claim_campaign_dir(root: Path, outputs: Sequence[str], jobs: list[Job], budget: Budget) -> None:
+    """Make ``root`` a campaign directory of ours, where the command will write ``outputs`` (paths
+    relative to it) and the run directories of ``jobs``; nothing is written before every check.
 
-    The marker says led_ros writes the reports there; a REPORT.md or STUDY.md without it is a
-    user's, and is never overwritten.
+    Refused: a directory that is not empty and has no campaign marker (it is not ours), an output
+    that exists but the marker does not list (a file of the user's), and a run directory that
+    ``train`` would refuse.  The marker then lists the outputs, so that only led_ros's own files
+    are ever replaced.  A marker of format 1 listed nothing: the outputs present are taken as its.
     """
     check_campaign_dir(root)
-    marker = root / CAMPAIGN_MARKER
-    if (root / report).exists() and not marker.exists():
-        raise UsageError(f"{root / report} was not written by a led_ros campaign in {root}; "
-                         "choose another --out, or move it away")
+    data = _read_marker(root)
+    if data is None and root.is_dir() and any(root.iterdir()):
+        raise UsageError(f"{root} is not empty and is not a led_ros campaign directory (no {CAMPAIGN_MARKER}); "
+                         "choose another --out")
+    owned = set(data.get("files", outputs)) if data is not None else set()
+    for name in outputs:
+        if (root / name).exists() and name not in owned:
+            raise UsageError(f"{root / name} was not written by a led_ros campaign in {root}; choose another --out, "
+                             "or move it away")
     for job in jobs:
         try:
             check_run_dir(job_config(job, budget), root / "runs" / job.name)
         except UsageError as exc:
             raise _failed(job, exc) from None
+    data = {"format": CAMPAIGN_FORMAT, **(data or {})}
+    data["format"], data["files"] = CAMPAIGN_FORMAT, sorted(owned | set(outputs))
     try:
         root.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(root / CAMPAIGN_MARKER, json.dumps(data) + "\n")
     except OSError as exc:
-        raise UsageError(f"cannot create --out {root}: {exc.strerror}") from None
-    if not marker.exists():
-        atomic_write_text(marker, json.dumps({"format": 1}) + "\n")
+        raise UsageError(f"cannot write in --out {root}: {exc.strerror} ({errno_name(exc)})") from None
 
 
 def _format_duration(seconds: float) -> str:

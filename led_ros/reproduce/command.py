@@ -9,10 +9,14 @@ from typing import Callable, Sequence
 
 from led_ros.reproduce.campaign import FULL, QUICK, claim_campaign_dir, plan, record_invocation, run_campaign
 from led_ros.reproduce.postevaluation import cached_demonstrator
-from led_ros.reproduce.report import write_report
+from led_ros.reproduce.report import report_outputs, write_report
 from led_ros.tasks import paper_tasks
 
 __all__ = ["reproduce"]
+
+
+def _demonstrator_file(task: str) -> str:
+    return f"demonstrator-{task}.json"
 
 
 def reproduce(out: Path, quick: bool = False, executor: str = "local", workers: int = 2,
@@ -25,13 +29,14 @@ def reproduce(out: Path, quick: bool = False, executor: str = "local", workers: 
         budget = dataclasses.replace(budget, replications=replications)
     tasks = tuple(dict.fromkeys(tasks)) if tasks else paper_tasks()
     jobs = plan(budget, tasks)
-    claim_campaign_dir(out, "REPORT.md", jobs, budget)
+    outputs = report_outputs(tasks) + [_demonstrator_file(task) for task in tasks]
+    claim_campaign_dir(out, outputs, jobs, budget)
     log(f"reproduce: {len(jobs)} runs ({budget.replications} replications of {len(tasks)} tasks x 4 "
         f"conditions{', quick budget' if quick else ''}) with {workers} {executor} workers into {out}")
     started = time.perf_counter()
     untrained = sum(not (out / "runs" / job.name / "summary.json").exists() for job in jobs)
     results = run_campaign(jobs, budget, out, executor=executor, workers=workers, address=address, log=log)
-    demonstrators = {task: cached_demonstrator(out / f"demonstrator-{task}.json", task, budget.replications,
+    demonstrators = {task: cached_demonstrator(out / _demonstrator_file(task), task, budget.replications,
                                                budget.random_post_trials) for task in tasks}
     command = (f"led-ros reproduce{' --quick' if quick else ''} --tasks {' '.join(tasks)}"
                f"{f' --replications {replications}' if replications is not None else ''} --jobs {workers}")

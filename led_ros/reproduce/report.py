@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -36,7 +36,7 @@ from led_ros.reproduce.postevaluation import POST_SEED
 from led_ros.reproduce.stats import mann_whitney, superiority, verdict, wilson_interval
 from led_ros.tasks import TASK_NAMES, get_task, paper_tasks
 
-__all__ = ["MEASURES", "claims", "failures", "measure_of", "values_by_condition", "write_report"]
+__all__ = ["MEASURES", "claims", "failures", "measure_of", "report_outputs", "values_by_condition", "write_report"]
 
 MEASURES = ("mean", "lateralisation", "action_difference", "final")  # what a claim may test
 
@@ -215,6 +215,15 @@ def _task_section(task: str, results: list[dict[str, Any]], values: dict[str, di
     return lines + (["", report.note] if report.note else []) + [""]
 
 
+def _figure_names(tasks: Sequence[str]) -> list[str]:
+    return [f"{kind}_{task}" for task in tasks for kind in ("boxplot", "learning", "trajectories")] + ["action_difference"]
+
+
+def report_outputs(tasks: Sequence[str]) -> list[str]:
+    """Every file ``write_report`` writes for ``tasks``, relative to the campaign directory."""
+    return ["REPORT.md", "results.json"] + [f"figures/{name}.png" for name in _figure_names(tasks)]
+
+
 def _interval(values: list[float]) -> str:
     return f"[{values[0]:.2f}, {values[1]:.2f}]"
 
@@ -272,15 +281,12 @@ def write_report(results: list[dict[str, Any]], demonstrators: dict[str, dict[st
 
     fig_dir = root / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    made = {}
     for task in tasks:
-        made[f"boxplot_{task}"] = figures.boxplots(task, post[task], demonstrators[task]["mean"],
-                                                    fig_dir / f"boxplot_{task}.png")
+        figures.boxplots(task, post[task], demonstrators[task]["mean"], fig_dir / f"boxplot_{task}.png")
         runs = {c: [root / "runs" / Job(task, c, s).name for s in range(1, replications[task] + 1)] for c in CONDITIONS}
-        made[f"learning_{task}"] = figures.learning_curves(task, runs, fig_dir / f"learning_{task}.png")
-        made[f"trajectories_{task}"] = _trajectory_figure(task, results, demonstrators[task], root,
-                                                          fig_dir / f"trajectories_{task}.png")
-    made["action_difference"] = figures.action_difference_bars(actdiff, fig_dir / "action_difference.png")
+        figures.learning_curves(task, runs, fig_dir / f"learning_{task}.png")
+        _trajectory_figure(task, results, demonstrators[task], root, fig_dir / f"trajectories_{task}.png")
+    figures.action_difference_bars(actdiff, fig_dir / "action_difference.png")
 
     steps = sum(r["summary"]["evaluation_steps"] + r["summary"]["demonstration_steps"]
                 + r["summary"]["selection_steps"] for r in results)
@@ -322,8 +328,8 @@ def write_report(results: list[dict[str, Any]], demonstrators: dict[str, dict[st
                 lines.append(f"| {task} | {measure} | {figures.LABELS[a]} | {label} | {t.u:.1f} | {t.p:.3g} | "
                              f"{superiority(first, second):.2f} |")
     lines += ["", "## Figures", ""]
-    for name, figure in made.items():
-        lines.append(f"![{name}](figures/{figure.name})")
+    for name in _figure_names(tasks):
+        lines.append(f"![{name}](figures/{name}.png)")
     lines += ["", "## How the comparisons are made", "", __doc__.split("How each comparison is made:")[1].strip(), ""]
     report = root / "REPORT.md"
     report.write_text("\n".join(lines) + "\n")

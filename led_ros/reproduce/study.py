@@ -57,7 +57,7 @@ from led_ros.reproduce.stats import mann_whitney
 from led_ros.tasks import get_task, paper_tasks
 
 __all__ = ["Reading", "StudyPlan", "StudySpec", "chosen_default", "load_study_spec", "plan_study", "study",
-           "write_study_report"]
+           "study_outputs", "write_study_report"]
 
 _SPEC_KEYS = ("replications", "tasks", "conditions", "readings", "choose_default")
 _READING_KEYS = ("label", "set", "tasks", "conditions", "replications")
@@ -191,12 +191,29 @@ def plan_study(spec: StudySpec, budget: Budget | None = None) -> StudyPlan:
     return StudyPlan(jobs, members)
 
 
+def _reading_world(task: str, reading: Reading, budget: Budget) -> Any:
+    return job_config(Job(task, "e", 1, reading.label, reading.overrides), budget).world
+
+
+def _demonstrator_file(task: str, reading: Reading, budget: Budget) -> str:
+    """Where the demonstrator of the reading's world is cached: one file per distinct world."""
+    default = job_config(Job(task, "e", 1), budget).world
+    plain = _reading_world(task, reading, budget) == default
+    return f"demonstrator-{task}.json" if plain else f"demonstrator-{task}-{reading.label}.json"
+
+
+def study_outputs(spec: StudySpec, budget: Budget) -> list[str]:
+    """Every file the study writes beside its run directories, relative to its directory."""
+    tasks = [t for t in TASKS if any(t in r.tasks for r in spec.readings)]
+    demonstrators = {_demonstrator_file(t, r, budget) for r in spec.readings for t in r.tasks}
+    return ["STUDY.md", "study.json"] + [f"figures/study_{t}.png" for t in tasks] + sorted(demonstrators)
+
+
 def _demonstrator(task: str, reading: Reading, budget: Budget, root: Path) -> dict[str, Any]:
     """The demonstrator post-evaluated in the reading's world (cached per distinct world), with its
     score on a set of its own per replication and over the paper's 500 random trials."""
-    world = job_config(Job(task, "e", 1, reading.label, reading.overrides), budget).world
-    default = job_config(Job(task, "e", 1), budget).world
-    cached = root / (f"demonstrator-{task}.json" if world == default else f"demonstrator-{task}-{reading.label}.json")
+    world = _reading_world(task, reading, budget)
+    cached = root / _demonstrator_file(task, reading, budget)
     replications = budget.replications if budget is QUICK else reading.replications
     result = cached_demonstrator(cached, task, replications, budget.random_post_trials, world)
     if "random_500" not in result:  # the figure the paper quotes for positioning (0.79): 500 random trials
@@ -215,7 +232,7 @@ def study(spec_path: Path, out: Path, quick: bool = False, executor: str = "loca
     spec = load_study_spec(spec_path)
     budget = QUICK if quick else FULL
     study_plan = plan_study(spec, QUICK if quick else None)
-    claim_campaign_dir(out, "STUDY.md", study_plan.jobs, budget)
+    claim_campaign_dir(out, study_outputs(spec, budget), study_plan.jobs, budget)
     log(f"study: {len(spec.readings)} readings, {len(study_plan.jobs)} distinct runs"
         f"{' (quick budget)' if quick else ''} with {workers} {executor} workers into {out}")
     started = time.perf_counter()
