@@ -1,5 +1,6 @@
 """A campaign stops at once: one SIGINT to its process group (a terminal's Ctrl-C) or one SIGTERM,
-or a run's bad input, ends it within seconds with no worker left, and loses nothing."""
+or a run's bad input, ends it within seconds with no worker left, and loses nothing.  Killed with
+SIGKILL, it leaves no process behind either, and resumes."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from domains import domain_id
 pytestmark = pytest.mark.slow
 
 STOP_SECONDS = 5.0  # the promise: a full-budget campaign is gone this soon after one signal (idle machine)
+ORPHAN_SECONDS = 5.0  # the promise: after a kill -9 of the campaign, none of its processes outlives it longer
 
 
 def start_campaign(out: Path, *args: str) -> subprocess.Popen:
@@ -115,3 +117,81 @@ def test_a_runs_bad_input_stops_the_campaign_at_once_and_names_the_run(tmp_path)
     assert time.monotonic() - started < deadline(60)  # not after the rest of the campaign
     assert sorted(p.name for p in theirs.iterdir()) == ["config.yaml"]
     assert not (out / "REPORT.md").exists()
+
+
+def wait_until_gone(pids: set[int], seconds: float) -> set[int]:
+    """Those of ``pids`` still alive after up to ``seconds`` (scaled) of waiting for them to end."""
+    until = time.monotonic() + deadline(seconds)
+    while [pid for pid in pids if alive(pid)] and time.monotonic() < until:
+        time.sleep(0.05)
+    return {pid for pid in pids if alive(pid)}
+
+
+def test_kill_9_leaves_no_worker_and_the_campaign_resumes(tmp_path):
+    out = tmp_path / "campaign"
+    # One task, one replication: 4 runs, so that the resumed campaign finishes in well under a minute.
+    args = ("--quick", "--tasks", "exploration", "--replications", "1", "--jobs", "2")
+    process = start_campaign(out, *args)
+    processes: set[int] = set()
+    try:
+        wait_for_checkpoints(out, 2, process)  # both workers are training
+        processes = descendants(process.pid)
+        assert len(processes) >= 3  # the two workers and multiprocessing's resource tracker
+        process.kill()
+        process.wait()  # not communicate(): a worker left alive would hold its pipes open for ever
+        left = wait_until_gone(processes, ORPHAN_SECONDS)
+        assert not left, f"{len(left)} of {len(processes)} processes outlived the campaign's kill -9"
+    finally:
+        process.kill()
+        for pid in processes | descendants(process.pid):
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
+    again = start_campaign(out, *args)
+    try:
+        _, stderr = again.communicate(timeout=deadline(300))
+    finally:
+        if again.poll() is None:
+            os.killpg(again.pid, signal.SIGKILL)  # its process group, workers and all
+    assert again.returncode == 0, stderr
+    runs = sorted((out / "runs").iterdir())
+    assert len(runs) == 4 and all((run / "summary.json").is_file() for run in runs)
+    assert (out / "REPORT.md").is_file()
+
+
+# A campaign's stand-in: it forks a worker, which calls what the pool's initializer calls as on a
+# platform without prctl, prints its pid, and waits.
+WITHOUT_PRCTL = """
+import multiprocessing, os, sys, time
+from led_ros.reproduce import campaign
+
+def worker():
+    sys.platform = "darwin"
+    campaign._end_with_campaign(os.getppid())
+    print(os.getpid(), flush=True)
+    time.sleep(600)
+
+if __name__ == "__main__":
+    multiprocessing.get_context("fork").Process(target=worker).start()
+    time.sleep(600)
+"""
+
+
+def test_without_prctl_a_worker_still_ends_with_its_campaign():
+    parent = subprocess.Popen([sys.executable, "-c", WITHOUT_PRCTL], stdout=subprocess.PIPE, text=True)
+    worker = int(parent.stdout.readline())
+    try:
+        assert alive(worker)
+        parent.kill()
+        parent.wait()  # not communicate(): the worker, if left alive, holds the pipe open
+        assert not wait_until_gone({worker}, ORPHAN_SECONDS), "the worker outlived its parent's kill -9"
+    finally:
+        parent.kill()
+        if alive(worker):
+            os.kill(worker, signal.SIGKILL)
+
+
+def test_a_worker_whose_campaign_ended_before_it_started_exits_at_once():
+    # Reparented already: its parent is not the campaign it was started for, so no signal will come.
+    code = "from led_ros.reproduce import campaign; campaign._end_with_campaign(0); print('still running')"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=deadline(60))
+    assert result.returncode == 1 and result.stdout == "", result.stderr

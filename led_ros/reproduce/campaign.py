@@ -15,13 +15,17 @@ run's name.  Started again, the campaign resumes.
 
 from __future__ import annotations
 
+import ctypes
 import json
+import os
 import signal
+import sys
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed, wait
 from dataclasses import dataclass
-from multiprocessing import get_context
+from multiprocessing import get_context, parent_process
+from multiprocessing.connection import wait as wait_for_ready
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
@@ -117,11 +121,42 @@ class CampaignStopped(Exception):
 _STOP: Any = None
 
 
-def _init_worker(stop: Any) -> None:
+PR_SET_PDEATHSIG = 1  # prctl option, from <linux/prctl.h>
+
+
+def _init_worker(stop: Any, campaign_pid: int) -> None:
     global _STOP
     _STOP = stop
     # Ctrl-C reaches the whole process group; the parent decides, and tells the workers by _STOP.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _end_with_campaign(campaign_pid)
+
+
+def _end_with_campaign(campaign_pid: int) -> None:
+    """Have this worker killed when the campaign's process ends, even by kill -9.
+
+    Otherwise it waits forever on the pool's queues, whose other ends it holds itself, and keeps
+    the resource tracker (which exits once every holder of its pipe has) waiting with it.  On Linux
+    the kernel sends SIGKILL (PR_SET_PDEATHSIG), whatever the worker is doing; the checkpoints are
+    atomic.  That signal comes when the *thread* that started the worker ends: the pool starts its
+    workers from the thread that submits the runs (``_run_local``'s) or from its manager thread,
+    and both outlive the pool.  Elsewhere a thread waits for the parent's end (``_exit_with_parent``).
+    """
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+    else:
+        threading.Thread(target=_exit_with_parent, name="exit-with-parent", daemon=True).start()
+    if os.getppid() != campaign_pid:  # the campaign ended before the prctl, so no signal will come
+        os._exit(1)
+
+
+def _exit_with_parent() -> None:
+    """End this process as soon as its multiprocessing parent ends, whose sentinel (a pipe or a
+    handle) becomes ready then; os.getppid() would not do, as Windows keeps a dead parent's pid."""
+    wait_for_ready([parent_process().sentinel])
+    os._exit(1)
 
 
 def _stop_if_asked(_record: Any, _params: Any) -> None:
@@ -262,7 +297,7 @@ def _run_local(jobs: list[Job], budget: Budget, root: Path, workers: int, _addre
     context = get_context("spawn")
     stop = context.Event()
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
-                               initargs=(stop,))
+                               initargs=(stop, os.getpid()))
     futures: dict[Any, Job] = {}
     try:
         futures = {pool.submit(run_job, job, budget, str(root)): job for job in jobs}
