@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -67,6 +68,33 @@ def test_plan_covers_the_study_most_expensive_first():
                                                     for c in ("e", "d-offline", "d-online", "ed")}
     costs = [j.cost for j in jobs]
     assert costs == sorted(costs, reverse=True)
+
+
+def test_the_last_progress_line_leaves_no_time(tmp_path, monkeypatch):
+    """Runs end in any order; in some, their costs summed pass the total by a round-off, which
+    printed ``eta -1m59s``."""
+    from led_ros.reproduce import campaign
+
+    jobs = plan(campaign.QUICK)
+
+    def summed_in_order(order: list[Job]) -> float:
+        done = 0.0
+        for job in order:
+            done += job.cost
+        return done
+
+    orders = (random.Random(seed).sample(jobs, len(jobs)) for seed in range(100))
+    order = next(o for o in orders if summed_in_order(o) > sum(job.cost for job in jobs))
+
+    def end_in_that_order(_jobs, _budget, _root, _workers, _address, finished) -> None:
+        for job in order:
+            finished(job, {"summary": {"best_fitness": 1.0}, "post": {"mean": 1.0}})
+
+    monkeypatch.setattr(campaign, "_run_local", end_in_that_order)
+    lines: list[str] = []
+    run_campaign(jobs, campaign.QUICK, tmp_path, log=lines.append)
+    assert len(lines) == len(jobs)
+    assert lines[-1].endswith(", eta 0m00s"), lines[-1]
 
 
 def cli_env(domain: int) -> dict[str, str]:

@@ -272,7 +272,8 @@ def run_campaign(jobs: list[Job], budget: Budget, root: Path, executor: str = "l
         results[job] = result
         done_cost += job.cost
         elapsed = time.perf_counter() - started
-        eta = elapsed / done_cost * (total_cost - done_cost)
+        # Summed in the order the runs end, the costs can pass their total by a round-off at the end.
+        eta = elapsed / done_cost * max(total_cost - done_cost, 0.0)
         log(f"[{len(results)}/{len(jobs)}] {job.name}: best {result['summary']['best_fitness']:.3f}, "
             f"post-evaluated {result['post']['mean']:.3f}; elapsed {_format_duration(elapsed)}, "
             f"eta {_format_duration(eta)}")
