@@ -274,12 +274,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as exc:
         print(f"led-ros: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        if not _interrupted(exc):
+            raise
         print("led-ros: interrupted", file=sys.stderr)
         return 130
     except OSError as exc:  # mid-run (a full disk): what was written before is whole (atomic writes)
         print(f"led-ros: error: {os_error_line(exc)}", file=sys.stderr)
         return 1
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` is a stop signal's KeyboardInterrupt, or an error raised from one: a signal
+    during the import of rclpy's C extension (the recorder's serializer) comes out as ImportError."""
+    cause: BaseException | None = exc
+    while cause is not None:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        cause = cause.__cause__
+    return False
 
 
 if __name__ == "__main__":

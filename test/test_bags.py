@@ -9,6 +9,7 @@ live-graph files (the ``record`` node) and replay are in test_bags_nodes.py.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 import signal
@@ -670,6 +671,193 @@ def test_killed_writer_keeps_every_completed_chunk(tmp_path, mode):
     else:  # killed at a random moment: one chunk may have been completed after the last report
         assert recovery.complete_chunks in (reported, reported + 1)
     assert f"recovered {len(recovered)} messages" in str(recovery)
+
+
+@pytest.mark.parametrize("ending", ["with block", "close"])
+def test_a_writer_interrupted_inside_a_chunk_write_is_never_finished(tmp_path, ending):
+    """KeyboardInterrupt just after a chunk reached the file, before the MCAP writer indexed it (the
+    moment a signal's random timing hits in test_a_signal_during_...): leaving the with block, or
+    close() after the error (the record node's finally), writes no summary and no metadata.yaml, and
+    the reader recovers exactly the chunks on disk, each once."""
+    from std_msgs.msg import String
+
+    target = tmp_path / ending.replace(" ", "_")
+    bag = BagWriter(target, chunk_size=2048)
+    bag.add_topic("/n", "std_msgs/msg/String", [QosSpec()])
+    stream_write = bag._stream.write
+    chunks = []
+
+    def write_then_interrupt(data: bytes) -> int:
+        stream_write(data)
+        if data[:1] == b"\x06":  # a Chunk record
+            chunks.append(data)
+            if len(chunks) == 3:
+                raise KeyboardInterrupt
+        return len(data)
+
+    bag._stream.write = write_then_interrupt
+    with pytest.raises(KeyboardInterrupt):
+        if ending == "with block":
+            with bag:
+                for i in range(5000):
+                    bag.write("/n", String(data=f"{i:06d}"), i)
+        else:
+            try:
+                for i in range(5000):
+                    bag.write("/n", String(data=f"{i:06d}"), i)
+            finally:
+                bag.close()
+    assert not (target / "metadata.yaml").exists()
+    recovered = open_bag(target)
+    got = [recovered.decoder("/n")(m.data).data for m in recovered.messages()]
+    assert recovered.recovered and recovered.recoveries[0].complete_chunks == 3
+    assert got == [f"{i:06d}" for i in range(len(got))] and len(got) > 0
+
+
+SIGNAL_RUNS = 50
+# Runs `led-ros evaluate --record` in forked children of one process that has loaded the engine's
+# kernels, so a run takes half a second instead of three: the command's own code (its signal
+# handling included) in a process of its own, signalled by os.kill once its file has appeared.
+SIGNALLED_EVALUATE = textwrap.dedent("""
+    import json, os, random, signal, sys, time, traceback
+    from pathlib import Path
+    from led_ros.cli import main
+    root, runs, seed = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+    EVALUATE = ["evaluate", "--task", "exploration", "--controller", "demonstrator", "--seed", "0", "--trials", "1"]
+
+    def start(name):
+        pid = os.fork()
+        if pid == 0:
+            for fd, suffix in ((1, "out"), (2, "err")):
+                os.dup2(os.open(root / f"{name}.{suffix}", os.O_WRONLY | os.O_CREAT, 0o644), fd)
+            status = None
+            try:
+                signal.signal(signal.SIGTERM, signal.SIG_IGN)  # outside the command's own handler
+                status = main(EVALUATE + ["--record", str(root / name)])
+            except BaseException:
+                if status is None:  # escaped the command (not a signal landing after it returned)
+                    traceback.print_exc()
+                    status = 1
+            finally:
+                os._exit(status)
+        return pid
+
+    def recording_started(name, pid):
+        path = root / name / f"{name}_0.mcap"
+        while not path.exists():
+            if os.waitpid(pid, os.WNOHANG)[0]:
+                raise SystemExit(f"{name} ended before it recorded")
+            time.sleep(0.0005)
+        return time.monotonic()
+
+    def exit_status(pid):
+        return os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
+
+    sys.stdout, stdout = sys.stderr, sys.stdout  # the warm-up's lines are not reports
+    main(EVALUATE)  # the engine's kernels loaded before the children fork
+    sys.stdout = stdout
+    pid = start("whole")
+    began = recording_started("whole", pid)
+    status = exit_status(pid)
+    span = time.monotonic() - began  # from the file's creation to the process's end
+    print(json.dumps({"name": "whole", "status": status, "span": span}), flush=True)
+    rng = random.Random(seed)
+    for k in range(runs):
+        name, signum, delay = f"run{k:02d}", rng.choice((signal.SIGINT, signal.SIGTERM)), rng.uniform(0.0, span)
+        pid = start(name)
+        recording_started(name, pid)
+        time.sleep(delay)
+        os.kill(pid, signum)
+        print(json.dumps({"name": name, "signal": signal.Signals(signum).name, "delay": round(delay, 4),
+                          "status": exit_status(pid)}), flush=True)
+""")
+
+
+def timeline(bag: bag_reader.Bag) -> list[tuple[str, int]]:
+    """(topic, log time) of every message: which messages a recording holds, in order.  (Not the
+    bytes: CDR's padding bytes are whatever the serializer's buffer held.)"""
+    return [(m.topic, m.log_time) for m in bag.messages()]
+
+
+def claimed_whole_verdict(bag_dir: Path, whole: list[tuple[str, int]]) -> str:
+    """'' if a recording with a metadata.yaml holds what it claims, by rosbags, mcap's indexed reader
+    and led_ros's; else what is wrong."""
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+
+    claimed = yaml.safe_load((bag_dir / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in claimed["topics_with_message_count"]}
+    try:
+        with AnyReader([bag_dir]) as bag:
+            by_rosbags = [connection.topic for connection, _, _ in bag.messages()]
+        with open(mcap_file(bag_dir), "rb") as handle:
+            reader = make_reader(handle)
+            by_mcap = [channel.topic for _, channel, _ in reader.iter_messages()]
+            statistics = reader.get_summary().statistics.message_count
+    except Exception as exc:  # whatever either reader raises on a damaged file
+        return f"claims {claimed['message_count']} messages but is unreadable: {type(exc).__name__}: {exc}"
+    ours = open_bag(bag_dir)
+    read = {"rosbags": len(by_rosbags), "mcap": len(by_mcap), "mcap statistics": statistics,
+            "led_ros": ours.message_count}
+    if set(read.values()) != {claimed["message_count"]} or ours.recovered:
+        return f"claims {claimed['message_count']} messages; read {read}{' (recovered)' * ours.recovered}"
+    if {t: by_rosbags.count(t) for t in counts} != counts:
+        return f"claims {counts} per topic; rosbags read {dict((t, by_rosbags.count(t)) for t in counts)}"
+    if timeline(ours) != whole[:ours.message_count]:
+        return "its messages are not those of the whole recording"
+    return ""
+
+
+def unfinished_verdict(bag_dir: Path, whole: list[tuple[str, int]]) -> str:
+    """'' if a recording without metadata.yaml is recovered with a warning (or, complete, read as
+    it is) and holds a prefix of the whole recording, or holds no file (stopped as it started);
+    else what is wrong."""
+    if not any(bag_dir.iterdir()):
+        return ""
+    try:
+        bag = open_bag(bag_dir)
+    except BagError as exc:
+        return f"unreadable: {exc}"
+    messages = timeline(bag)
+    if messages != whole[:len(messages)]:
+        return f"its {len(messages)} messages are not the first of the whole recording"
+    if bag.recovered:
+        return "" if "cut short" in bag.recovery_lines()[0] else f"no warning: {bag.recovery_lines()}"
+    return "" if len(messages) == len(whole) else f"complete, but only {len(messages)} of {len(whole)} messages"
+
+
+def test_a_signal_during_evaluate_record_leaves_a_whole_bag_or_none_claiming_to_be(tmp_path):
+    """SIGINT or SIGTERM at 50 random moments of `evaluate --record`: every recording with a
+    metadata.yaml is whole (rosbags, mcap's indexed reader and led_ros's read every message it
+    counts), and every one without is recovered with a warning, holding the first messages of the
+    uninterrupted recording.  The command exits 130 with one line."""
+    seed = int.from_bytes(os.urandom(4), "little")
+    proc = subprocess.run([sys.executable, "-c", SIGNALLED_EVALUATE, str(tmp_path), str(SIGNAL_RUNS), str(seed)],
+                          capture_output=True, text=True, env=env(), timeout=deadline(180))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    reports = [json.loads(line) for line in proc.stdout.splitlines()]
+    assert reports[0]["status"] == 0 and len(reports) == SIGNAL_RUNS + 1, proc.stdout[-3000:]
+    whole = timeline(open_bag(tmp_path / "whole"))
+    assert claimed_whole_verdict(tmp_path / "whole", whole) == "" and len(whole) > 1000
+    wrong, unfinished = [], 0
+    for report in reports[1:]:
+        name = report["name"]
+        bag_dir = tmp_path / name
+        if (bag_dir / "metadata.yaml").exists():
+            verdict = claimed_whole_verdict(bag_dir, whole)
+        else:
+            verdict = unfinished_verdict(bag_dir, whole)
+            unfinished += 1
+        stderr = (tmp_path / f"{name}.err").read_text()
+        if report["status"] != 130 and not (report["status"] == 0 and (bag_dir / "metadata.yaml").exists()):
+            verdict += f" exit status {report['status']}"
+        elif report["status"] == 130 and stderr != "led-ros: interrupted\n":
+            verdict += f" stderr {stderr[-300:]!r}"
+        if verdict:
+            wrong.append(f"{name} ({report['signal']} after {report['delay']} s): {verdict}")
+    assert not wrong, f"{len(wrong)} of {SIGNAL_RUNS} (seed {seed}):\n" + "\n".join(wrong)
+    # Most signals landed while the file was written, not after (the test is not vacuous).
+    assert unfinished >= SIGNAL_RUNS // 4, unfinished
 
 
 # --- errors and overwriting -----------------------------------------------------------------------

@@ -24,6 +24,13 @@ Kill safety: every finished chunk goes to the operating system in a single write
 complete, so a writer killed at any moment (even ``kill -9``) leaves a file whose every completed
 chunk ``led_ros.bags.reader`` recovers.  The chunk being filled is lost.
 
+Only a whole recording says it is whole: ``metadata.yaml`` is written last, once the summary and
+footer are written and the file is fsynced.  A recording stopped before that (a kill, or an
+exception such as Ctrl-C's ``KeyboardInterrupt`` leaving the ``with`` block) has no footer and no
+``metadata.yaml``, and the reader recovers it with a warning.  An exception raised inside one of
+the writer's own calls may leave the MCAP writer's indexes half-updated; such a writer is never
+finished (its summary would point at chunks it lacks), only abandoned.
+
 A recording never replaces an existing one unless asked to (``force``).
 """
 
@@ -31,9 +38,10 @@ from __future__ import annotations
 
 import glob
 import os
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterator, Mapping, Sequence
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, IndexType
@@ -41,6 +49,7 @@ from mcap.writer import Writer as McapWriter
 
 from led_ros import __version__
 from led_ros.bags.schemas import UnknownMessageType, message_definition, normalize_type, type_hash
+from led_ros.core.controller import atomic_write_text
 from led_ros.errors import UsageError
 
 __all__ = [
@@ -279,8 +288,9 @@ class BagWriter:
     ...     bag.write("/ir", scan, time_ns=0)
 
     ``write`` takes a ROS message (serialised with ``rclpy.serialization.serialize_message``) or its
-    CDR bytes.  ``close`` (or leaving the ``with`` block, also on an error) finishes the file: the
-    remaining chunk, the summary, the ``rosbag2`` metadata record and ``metadata.yaml``.
+    CDR bytes.  ``close`` (or leaving the ``with`` block normally) finishes the file: the remaining
+    chunk, the summary, the ``rosbag2`` metadata record and, last, ``metadata.yaml``.  Leaving the
+    block on an exception ``abandon``s it instead: an interrupted recording never claims to be whole.
     """
 
     def __init__(self, target: Path | str, *, force: bool = False, chunk_size: int = 256 * 1024,
@@ -304,16 +314,31 @@ class BagWriter:
             raise UsageError(f"{self.path} already exists; choose another output or use --force") from None
         except OSError as exc:
             raise UsageError(f"cannot write {self.path}: {exc.strerror}") from None
-        self._mcap = McapWriter(self._stream, chunk_size=chunk_size, compression=_COMPRESSION[compression],
-                                index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
-                                use_chunking=True, use_statistics=True, use_summary_offsets=True,
-                                enable_crcs=True)
-        self._mcap.start(profile="ros2", library=library or f"led_ros {__version__}; mcap-python")
+        try:
+            self._mcap = McapWriter(self._stream, chunk_size=chunk_size, compression=_COMPRESSION[compression],
+                                    index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
+                                    use_chunking=True, use_statistics=True, use_summary_offsets=True,
+                                    enable_crcs=True)
+            self._mcap.start(profile="ros2", library=library or f"led_ros {__version__}; mcap-python")
+        except BaseException:
+            # Stopped (Ctrl-C) between the magic and the header: no file that is not yet an MCAP file.
+            self._stream.close()
+            self.path.unlink(missing_ok=True)
+            raise
         self._schemas: dict[str, int] = {}
         self._topics: dict[str, _Topic] = {}
         self._times = _Times()
         self._serialize = None
+        self._intact = True  # see _mcap_call
         self.closed = False
+
+    @contextmanager
+    def _mcap_call(self) -> Iterator[None]:
+        """Around every change of the MCAP writer's state: ``_intact`` stays False if an exception (a
+        signal's KeyboardInterrupt, a full disk) interrupts the change halfway."""
+        self._intact = False
+        yield
+        self._intact = True
 
     # --- topics and messages -------------------------------------------------------------------
 
@@ -330,15 +355,17 @@ class BagWriter:
             full = normalize_type(type_name)
             if full not in self._schemas:
                 text = definition if definition is not None else message_definition(full)
-                self._schemas[full] = self._mcap.register_schema(full, SchemaEncoding.ROS2, text.encode("utf-8"))
+                with self._mcap_call():
+                    self._schemas[full] = self._mcap.register_schema(full, SchemaEncoding.ROS2, text.encode("utf-8"))
             digest = topic_type_hash if topic_type_hash is not None else type_hash(full)
         except UnknownMessageType as exc:
             raise UsageError(f"topic {name}: unknown message type {type_name}: {exc}") from None
         profiles = list(qos) if qos is not None else []
         metadata = {"offered_qos_profiles": dump_qos(profiles), "topic_type_hash": digest}
-        channel = self._mcap.register_channel(topic=name, message_encoding=MessageEncoding.CDR,
-                                              schema_id=self._schemas[full], metadata=metadata)
-        self._topics[name] = _Topic(name, full, channel, profiles, digest)
+        with self._mcap_call():
+            channel = self._mcap.register_channel(topic=name, message_encoding=MessageEncoding.CDR,
+                                                  schema_id=self._schemas[full], metadata=metadata)
+            self._topics[name] = _Topic(name, full, channel, profiles, digest)
 
     @property
     def topics(self) -> dict[str, str]:
@@ -358,13 +385,14 @@ class BagWriter:
                 self._serialize = serialize_message
             data = self._serialize(message)
         t = int(time_ns)
-        self._mcap.add_message(channel_id=entry.channel_id, log_time=t, data=data,
-                               publish_time=t if publish_time_ns is None else int(publish_time_ns), sequence=0)
-        entry.count += 1
-        times = self._times
-        times.start = t if times.start is None else min(times.start, t)
-        times.end = max(times.end, t)
-        times.count += 1
+        with self._mcap_call():  # the counts metadata.yaml gives change with the file
+            self._mcap.add_message(channel_id=entry.channel_id, log_time=t, data=data,
+                                   publish_time=t if publish_time_ns is None else int(publish_time_ns), sequence=0)
+            entry.count += 1
+            times = self._times
+            times.start = t if times.start is None else min(times.start, t)
+            times.end = max(times.end, t)
+            times.count += 1
 
     @property
     def message_count(self) -> int:
@@ -373,7 +401,8 @@ class BagWriter:
     def flush(self) -> None:
         """End the chunk being filled (if it holds messages) and hand it to the OS: a kill loses nothing
         written before this call."""
-        self._mcap.flush()
+        with self._mcap_call():
+            self._mcap.flush()
 
     # --- closing ---------------------------------------------------------------------------------
 
@@ -405,8 +434,14 @@ class BagWriter:
         }
 
     def close(self) -> None:
-        """Finish the MCAP file and write metadata.yaml beside it."""
+        """Finish the MCAP file, fsync it, then write metadata.yaml beside it.
+
+        A writer whose last call was interrupted by an exception is abandoned instead.
+        """
         if self.closed:
+            return
+        if not self._intact:
+            self.abandon()
             return
         self.closed = True
         metadata = self.metadata()
@@ -416,20 +451,41 @@ class BagWriter:
             self._stream.fsync()
         finally:
             self._stream.close()
-        tmp = self.directory / ".metadata.yaml.tmp"
-        tmp.write_text(metadata_yaml(metadata), encoding="utf-8")
-        os.replace(tmp, self.directory / "metadata.yaml")
+        _fsync_directory(self.directory)  # the MCAP file's name is on disk before metadata.yaml names it
+        atomic_write_text(self.directory / "metadata.yaml", metadata_yaml(metadata))
 
     def abandon(self) -> None:
-        """Stop without finishing (as a killed writer would): the file keeps its completed chunks."""
+        """Stop without finishing: no summary, footer or metadata.yaml, as after a kill.
+
+        Every message written so far stays readable (the chunk being filled is ended and synced),
+        unless the writer's last call was interrupted: then that chunk is lost.
+        """
+        if self.closed:
+            return
         self.closed = True
-        self._stream.close()
+        try:
+            if self._intact:
+                self._mcap.flush()
+                self._stream.fsync()
+        finally:
+            self._stream.close()
 
     def __enter__(self) -> "BagWriter":
         return self
 
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: Any) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abandon()
+
+
+def _fsync_directory(directory: Path) -> None:
+    fd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def metadata_yaml(metadata: Mapping[str, Any]) -> str:
