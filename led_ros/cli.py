@@ -165,6 +165,10 @@ def _print(line: str) -> None:
         os.close(devnull)
 
 
+def _warn(line: str) -> None:
+    print(f"led-ros: warning: {line}", file=sys.stderr)
+
+
 def _train(args: argparse.Namespace) -> int:
     from led_ros.core.training import train
 
@@ -175,7 +179,7 @@ def _train(args: argparse.Namespace) -> int:
     config = load_run_config(args.config, overrides)
     out = args.out or Path("runs") / f"{config.task}-{config.condition}-seed{config.seed}"
     log = (lambda _line: None) if args.quiet else _print
-    summary = train(config, out, log=log, force=args.force)
+    summary = train(config, out, log=log, force=args.force, warn=_warn)  # warnings with --quiet too
     if args.quiet:
         print(json.dumps(summary))
     return 0
@@ -248,8 +252,7 @@ def _bench(args: argparse.Namespace) -> int:
 def _plot_bag(args: argparse.Namespace) -> int:
     from led_ros.bags.plot import plot_bag
 
-    warn = lambda line: print(f"led-ros: warning: {line}", file=sys.stderr)  # noqa: E731
-    print(plot_bag(args.file, args.out, namespace=args.namespace, warn=warn))
+    print(plot_bag(args.file, args.out, namespace=args.namespace, warn=_warn))
     return 0
 
 

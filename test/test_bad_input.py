@@ -18,6 +18,7 @@ test_study.py; these are the ones a user meets, one of a kind each, across every
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import re
 import shutil
@@ -33,6 +34,7 @@ import yaml
 from conftest import cli_command, snapshot, tiny
 from domains import domain_id
 from graph_processes import AMENT_PREFIX_PATH, PIP_LAYOUT, SCRIPTS_NEED_PIP_LAYOUT, executable
+from recordings import rerecord
 
 ROOT = Path(__file__).resolve().parents[1]
 LEARNER = executable("learner")  # what ros2 run led_ros learner runs, in either install layout
@@ -85,6 +87,11 @@ class Where:
     def abs(self, name: str) -> str:
         return str(self.root / name)
 
+    def rerecorded(self, name: str, source: str, **changes: bool) -> str:
+        """``source``'s messages recorded again as ``name``, changed (``recordings.rerecord``)."""
+        rerecord(self.root / source, self.root / name, **changes)
+        return name
+
 
 def led(*args: object) -> list[str]:
     return cli_command(*args)
@@ -129,6 +136,7 @@ def case(family: str, build: Callable[[Where], list[str]], *words: str, **kwargs
 
 
 MCAP = "run/bags/best/best_0.mcap"  # the session run's recording of its best controller
+BAG = "run/bags/best"
 
 CASES = {
     # --- led-ros train ---------------------------------------------------------------------------
@@ -423,6 +431,24 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(entry: Case, tmp_pat
     for name in entry.unwritten:
         assert not (tmp_path / name).exists(), name
     assert tree(tmp_path) == before
+
+
+@pytest.mark.parametrize("recording,flags", [
+    (dict(finished=False), ("--quiet",)),  # the interrupted recording's "cut short" warning
+], ids=["cut short"])
+def test_quiet_training_still_warns_about_its_demonstrations(recording, flags, tmp_path, request):
+    """A usable recording with something to say: training runs (exit 0, the summary on stdout),
+    and --quiet silences the progress, never the warning (one line on stderr)."""
+    w = Where(tmp_path, request)
+    w.run()
+    argv = led("train", "--condition", "d-offline", "--iterations", "1", "--config", w.config("c.yaml"),
+               "--demonstrations", w.rerecorded("demo", BAG, **recording), "--out", "out", *flags)
+    result = run(argv, tmp_path, base_env())
+    assert result.returncode == 0, result.stderr[-3000:]
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("led-ros: warning: "), result.stderr[-3000:]
+    assert "was cut short" in lines[0], lines[0]
+    assert json.loads(result.stdout)["demonstration_steps"] > 0
 
 
 def test_the_table_covers_every_command_with_distinct_inputs(tmp_path, request):

@@ -500,7 +500,7 @@ def test_backend_graph_fitness_is_the_pymunk_engines(tmp_path):
         evaluations: list = []
         started = time.perf_counter()
         summary = train_with_graph(config, tmp_path / "run", backend="graph", client=client, log=lambda _l: None,
-                                   on_evaluate=lambda p, trials, f: evaluations.append((p.copy(), trials, f.copy())))
+                                   warn=lambda _l: None, on_evaluate=lambda p, trials, f: evaluations.append((p.copy(), trials, f.copy())))
         seconds = time.perf_counter() - started
     finally:
         for n in (sim, demo, node):

@@ -231,13 +231,15 @@ class Demonstrations:
     """(network input, teaching target) pairs read from a recording, grouped by episode.
 
     inputs[e]: (n_e, I) float64; targets[e]: (n_e, 2), the commanded wheel speeds as teaching
-    inputs in [0, 1] (``(v / v_max + 1) / 2``); notes: lines worth telling the user.
+    inputs in [0, 1] (``(v / v_max + 1) / 2``); notes: lines worth telling the user; warnings:
+    lines the user must see, however quiet the log (a recording recovered from a cut-short file).
     """
 
     path: str
     inputs: tuple[np.ndarray, ...]
     targets: tuple[np.ndarray, ...]
     notes: tuple[str, ...]
+    warnings: tuple[str, ...] = ()
 
     @property
     def n(self) -> int:
@@ -271,7 +273,7 @@ def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str 
 
     A new episode starts at each ``markers`` array (a reset).  A twist becomes wheel speeds with
     the world's axle, clipped to +-max_wheel_speed as the sim clips them, then teaching targets.
-    The notes say which pairing was used.
+    The notes say which pairing was used; the warnings what was recovered of a file cut short.
 
     Reads no ROS: BagError for anything unusable.
     """
@@ -351,7 +353,6 @@ def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str 
         raise BagError(f"{bag.path} holds no ({', '.join(scans)}, {pairing}) pairs to learn from")
     how = ("each observation paired with the teaching_input of its stamp" if pairing == "teaching_input"
            else "each observation paired with the next cmd_vel")
-    notes = tuple(bag.recovery_lines()) + (
-        f"learning from {sum(len(x) for x in inputs)} recorded (sensors, {pairing}) pairs in {len(inputs)} "
-        f"episode{'s' if len(inputs) != 1 else ''} of {path} ({how})",)
-    return Demonstrations(str(path), inputs, targets, notes)
+    notes = (f"learning from {sum(len(x) for x in inputs)} recorded (sensors, {pairing}) pairs in {len(inputs)} "
+             f"episode{'s' if len(inputs) != 1 else ''} of {path} ({how})",)
+    return Demonstrations(str(path), inputs, targets, notes, tuple(bag.recovery_lines()))

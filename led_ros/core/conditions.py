@@ -84,6 +84,7 @@ class Condition(abc.ABC):
         self.eval_steps = 0
         self.demo_steps = 0
         self.notes: tuple[str, ...] = ()  # lines for the run's log (what a recording provided)
+        self.warnings: tuple[str, ...] = ()  # lines no quiet log hides (a recording recovered)
 
     def trials(self, iteration: int):
         return self.task.trials((self.config.seed, TRAIN_STREAM, iteration), self.task.trials_per_evaluation)
@@ -175,7 +176,7 @@ class ExperienceAndDemonstration(Experience):
         super().__init__(config, task)
         self.recorded = recorded_demonstrations(config, task)
         if self.recorded is not None:
-            self.notes = self.recorded.notes
+            self.notes, self.warnings = self.recorded.notes, self.recorded.warnings
 
     def special_sample(self, trials) -> tuple[np.ndarray, float]:
         """S_d for the current centre, and the mean squared teaching error of its backprop pass.
@@ -263,7 +264,7 @@ class Demonstration(Condition):
         self.params = np.empty(0)
         self.recorded = recorded_demonstrations(config, task)
         if self.recorded is not None:
-            self.notes = self.recorded.notes
+            self.notes, self.warnings = self.recorded.notes, self.recorded.warnings
 
     def start(self) -> None:
         rng = np.random.default_rng(np.random.SeedSequence([self.config.seed, INIT_PARAMS_STREAM]))

@@ -46,6 +46,7 @@ import io
 import json
 import os
 import shutil
+import sys
 import time
 import zipfile
 from pathlib import Path
@@ -228,29 +229,35 @@ def check_run_dir(config: RunConfig, out: Path) -> None:
     _claim(Path(out), results_fingerprint(config), force=False)
 
 
+def _warn_on_stderr(line: str) -> None:
+    print(f"warning: {line}", file=sys.stderr)
+
+
 def train(config: RunConfig, out: Path, log: Callable[[str], None] = print,
           on_iteration: Callable[[IterationRecord, np.ndarray], None] | None = None, force: bool = False,
-          on_create: Callable[[Path], None] | None = None, checkpoint_seconds: float = CHECKPOINT_SECONDS) -> dict:
+          on_create: Callable[[Path], None] | None = None, checkpoint_seconds: float = CHECKPOINT_SECONDS,
+          warn: Callable[[str], None] = _warn_on_stderr) -> dict:
     """Run (or resume, or report) the training that ``config`` describes in directory ``out``.
 
-    ``log`` receives the progress lines; ``on_iteration``, if given, each iteration's record and
-    best parameters (the learner node publishes them); whatever it raises stops the run with the
-    iteration checkpointed.  ``force`` trains into a directory that is not this run's, replacing the
-    run files there.  ``on_create``, if given, is called with ``out`` once a new run directory is
-    made (the learner marks its backend there).  ``checkpoint_seconds``: the most training time
-    between checkpoints; 0 writes one after every iteration (the learner, whose stop ends its
-    training thread wherever it is, with no exception to save on).
+    ``log`` receives the progress lines, ``warn`` the lines a quiet ``log`` must not hide (a
+    demonstration recording recovered from a file cut short); ``on_iteration``, if given, each
+    iteration's record and best parameters (the learner node publishes them); whatever it raises
+    stops the run with the iteration checkpointed.  ``force`` trains into a directory that is not
+    this run's, replacing the run files there.  ``on_create``, if given, is called with ``out`` once
+    a new run directory is made (the learner marks its backend there).  ``checkpoint_seconds``: the
+    most training time between checkpoints; 0 writes one after every iteration (the learner, whose
+    stop ends its training thread wherever it is, with no exception to save on).
     """
     # xNES decomposes a p x p covariance every iteration.  Multithreaded BLAS on so small a matrix
     # only fights the evaluation (and parallel runs) for the cores: 0.66 s instead of 8 ms for
     # p = 212 on a loaded 2-core machine.
     with threadpool_limits(limits=1, user_api="blas"):
-        return _train(config, out, log, on_iteration, force, on_create, checkpoint_seconds)
+        return _train(config, out, log, on_iteration, force, on_create, checkpoint_seconds, warn)
 
 
 def _train(config: RunConfig, out: Path, log: Callable[[str], None],
            on_iteration: Callable[[IterationRecord, np.ndarray], None] | None, force: bool,
-           on_create: Callable[[Path], None] | None, checkpoint_seconds: float) -> dict:
+           on_create: Callable[[Path], None] | None, checkpoint_seconds: float, warn: Callable[[str], None]) -> dict:
     config.validate()
     out = Path(out)
     fingerprint = results_fingerprint(config)
@@ -286,6 +293,8 @@ def _train_locked(config: RunConfig, out: Path, fingerprint: str, task: Task, co
     label = f"[{config.task} {config.condition} seed {config.seed}]"
     for note in condition.notes:  # what a demonstration recording provided
         log(f"{label} {note}")
+    for line in condition.warnings:
+        warn(f"{label} {line}")
     checkpoint = out / "checkpoint.npz"
     rows: list[IterationRecord] = []
     archive = np.empty((0, n_params))

@@ -202,8 +202,8 @@ def progress_msg(record: Any) -> Float64MultiArray:
 
 
 def train_with_graph(config: Any, out: Path, *, backend: str, client: Any, log: Callable[[str], None],
-                     on_iteration: Callable | None = None, on_evaluate: Callable | None = None,
-                     force: bool = False) -> dict:
+                     warn: Callable[[str], None], on_iteration: Callable | None = None,
+                     on_evaluate: Callable | None = None, force: bool = False) -> dict:
     """``led_ros.core.training.train``, with the fitness evaluations on the graph if ``backend`` is graph.
 
     ``client``: a ``graph_episodes.EpisodeClient`` (used by backend graph only); ``on_evaluate``:
@@ -216,7 +216,7 @@ def train_with_graph(config: Any, out: Path, *, backend: str, client: Any, log: 
     # A checkpoint after every iteration: the learner's stop ends the training thread wherever it
     # is, so nothing is saved at the stop (``train``'s checkpoint_seconds).
     if backend == "fast":
-        return train(config, out, log=log, on_iteration=on_iteration, checkpoint_seconds=0.0, force=force)
+        return train(config, out, log=log, on_iteration=on_iteration, checkpoint_seconds=0.0, warn=warn, force=force)
 
     def mark(run: Path) -> None:
         (run / GRAPH_MARKER).write_text("This run's fitness evaluations ran through the node graph "
@@ -224,7 +224,7 @@ def train_with_graph(config: Any, out: Path, *, backend: str, client: Any, log: 
 
     with tasks_wrapped(lambda task: graph_task(task, client, on_evaluate)):
         return train(config, out, log=log, on_iteration=on_iteration, on_create=mark, checkpoint_seconds=0.0,
-                     force=force)
+                     warn=warn, force=force)
 
 
 class LearnerNode(Node):
@@ -279,7 +279,8 @@ class _Training:
             self._load_best_so_far()
             self.phase = "training"
             summary = train_with_graph(s.config, s.out, backend=s.backend, client=self.node.client,
-                                       log=self.log.info, on_iteration=self._on_iteration, force=s.force)
+                                       log=self.log.info, warn=self.log.warning,
+                                       on_iteration=self._on_iteration, force=s.force)
             self.finished = s.config.iterations
             if s.show_every:
                 self._show_final()
