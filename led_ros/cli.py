@@ -98,6 +98,9 @@ def _build_parser() -> _Parser:
                             "or (observation, next cmd_vel) pairs if it holds no teaching_input "
                             "(demonstration.pairing), d-offline and E&D's special sample learn from, instead of "
                             "the built-in demonstrator")
+    train.add_argument("--allow-few-pairs", action="store_true",
+                       help="learn from a --demonstrations recording even if its pairing yields fewer pairs than "
+                            "half its observations (demonstration.allow_few_pairs)")
 
     evaluate = sub.add_parser("evaluate", help="score a controller or the demonstrator")
     evaluate.add_argument("--task", choices=TASKS,
@@ -176,6 +179,8 @@ def _train(args: argparse.Namespace) -> int:
                  "iterations": args.iterations, "threads": args.threads}
     if args.demonstrations is not None:
         overrides["demonstration.recording"] = str(args.demonstrations)
+    if args.allow_few_pairs:
+        overrides["demonstration.allow_few_pairs"] = True
     config = load_run_config(args.config, overrides)
     out = args.out or Path("runs") / f"{config.task}-{config.condition}-seed{config.seed}"
     log = (lambda _line: None) if args.quiet else _print

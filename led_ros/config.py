@@ -86,6 +86,10 @@ class DemonstrationConfig:
     # whoever drove), "cmd_vel" (the next command: the driver taught), or "auto" (teaching_input if
     # the recording holds any, else cmd_vel).
     pairing: str = "auto"
+    # Learn from a recording whose pairing yields fewer pairs than half its observations (header
+    # stamps all 0, a teacher that answered few states), which is refused otherwise.  Never changes
+    # what is learned, so it is no part of a run's results fingerprint.
+    allow_few_pairs: bool = False
 
 
 @dataclass(frozen=True)
@@ -192,6 +196,9 @@ class RunConfig:
                 raise UsageError("demonstration.recording (--demonstrations) applies to d-offline and to ed with "
                                  f"ed.demonstration offline, not to condition {self.condition}"
                                  + (" with ed.demonstration online" if self.condition == "ed" else ""))
+        elif self.demonstration.allow_few_pairs:
+            raise UsageError("demonstration.allow_few_pairs (--allow-few-pairs) applies only with "
+                             "demonstration.recording (--demonstrations)")
         for name, value in (("xnes.eta_ind", self.xnes.eta_ind),
                             ("demonstration.learning_rate", self.demonstration.learning_rate),
                             ("ed.learning_rate", self.ed.learning_rate)):

@@ -209,6 +209,14 @@ CASES = {
         "train", lambda w: (w.run(), led("train", "--config", w.config("c.yaml"), "--demonstrations",
                                          w.cut("cut.mcap", MCAP, 10), "--out", "out"))[-1],
         "cut.mcap is not a readable MCAP file", "ends inside a record"),
+    "train --demonstrations a recording whose header stamps are all 0": case(
+        "train", lambda w: (w.run(), led("train", "--config", w.config("c.yaml"), "--demonstrations",
+                                         w.rerecorded("unstamped", BAG, zero_stamps=True), "--out", "out"))[-1],
+        "unstamped yields only 3 (sensors, teaching_input) pairs from 180 observations",
+        "177 repeat the stamp of the one before", "use --allow-few-pairs"),
+    "train --allow-few-pairs without --demonstrations": case(
+        "train", lambda w: led("train", "--config", w.config("c.yaml"), "--allow-few-pairs", "--out", "out"),
+        "demonstration.allow_few_pairs (--allow-few-pairs) applies only with demonstration.recording"),
     # --- led-ros evaluate ------------------------------------------------------------------------
     "evaluate --controller a text file": case(
         "evaluate", lambda w: led("evaluate", "--controller", w.file("notes.txt", "hello\n"), "--trials", "2"),
@@ -435,7 +443,8 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(entry: Case, tmp_pat
 
 @pytest.mark.parametrize("recording,flags", [
     (dict(finished=False), ("--quiet",)),  # the interrupted recording's "cut short" warning
-], ids=["cut short"])
+    (dict(zero_stamps=True), ("--quiet", "--allow-few-pairs")),  # the warning the opt-in leaves
+], ids=["cut short", "few pairs allowed"])
 def test_quiet_training_still_warns_about_its_demonstrations(recording, flags, tmp_path, request):
     """A usable recording with something to say: training runs (exit 0, the summary on stdout),
     and --quiet silences the progress, never the warning (one line on stderr)."""
@@ -447,7 +456,7 @@ def test_quiet_training_still_warns_about_its_demonstrations(recording, flags, t
     assert result.returncode == 0, result.stderr[-3000:]
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("led-ros: warning: "), result.stderr[-3000:]
-    assert "was cut short" in lines[0], lines[0]
+    assert ("was cut short" if "finished" in recording else "yields only 3") in lines[0], lines[0]
     assert json.loads(result.stdout)["demonstration_steps"] > 0
 
 

@@ -45,6 +45,7 @@ from led_ros.worlds.arena import make_trials as exploration_trials
 from deadlines import deadline
 from domains import domain_id
 from graph_processes import executable
+from recordings import rerecord
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "bags" / "sample_exploration_demonstrator"
@@ -1156,6 +1157,36 @@ def test_positioning_pairs_join_the_three_scans(serialized):
     assert not np.allclose(episodes[0].teaching, episodes[0].commands)  # the two pairings differ here
     with pytest.raises(BagError, match="network reads 6"):
         demonstration_pairs(bag_dir, "exploration", ExplorationConfig())
+
+
+def test_a_pairing_that_yields_few_pairs_is_refused_unless_allowed(serialized, tmp_path):
+    """Header stamps all 0 (a driver that stamps nothing): every observation after an episode's
+    first repeats its stamp, so either pairing keeps one pair an episode.  That is a BagError
+    saying why, unless allow_few_pairs (then a warning, never a quiet note).  A recovered
+    recording's "cut short" line is a warning too; the whole recording has none."""
+    bag_dir, episodes, _, world, _ = serialized["exploration-demonstrator-fast"]
+    steps = sum(e.steps for e in episodes)
+    whole = demonstration_pairs(bag_dir, "exploration", world)
+    assert whole.n == steps and whole.warnings == ()
+    assert f"pairs of {steps} observations in {len(episodes)} episodes" in whole.notes[-1]
+    unstamped = rerecord(bag_dir, tmp_path / "unstamped", zero_stamps=True)
+    for pairing, unpaired in (("auto", "have no teaching_input of their stamp"),
+                              ("cmd_vel", "have no cmd_vel after them in their episode")):
+        with pytest.raises(BagError) as refused:
+            demonstration_pairs(unstamped, "exploration", world, pairing=pairing)
+        shown = "teaching_input" if pairing == "auto" else pairing
+        assert str(refused.value) == (
+            f"{unstamped} yields only {len(episodes)} (sensors, {shown}) pairs from {steps} observations: "
+            f"{steps - len(episodes)} repeat the stamp of the one before, 0 {unpaired}; to learn from them "
+            "anyway, use --allow-few-pairs (demonstration.allow_few_pairs)")
+        allowed = demonstration_pairs(unstamped, "exploration", world, pairing=pairing, allow_few_pairs=True)
+        assert allowed.n == len(episodes)
+        assert allowed.warnings == (f"{str(refused.value).split(';')[0]} (learning from them: "
+                                    "demonstration.allow_few_pairs)",)
+    cut = rerecord(bag_dir, tmp_path / "cut", finished=False)
+    recovered = demonstration_pairs(cut, "exploration", world)
+    assert recovered.n == steps and len(recovered.warnings) == 1 and "was cut short" in recovered.warnings[0]
+    assert not any("cut short" in note for note in recovered.notes)
 
 
 def test_plot_bag_output_names_and_namespaces(tmp_path):

@@ -78,6 +78,14 @@ def test_sections_a_condition_does_not_read_do_not_change_its_run(tmp_path, cond
         assert results_fingerprint(other) != results_fingerprint(base), section
 
 
+
+def test_allowing_few_demonstration_pairs_keeps_the_runs_fingerprint():
+    """demonstration.allow_few_pairs only lets a run start: a run of a recording resumes with it set."""
+    recorded = {"recording": "bags/me_driving"}
+    base = load_run_config(None, tiny(condition="d-offline", demonstration=recorded))
+    allowed = load_run_config(None, tiny(condition="d-offline", demonstration={**recorded, "allow_few_pairs": True}))
+    assert allowed.demonstration.allow_few_pairs and results_fingerprint(allowed) == results_fingerprint(base)
+
 BAD_SPECS = {
     "unknown key": ({"readings": [{"label": "a"}], "replicas": 3}, "unknown study key replicas"),
     "no readings": ({"readings": []}, "non-empty list of readings"),

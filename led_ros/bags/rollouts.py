@@ -254,8 +254,13 @@ class Demonstrations:
         return np.concatenate(self.targets)
 
 
+# Fewer pairs than this share of a recording's observations is a recording the pairing cannot read
+# (header stamps all 0, a teacher that answered a few states): refused unless the user allows it.
+MIN_PAIRED_SHARE = 0.5
+
+
 def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str | None = None,
-                        pairing: str = "auto") -> Demonstrations:
+                        pairing: str = "auto", allow_few_pairs: bool = False) -> Demonstrations:
     """The (sensors, teacher's action) pairs of a recording, as network inputs and wheel-speed targets.
 
     An observation is ``ir`` (for positioning with ``camera/red`` and ``camera/blue`` of the same
@@ -275,7 +280,8 @@ def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str 
     the world's axle, clipped to +-max_wheel_speed as the sim clips them, then teaching targets.
     The notes say which pairing was used; the warnings what was recovered of a file cut short.
 
-    Reads no ROS: BagError for anything unusable.
+    Pairs fewer than ``MIN_PAIRED_SHARE`` of the observations are a BagError saying why, unless
+    ``allow_few_pairs`` (then a warning).  Reads no ROS: BagError for anything unusable.
     """
     from led_ros.bags.reader import BagError, open_bag, stamp_ns
 
@@ -308,6 +314,7 @@ def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str 
     pending: list[tuple[int, np.ndarray]] = []  # observations not yet paired (cmd_vel: with the next command)
     teaching: dict[int, np.ndarray] = {}  # teaching targets by stamp (the first of each stamp)
     last_stamp: int | None = None
+    observations = repeated = 0  # complete observations; those left out for repeating the last stamp
     # Publication order: led_ros files stamp publish_time with sim time (ties in file order, which
     # is the graph's order); rosbag2 stores the DDS source time there, the order of publication
     # even where the recorder received a command before the observation it answers.
@@ -340,7 +347,9 @@ def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str 
             parts[kind] = values
             if len(parts) == len(scans):
                 del partial[stamp]
+                observations += 1
                 if stamp == last_stamp:
+                    repeated += 1
                     continue  # a resend of the observation already taken
                 last_stamp = stamp
                 pending.append((stamp, np.concatenate([parts[name] for name in scans])))
@@ -351,8 +360,19 @@ def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str 
     targets = tuple(np.array([y for _, y in e]) for e in episodes)
     if not inputs:
         raise BagError(f"{bag.path} holds no ({', '.join(scans)}, {pairing}) pairs to learn from")
+    pairs = sum(len(x) for x in inputs)
+    warnings = tuple(bag.recovery_lines())
+    if pairs < MIN_PAIRED_SHARE * observations:
+        unpaired = ("have no teaching_input of their stamp" if pairing == "teaching_input"
+                    else "have no cmd_vel after them in their episode")
+        few = (f"{bag.path} yields only {pairs} (sensors, {pairing}) pairs from {observations} observations: "
+               f"{repeated} repeat the stamp of the one before, {observations - repeated - pairs} {unpaired}")
+        if not allow_few_pairs:
+            raise BagError(f"{few}; to learn from them anyway, use --allow-few-pairs "
+                           "(demonstration.allow_few_pairs)")
+        warnings += (f"{few} (learning from them: demonstration.allow_few_pairs)",)
     how = ("each observation paired with the teaching_input of its stamp" if pairing == "teaching_input"
            else "each observation paired with the next cmd_vel")
-    notes = (f"learning from {sum(len(x) for x in inputs)} recorded (sensors, {pairing}) pairs in {len(inputs)} "
-             f"episode{'s' if len(inputs) != 1 else ''} of {path} ({how})",)
-    return Demonstrations(str(path), inputs, targets, notes, tuple(bag.recovery_lines()))
+    notes = (f"learning from {pairs} recorded (sensors, {pairing}) pairs of {observations} observations in "
+             f"{len(inputs)} episode{'s' if len(inputs) != 1 else ''} of {path} ({how})",)
+    return Demonstrations(str(path), inputs, targets, notes, warnings)

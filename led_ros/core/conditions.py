@@ -72,7 +72,8 @@ def recorded_demonstrations(config: RunConfig, task: Task):
     from led_ros.bags.rollouts import demonstration_pairs
 
     return demonstration_pairs(config.demonstration.recording, config.task, task.world,
-                               pairing=config.demonstration.pairing)
+                               pairing=config.demonstration.pairing,
+                               allow_few_pairs=config.demonstration.allow_few_pairs)
 
 
 class Condition(abc.ABC):
@@ -365,11 +366,13 @@ def results_fingerprint(config: RunConfig) -> str:
     """The run configuration as canonical JSON, without what cannot change the run's results.
 
     ``threads`` is left out (results do not depend on it, so a run may resume with other threads),
-    and so are the sections the condition never reads, whatever they say or default to.  Two
-    configurations with the same results fingerprint train the same run (a study runs it once).
+    as are ``demonstration.allow_few_pairs`` and the sections the condition never reads, whatever
+    they say or default to.  Two configurations with the same results fingerprint train the same
+    run (a study runs it once).
     """
     resolved = config.resolved()
     resolved.pop("threads")
+    resolved["demonstration"].pop("allow_few_pairs")  # it lets a run start, never changes one
     for section in _OPTIONAL_SECTIONS:
         if section not in SECTIONS_READ[config.condition]:
             resolved.pop(section)
