@@ -51,6 +51,14 @@ def _positive(text: str) -> int:
     return value
 
 
+def _replications(text: str) -> tuple[str | None, int]:
+    """``N`` (every task) or ``TASK=N`` (one task) of reproduce's --replications."""
+    task, _, count = text.rpartition("=")
+    if task and task not in TASKS:
+        raise argparse.ArgumentTypeError(f"unknown task {task!r}; valid tasks: {', '.join(TASKS)}")
+    return task or None, _positive(count)
+
+
 def _seed(text: str) -> int:
     try:
         return check_seed(int(text), "a seed")
@@ -121,9 +129,10 @@ def _build_parser() -> _Parser:
     _campaign_options(reproduce, Path("runs/reproduce"))
     reproduce.add_argument("--tasks", nargs="+", choices=TASKS, metavar="TASK",
                            help=f"the tasks to run: any of {', '.join(TASKS)} (default: the paper's)")
-    reproduce.add_argument("--replications", type=_positive, metavar="N",
-                           help="replications of every task and condition (default: the paper's 10, "
-                                "or 3 with --quick); runs 1..N, so a larger N extends a campaign")
+    reproduce.add_argument("--replications", type=_replications, nargs="+", metavar="N|TASK=N",
+                           help="replications of every task and condition (N), or of one task (TASK=N); default: "
+                                "the paper's 10, or 3 with --quick.  Runs are seeds 1..N, so a larger N extends a "
+                                "campaign")
     study = sub.add_parser("study", help="run the paper's campaign under several readings and write STUDY.md")
     study.add_argument("spec", type=Path, metavar="SPEC.yaml", help="the study spec (e.g. config/study.yaml)")
     _campaign_options(study, Path("runs/study"))
@@ -216,7 +225,12 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _reproduce(args: argparse.Namespace) -> int:
     from led_ros.reproduce.command import reproduce
 
-    reproduce(args.out, tasks=args.tasks, replications=args.replications, **_campaign_kwargs(args))
+    given = args.replications or []
+    every = [n for task, n in given if task is None]
+    if len(every) > 1:
+        raise UsageError("--replications takes one N for every task, and TASK=N for single tasks")
+    reproduce(args.out, tasks=args.tasks, replications=every[0] if every else None,
+              task_replications={task: n for task, n in given if task is not None}, **_campaign_kwargs(args))
     return 0
 
 

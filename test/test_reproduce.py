@@ -344,3 +344,19 @@ def test_a_campaign_replaces_only_the_files_its_marker_lists(tmp_path):
     (out / CAMPAIGN_MARKER).write_text("{cut")
     with pytest.raises(UsageError, match="is damaged"):
         claim_campaign_dir(out, ["REPORT.md"], [], TINY)
+
+
+def test_a_task_may_have_replications_of_its_own():
+    budget = Budget(replications=2, iterations=2, random_post_trials=10, task_replications=(("positioning", 3),))
+    jobs = plan(budget)
+    assert sorted({j.seed for j in jobs if j.task == "exploration"}) == [1, 2]
+    assert sorted({j.seed for j in jobs if j.task == "positioning"}) == [1, 2, 3]
+    assert budget.replications_of("avoidance") == 2
+
+
+def test_replications_on_the_command_line(run_cli, tmp_path):
+    for args, message in ((["3", "4"], "one N for every task"), (["chess=3"], "unknown task 'chess'"),
+                          (["positioning=0"], "expected a positive integer")):
+        result = run_cli("reproduce", "--quick", "--replications", *args, "--out", tmp_path / "out")
+        assert result.returncode == 2 and result.stderr.count("\n") == 1 and message in result.stderr, result.stderr
+    assert not (tmp_path / "out").exists()

@@ -49,6 +49,11 @@ class Budget:
     random_post_trials: int
     selection_trials: int | None = None  # None: the config's
     initial_candidates: int | None = None
+    task_replications: tuple[tuple[str, int], ...] = ()  # (task, replications) where not ``replications``
+
+    def replications_of(self, task: str) -> int:
+        """The replications of ``task``: its own where it has some, else ``replications``."""
+        return dict(self.task_replications).get(task, self.replications)
 
 
 FULL = Budget(replications=10, iterations=None, random_post_trials=500)
@@ -105,7 +110,7 @@ def plan(budget: Budget, tasks: Iterable[str] | None = None) -> list[Job]:
     ends evenly)."""
     tasks = paper_tasks() if tasks is None else tasks
     jobs = [Job(task, condition, seed) for task in tasks for condition in PAPER_CONDITIONS
-            for seed in range(1, budget.replications + 1)]
+            for seed in range(1, budget.replications_of(task) + 1)]
     return sorted(jobs, key=lambda j: -j.cost)
 
 
