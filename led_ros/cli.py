@@ -96,7 +96,9 @@ def _build_parser() -> _Parser:
     train.add_argument("--seed", type=_seed, help=f"default: the config file's, else {defaults.seed}")
     train.add_argument("--iterations", type=_positive, help=f"default: the config file's, else {defaults.iterations}")
     train.add_argument("--threads", type=_positive, help="numba threads for evaluation (default 1)")
-    train.add_argument("--config", type=Path, help="YAML file of RunConfig keys")
+    # A str, not a Path: Path("./positioning") drops the "./" that makes it a path (config.is_path).
+    train.add_argument("--config", metavar="NAME_OR_PATH",
+                       help="a shipped config by name (positioning), or a YAML file of RunConfig keys by path")
     train.add_argument("--out", type=Path, help="run directory (default runs/<task>-<condition>-seed<N>)")
     train.add_argument("--quiet", action="store_true", help="no per-iteration progress lines")
     train.add_argument("--force", action="store_true",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 import types
 import typing
@@ -35,8 +36,11 @@ __all__ = [
     "XNESConfig",
     "check_seed",
     "from_dict",
+    "is_path",
     "load_run_config",
+    "load_yaml",
     "resolve_config",
+    "shipped_config",
 ]
 
 TASKS = TASK_NAMES  # the registry's (led_ros.tasks.REGISTRY)
@@ -318,21 +322,50 @@ def _share_directories() -> list[Path]:
     return places
 
 
-def resolve_config(value: str | Path) -> Path:
-    """A config file: a path as given, else a shipped one by file or by name (``positioning``).
+def shipped_config(name: str) -> Path | None:
+    """The shipped ``config/<name>.yaml`` of the task ``name`` (source checkout or installed
+    ``share/led_ros``), or None for a name that ships none.  Never a file of the working directory."""
+    if name not in TASKS:
+        return None
+    for place in _share_directories():
+        candidate = place / "config" / f"{name}.yaml"
+        if candidate.is_file():
+            return candidate
+    return None
 
-    Shipped configs are found in the source checkout's ``config/`` or the installed
-    ``share/led_ros/config`` (pip, editable or colcon), from any working directory.  A value that
-    names nothing is returned as given, for ``load_yaml`` to report.
+
+def is_path(value: str | Path) -> bool:
+    """Whether a config is given as a path: it has a directory part (``./x``, ``config/x.yaml``,
+    ``/abs/x``) or a YAML suffix (``x.yaml``, ``x.yml``).  Anything else is a name, and only ever
+    a shipped config's."""
+    text = str(value)
+    return any(sep in text for sep in (os.sep, os.altsep) if sep) or text.endswith((".yaml", ".yml"))
+
+
+def resolve_config(value: str | Path) -> Path:
+    """The config file ``value`` names: a shipped config by name, or a file given as a path.
+
+    A name (``positioning``) is that task's shipped ``config/positioning.yaml``, found in the
+    source checkout or the installed ``share/led_ros`` (pip, editable or colcon) whatever the
+    working directory holds; a UsageError if no task of that name ships one.  A path (``is_path``)
+    is read as given, relative to the working directory; one that names nothing there is looked
+    for among the shipped files (so ``config/positioning.yaml`` works from any directory), and is
+    else returned as given, for ``load_yaml`` to report.
     """
+    if not is_path(value):
+        shipped = shipped_config(str(value))
+        if shipped is None:
+            names = ", ".join(task for task in TASKS if shipped_config(task) is not None)
+            raise UsageError(f"no shipped config is named {str(value)!r} (shipped: {names}); "
+                             f"give a file of yours as a path, e.g. ./{value}")
+        return shipped
     path = Path(value)
     if path.is_absolute() or path.exists():
         return path
-    names = [path, Path("config") / path] + ([Path("config") / f"{path}.yaml"] if not path.suffix else [])
     for place in _share_directories():
-        for name in names:
-            if (place / name).is_file():
-                return place / name
+        for candidate in (place / path, place / "config" / path):
+            if candidate.is_file():
+                return candidate
     return path
 
 
@@ -356,8 +389,9 @@ def load_yaml(path: Path, what: str = "config") -> dict[str, Any]:
     return data
 
 
-def load_run_config(path: Path | None, overrides: dict[str, Any]) -> RunConfig:
-    """The run configuration from an optional YAML file, with command-line ``overrides`` on top."""
+def load_run_config(path: str | Path | None, overrides: dict[str, Any]) -> RunConfig:
+    """The run configuration from an optional config (a shipped one's name or a path, as
+    ``resolve_config`` reads it), with command-line ``overrides`` on top."""
     data = load_yaml(resolve_config(path)) if path is not None else {}
     for key, value in overrides.items():
         if value is None:

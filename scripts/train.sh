@@ -9,10 +9,11 @@
 #
 # The flags are those of `led-ros train`: the config file's task, condition and seed hold unless a
 # flag names another; --force trains into a directory that holds another run (or none), replacing
-# only led_ros's own files there.  Relative paths are the caller's (a shipped config is also found by name, e.g.
-# --config config/positioning.yaml from anywhere).  Everything after --ros-args goes to ROS as it is
-# (e.g. --ros-args -p show_every:=50).  Exit status: 0 done, 130 interrupted (the checkpoint resumes),
-# 2 bad input.
+# only led_ros's own files there.  Relative paths are the caller's; --config positioning is the
+# shipped config whatever the working directory holds, and a relative path naming nothing there is
+# looked for among the shipped files (--config config/positioning.yaml from anywhere).  Everything
+# after --ros-args goes to ROS as it is (e.g. --ros-args -p show_every:=50).  Exit status: 0 done,
+# 130 interrupted (the checkpoint resumes), 2 bad input.
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 params=()
 ros=()

@@ -177,8 +177,15 @@ CASES = {
                                "--out", "out"),
         "config tab.yaml is not valid YAML"),
     "train --config a directory": case(
-        "train", lambda w: led("train", "--config", w.dir("configs"), "--out", "out"),
+        "train", lambda w: led("train", "--config", f"{w.dir('configs')}/", "--out", "out"),
         "cannot read config configs", "Is a directory"),
+    # A name is a shipped config's only: ./positioning is the user's directory, never the shipped one.
+    "train --config ./positioning, a directory": case(
+        "train", lambda w: led("train", "--config", f"./{w.dir('positioning')}", "--out", "out"),
+        "cannot read config positioning", "Is a directory"),
+    "train --config a name no task ships, with a file of that name here": case(
+        "train", lambda w: led("train", "--config", w.config("swimming"), "--out", "out"),
+        "no shipped config is named 'swimming'", "shipped: exploration, positioning", "./swimming"),
     "train --iterations 0": case(
         "train", lambda w: led("train", "--config", w.config("c.yaml"), "--iterations", "0", "--out", "out"),
         "argument --iterations", "positive integer", "got 0"),

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import pytest
 import yaml
 
+from led_ros.cli import main
 from led_ros.config import (
     CONDITIONS,
     PAPER_CONDITIONS,
@@ -18,9 +18,11 @@ from led_ros.config import (
     SelectionConfig,
     XNESConfig,
     from_dict,
+    is_path,
     load_run_config,
 )
 from led_ros.errors import UsageError
+from led_ros.reproduce.campaign import FULL, QUICK, config_file, job_config, plan
 from led_ros.tasks import paper_tasks
 from led_ros.tasks.exploration.world import ExplorationConfig
 
@@ -295,16 +297,49 @@ def test_every_default_number_is_finite(task):
     load_run_config(None, {"task": task}).validate()
 
 
-def test_shipped_configs_by_name_from_any_directory(tmp_path, monkeypatch, run_cli):
+def test_a_name_is_only_ever_the_shipped_config_whatever_the_working_directory_holds(tmp_path, monkeypatch):
+    """Issue 28: with a positioning/ directory in the working directory, reproduce ran positioning
+    on the defaults (ed.demonstration offline, not the shipped online).  A directory and a file of
+    every form a name could take are planted; names still read the shipped configs, paths the
+    user's files."""
     monkeypatch.chdir(tmp_path)
-    assert load_run_config("positioning", {}).task == "positioning"
-    assert load_run_config("config/positioning.yaml", {}).world.trials_per_evaluation == 9
-    assert load_run_config("exploration.yaml", {}).task == "exploration"
-    (tmp_path / "positioning").write_text("task: exploration\n")  # a file of the user's wins over the name
-    assert load_run_config("positioning", {}).task == "exploration"
-    with pytest.raises(UsageError, match="cannot read config"):
+    (tmp_path / "positioning").mkdir()
+    (tmp_path / "positioning.yaml").write_text("task: exploration\n")
+    (tmp_path / "config").mkdir()
+    (tmp_path / "config" / "positioning.yaml").write_text("task: exploration\n")
+    (tmp_path / "exploration").write_text("task: positioning\n")
+    shipped = load_run_config(REPO / "config" / "positioning.yaml", {})
+    assert shipped.ed.demonstration == "online"  # what tells the shipped config from the defaults
+    assert load_run_config("positioning", {}) == shipped
+    assert load_run_config("exploration", {}) == load_run_config(DEFAULT_YAML, {})
+    for budget in (QUICK, FULL):  # reproduce's and study's runs, with their real budgets
+        jobs = [job for job in plan(budget) if job.task == "positioning"]
+        assert jobs and {config_file(job.task) for job in jobs} == {REPO / "config" / "positioning.yaml"}
+        config = job_config(jobs[0], budget)
+        assert (config.ed, config.world, config.selection.trials) == (
+            shipped.ed, shipped.world, budget.selection_trials or shipped.selection.trials)
+    # Given as a path, a file of the user's is read.
+    assert load_run_config("positioning.yaml", {}).task == "exploration"
+    assert load_run_config("config/positioning.yaml", {}).task == "exploration"
+    assert load_run_config("./exploration", {}).task == "positioning"
+    with pytest.raises(UsageError, match="no shipped config is named 'swimming' .*shipped: exploration, positioning"):
         load_run_config("swimming", {})
-    result = run_cli("train", "--config", "positioning", "--iterations", "1", "--out", tmp_path / "r", "--quiet",
-                     "--seed", "3", cwd=tmp_path)
-    assert result.returncode == 0, result.stderr
-    assert json.loads(result.stdout)["task"] == "exploration"  # (the user's file, from cwd)
+    # In process (no subprocess deadline to miss on a cold kernel cache), through the command line's parsing.
+    assert main(["train", "--config", "positioning", "--iterations", "1", "--out", "r", "--quiet", "--seed", "3"]) == 0
+    trained = yaml.safe_load((tmp_path / "r" / "config.yaml").read_text())
+    assert trained == {**shipped.resolved(), "iterations": 1, "seed": 3}
+
+
+def test_a_relative_path_that_names_nothing_here_is_looked_for_among_the_shipped_files(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert load_run_config("config/positioning.yaml", {}) == load_run_config(REPO / "config" / "positioning.yaml", {})
+    assert load_run_config("exploration.yaml", {}) == load_run_config(DEFAULT_YAML, {})
+    with pytest.raises(UsageError, match="cannot read config absent.yaml"):
+        load_run_config("absent.yaml", {})
+
+
+@pytest.mark.parametrize("value, path", [("positioning", False), ("exploration", False), ("swimming", False),
+                                         ("./positioning", True), ("configs/mine", True), ("/abs/x", True),
+                                         ("mine.yaml", True), ("mine.yml", True), ("mine.txt", False)])
+def test_what_counts_as_a_path(value, path):
+    assert is_path(value) is path

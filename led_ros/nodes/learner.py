@@ -103,8 +103,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "seed": (UNSET_NUMBER, "int: the run's seed, 0 to 2**63 - 1; -1 = the config file's, else 1"),
     "iterations": (UNSET_NUMBER, "int >= 1; -1 = the config file's, else 500"),
     "threads": (UNSET_NUMBER, "int >= 1: numba threads for evaluation; -1 = the config file's, else 1"),
-    "config": ("", "YAML file of RunConfig keys, as led-ros train --config (relative: to the working "
-                   "directory, else to the package's share directory)"),
+    "config": ("", "a shipped config by name (positioning) or a YAML file of RunConfig keys by path, as "
+                   "led-ros train --config (a relative path: the working directory's, else the package's)"),
     "out": ("", "run directory (default runs/<task>-<condition>-seed<N>, with -graph for backend graph)"),
     "use_external_sim": (False, "bool: use the sim already on the graph instead of starting sim and "
                                 "demonstrator in this process"),

@@ -29,7 +29,7 @@ from multiprocessing.connection import wait as wait_for_ready
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
-from led_ros.config import PAPER_CONDITIONS, RunConfig, load_run_config, resolve_config
+from led_ros.config import PAPER_CONDITIONS, RunConfig, load_run_config, shipped_config
 from led_ros.core.controller import atomic_write_text
 from led_ros.core.training import check_run_dir, train
 from led_ros.errors import UsageError, errno_name, raise_interrupt, sigterm_as_interrupt
@@ -88,9 +88,8 @@ class Job:
 
 def config_file(task: str) -> Path | None:
     """The shipped ``config/<task>.yaml`` (source checkout or installed ``share/led_ros``), or None
-    for a task that ships none and runs on the defaults."""
-    path = resolve_config(task)
-    return path if path.is_file() else None
+    for a task that ships none and runs on the defaults; never a file of the working directory."""
+    return shipped_config(task)
 
 
 def job_config(job: Job, budget: Budget) -> RunConfig:
