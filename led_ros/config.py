@@ -19,7 +19,7 @@ from typing import Any, Union
 
 import yaml
 
-from led_ros.errors import UsageError
+from led_ros.errors import UsageError, cut, shown, shown_key
 from led_ros.tasks import DEFAULT_TASK, TASK_NAMES, get_task
 
 __all__ = [
@@ -174,15 +174,16 @@ class RunConfig:
         _choice("xnes.utility", self.xnes.utility, UTILITIES)
         _choice("d_then_e.demonstration", self.d_then_e.demonstration, ("offline", "online"))
         if not 0.0 < self.d_then_e.split < 1.0:
-            raise UsageError(f"d_then_e.split must be in (0, 1), got {self.d_then_e.split}")
+            raise UsageError(f"d_then_e.split must be in (0, 1), got {shown(self.d_then_e.split)}")
         if self.condition == "d-then-e" and self.iterations < 2:
-            raise UsageError(f"condition d-then-e needs iterations >= 2, got {self.iterations}")
+            raise UsageError(f"condition d-then-e needs iterations >= 2, got {shown(self.iterations)}")
         if self.ed.trials < 0:
-            raise UsageError(f"ed.trials must be 0 (the task's trials per evaluation) or positive, got {self.ed.trials}")
+            raise UsageError("ed.trials must be 0 (the task's trials per evaluation) or positive, "
+                             f"got {shown(self.ed.trials)}")
         if isinstance(self.xnes.eta_cov, str):
             _choice("xnes.eta_cov", self.xnes.eta_cov, ETA_COV_VARIANTS + ("<a number>",))
         elif not self.xnes.eta_cov >= 0:
-            raise UsageError(f"xnes.eta_cov must be >= 0, got {self.xnes.eta_cov}")
+            raise UsageError(f"xnes.eta_cov must be >= 0, got {shown(self.xnes.eta_cov)}")
         positive = {
             "iterations": self.iterations, "hidden": self.hidden, "threads": self.threads,
             "xnes.initial_candidates": self.xnes.initial_candidates,
@@ -190,11 +191,11 @@ class RunConfig:
         }
         for name, value in positive.items():
             if value < 1:
-                raise UsageError(f"{name} must be a positive integer, got {value}")
+                raise UsageError(f"{name} must be a positive integer, got {shown(value)}")
             if value > MAX_COUNT:
-                raise UsageError(f"{name} must be a positive integer up to 2**31 - 1, got {value}")
+                raise UsageError(f"{name} must be a positive integer up to 2**31 - 1, got {shown(value)}")
         if self.xnes.popsize < 0 or self.xnes.popsize == 1:
-            raise UsageError(f"xnes.popsize must be 0 (automatic) or >= 2, got {self.xnes.popsize}")
+            raise UsageError(f"xnes.popsize must be 0 (automatic) or >= 2, got {shown(self.xnes.popsize)}")
         if self.demonstration.recording:
             if self.condition not in ("d-offline", "ed") or (self.condition == "ed" and self.ed.demonstration != "offline"):
                 raise UsageError("demonstration.recording (--demonstrations) applies to d-offline and to ed with "
@@ -207,7 +208,7 @@ class RunConfig:
                             ("demonstration.learning_rate", self.demonstration.learning_rate),
                             ("ed.learning_rate", self.ed.learning_rate)):
             if not value > 0:
-                raise UsageError(f"{name} must be > 0, got {value}")
+                raise UsageError(f"{name} must be > 0, got {shown(value)}")
         try:
             self.world.validate()
         except ValueError as exc:
@@ -221,7 +222,7 @@ class RunConfig:
 def check_seed(value: int, name: str) -> int:
     """A seed: an integer in [0, 2**63 - 1]."""
     if not 0 <= value <= MAX_SEED:
-        raise UsageError(f"{name} must be an integer from 0 to 2**63 - 1, got {value}")
+        raise UsageError(f"{name} must be an integer from 0 to 2**63 - 1, got {shown(value)}")
     return value
 
 
@@ -231,12 +232,12 @@ def _check_finite(data: dict[str, Any], prefix: str = "") -> None:
         if isinstance(value, dict):
             _check_finite(value, f"{prefix}{key}.")
         elif isinstance(value, float) and not math.isfinite(value):
-            raise UsageError(f"{prefix}{key} must be a finite number, got {value}")
+            raise UsageError(f"{prefix}{key} must be a finite number, got {shown(value)}")
 
 
 def _choice(name: str, value: str, choices: tuple[str, ...]) -> None:
     if value not in choices:
-        raise UsageError(f"unknown {name} {value!r}; valid choices: {', '.join(choices)}")
+        raise UsageError(f"unknown {name} {shown(value)}; valid choices: {', '.join(choices)}")
 
 
 def _plain(value: Any) -> Any:
@@ -261,10 +262,10 @@ def _coerce(path: str, value: Any, hint: Any) -> Any:
             except UsageError:
                 continue
         names = " or ".join(getattr(o, "__name__", str(o)) for o in typing.get_args(hint))
-        raise UsageError(f"{path} must be {names}, got {value!r}")
+        raise UsageError(f"{path} must be {names}, got {shown(value)}")
     if origin is tuple:
         if not isinstance(value, (list, tuple)):
-            raise UsageError(f"{path} must be a list, got {value!r}")
+            raise UsageError(f"{path} must be a list, got {shown(value)}")
         args = typing.get_args(hint)
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_coerce(f"{path}[{i}]", v, args[0]) for i, v in enumerate(value))
@@ -273,19 +274,19 @@ def _coerce(path: str, value: Any, hint: Any) -> Any:
         return tuple(_coerce(f"{path}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args)))
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise UsageError(f"{path} must be a number, got {value!r}")
+            raise UsageError(f"{path} must be a number, got {shown(value)}")
         return float(value)
     if hint is int:
         if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, float) and value.is_integer())):
-            raise UsageError(f"{path} must be an integer, got {value!r}")
+            raise UsageError(f"{path} must be an integer, got {shown(value)}")
         return int(value)
     if hint is str:
         if not isinstance(value, str):
-            raise UsageError(f"{path} must be a string, got {value!r}")
+            raise UsageError(f"{path} must be a string, got {shown(value)}")
         return value
     if hint is bool:
         if not isinstance(value, bool):
-            raise UsageError(f"{path} must be true or false, got {value!r}")
+            raise UsageError(f"{path} must be true or false, got {shown(value)}")
         return value
     raise TypeError(f"unsupported config type {hint!r} at {path}")
 
@@ -299,12 +300,12 @@ def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     if cls is RunConfig:
         task = data.get("task", RunConfig.task)
         if not isinstance(task, str) or task not in TASKS:
-            raise UsageError(f"unknown task {task!r}; valid choices: {', '.join(TASKS)}")
+            raise UsageError(f"unknown task {shown(task)}; valid choices: {', '.join(TASKS)}")
         hints["world"] = world_config_class(task)
     names = [f.name for f in dataclasses.fields(cls)]
     unknown = [k for k in data if k not in names]
     if unknown:
-        raise UsageError(f"unknown config key {prefix}{unknown[0]!s}; valid keys: {', '.join(names)}")
+        raise UsageError(f"unknown config key {prefix}{shown_key(unknown[0])}; valid keys: {', '.join(names)}")
     return cls(**{k: _coerce(f"{prefix}{k}", v, hints[k]) for k, v in data.items()})
 
 
@@ -356,8 +357,8 @@ def resolve_config(value: str | Path) -> Path:
         shipped = shipped_config(str(value))
         if shipped is None:
             names = ", ".join(task for task in TASKS if shipped_config(task) is not None)
-            raise UsageError(f"no shipped config is named {str(value)!r} (shipped: {names}); "
-                             f"give a file of yours as a path, e.g. ./{value}")
+            raise UsageError(f"no shipped config is named {shown(str(value))} (shipped: {names}); "
+                             f"give a file of yours as a path, e.g. ./{cut(str(value), 40)}")
         return shipped
     path = Path(value)
     if path.is_absolute() or path.exists():

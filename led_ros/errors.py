@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import errno
+import reprlib
 import signal
 import threading
 from contextlib import contextmanager
 from typing import Any, Iterator
 
-__all__ = ["UsageError", "errno_name", "os_error_line", "raise_interrupt", "sigterm_as_interrupt"]
+__all__ = ["SHOWN_CHARACTERS", "UsageError", "cut", "errno_name", "os_error_line", "raise_interrupt", "shown",
+           "shown_key", "sigterm_as_interrupt"]
+
+SHOWN_CHARACTERS = 80  # the most of a user's value a message shows
 
 
 class UsageError(Exception):
@@ -17,6 +21,42 @@ class UsageError(Exception):
     The command line prints ``led-ros: error: <message>`` and exits with status 2, without a
     traceback and before anything on disk is changed.
     """
+
+
+class _ShortRepr(reprlib.Repr):
+    """reprlib's bounded repr, which never builds the whole text of a big value (a YAML alias bomb
+    is billions of characters), and of an integer too long to print only its size."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.maxstring = self.maxother = self.maxlong = SHOWN_CHARACTERS
+        self.maxlevel = 3
+        self.maxlist = self.maxtuple = self.maxdict = self.maxset = 8
+
+    def repr_int(self, x: int, level: int) -> str:
+        # Past 4 * 80 bits the digits would not fit the message anyway, and Python refuses to print
+        # an int of more than 4300 digits at all (a hex literal in YAML makes one).
+        if x.bit_length() > 4 * SHOWN_CHARACTERS:
+            return f"<an integer of {x.bit_length()} bits>"
+        return super().repr_int(x, level)
+
+
+_SHORT_REPR = _ShortRepr()
+
+
+def cut(text: str, limit: int = SHOWN_CHARACTERS) -> str:
+    """``text`` cut to at most ``limit`` characters, "..." marking a cut."""
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def shown(value: object) -> str:
+    """``repr(value)`` for a message, at most SHOWN_CHARACTERS long, whatever the size of ``value``."""
+    return cut(_SHORT_REPR.repr(value))
+
+
+def shown_key(key: object) -> str:
+    """A mapping key for a message: a string as it is (``world.dt``), anything else as ``shown``."""
+    return cut(key) if isinstance(key, str) else shown(key)
 
 
 def errno_name(exc: OSError) -> str:

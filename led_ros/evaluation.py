@@ -22,7 +22,7 @@ from led_ros.analysis import action_difference
 from led_ros.config import RunConfig, from_dict
 from led_ros.core.controller import load_controller
 from led_ros.core.network import NetworkShape
-from led_ros.errors import UsageError
+from led_ros.errors import UsageError, shown
 from led_ros.tasks import DEFAULT_TASK, get_task
 
 __all__ = ["PROTOCOLS", "evaluate_controller", "summarize"]
@@ -50,7 +50,7 @@ def _controller_world(task: str | None, controller: str):
         return task, world, None, NetworkShape(world.network_inputs, 6, 2), "demonstrator"
     loaded = load_controller(Path(controller))
     if task is not None and loaded.task != task:
-        raise UsageError(f"controller {controller} was trained on task {loaded.task!r}, not {task!r}")
+        raise UsageError(f"controller {controller} was trained on task {shown(loaded.task)}, not {task!r}")
     task = loaded.task
     try:
         run = from_dict(RunConfig, loaded.config)

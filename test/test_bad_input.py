@@ -1,8 +1,9 @@
 """The bad-input suite: every command of the project refuses bad input the same way.
 
-The promise: exit status 2, exactly one line on stderr naming the problem (no traceback, nothing on
-stdout), and nothing written or overwritten: an --out that did not exist is not created, and the
-working directory with every file the case set up in it is byte-for-byte unchanged.
+The promise: exit status 2, exactly one short line on stderr naming the problem (no traceback,
+nothing on stdout; a user's value in it cut to about 80 characters), and nothing written or
+overwritten: an --out that did not exist is not created, and the working directory with every file
+the case set up in it is byte-for-byte unchanged.
 
 One table, ``CASES``: each case names its command family, builds its input files and argv in a
 fresh ``tmp_path`` (the working directory of the run), the words its one line must contain, and the
@@ -40,6 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LEARNER = executable("learner")  # what ros2 run led_ros learner runs, in either install layout
 TRAIN_SH = ROOT / "scripts" / "train.sh"
 TIMEOUT = 30.0  # s; a bad input is refused in about one; a missed one would train or benchmark
+LONGEST_LINE = 1000  # characters: a line names the problem and the choices, and cuts a user's value to 80
 
 LED_ROS_ERROR = r"led-ros: error: "
 LEARNER_ERROR = r"\[ERROR\] \[\d+\.\d+\] \[learner\]: "
@@ -166,6 +168,12 @@ CASES = {
     "train iterations 2**63 in the config": case(
         "train", lambda w: led("train", "--config", w.config("huge.yaml", iterations=2**63), "--out", "out"),
         "iterations must be a positive integer up to 2**31 - 1", "got 9223372036854775808"),
+    "train a 10000-character task in the config (cut to 80 in the line)": case(
+        "train", lambda w: led("train", "--config", w.file("long.yaml", f"task: {'x' * 10_000}\n"), "--out", "out"),
+        "unknown task 'xxxxxxxxxx", "...", "valid choices: exploration"),
+    "train iterations a 5000-digit hex integer in the config": case(
+        "train", lambda w: led("train", "--config", w.file("hex.yaml", f"iterations: 0x{'f' * 5000}\n"), "--out", "out"),
+        "iterations must be a positive integer up to 2**31 - 1", "got <an integer of 20000 bits>"),
     "train xnes: null in the config": case(
         "train", lambda w: led("train", "--config", w.config("null.yaml", xnes=None), "--out", "out"),
         "xnes must be a mapping", "NoneType"),
@@ -440,6 +448,7 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(entry: Case, tmp_pat
     assert len(lines) == 1, result.stderr[-3000:]
     assert result.stdout == "", result.stdout[-3000:]
     line = lines[0]
+    assert len(line) <= LONGEST_LINE, line[:3000]
     assert re.match(entry.line_prefix(), line), line
     for word in entry.words:
         assert word in line, (word, line)

@@ -23,7 +23,7 @@ import numpy as np
 import yaml
 
 from led_ros.core.network import NetworkShape
-from led_ros.errors import UsageError
+from led_ros.errors import UsageError, shown
 
 __all__ = ["Controller", "atomic_savez", "atomic_write_text", "load_controller", "save_controller", "temporary_path"]
 
@@ -113,7 +113,7 @@ def load_controller(path: Path) -> Controller:
         raise UsageError(f"controller file {path} lacks {', '.join(missing)}; is it from led-ros train?")
     shape_values = arrays["shape"]
     if shape_values.shape != (3,) or shape_values.dtype.kind not in "iu" or np.any(shape_values < 1):
-        raise UsageError(f"controller file {path} has an invalid network shape {shape_values!r}")
+        raise UsageError(f"controller file {path} has an invalid network shape {shown(shape_values)}")
     shape = NetworkShape(*(int(v) for v in shape_values))
     params = arrays["params"]
     if params.dtype.kind != "f" or params.shape != (shape.n_params,):
@@ -123,7 +123,7 @@ def load_controller(path: Path) -> Controller:
         raise UsageError(f"controller file {path}: params contain NaN or infinite values")
     for key, kind in (("seed", "iu"), ("selection_fitness", "fiu")):
         if arrays[key].shape != () or arrays[key].dtype.kind not in kind:
-            raise UsageError(f"controller file {path}: {key} must be a single number, got {arrays[key]!r}")
+            raise UsageError(f"controller file {path}: {key} must be a single number, got {shown(arrays[key])}")
     try:
         config = yaml.safe_load(str(arrays["config"]))
     except yaml.YAMLError:

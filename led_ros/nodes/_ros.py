@@ -64,11 +64,11 @@ EXECUTORS = ("events", "single-threaded")  # LED_ROS_EXECUTOR's values; the firs
 def executor_kind() -> str:
     """The kind of executor ``make_executor`` makes (one of EXECUTORS); UsageError for an unknown
     ``LED_ROS_EXECUTOR``."""
-    from led_ros.errors import UsageError
+    from led_ros.errors import UsageError, shown
 
     kind = os.environ.get("LED_ROS_EXECUTOR") or EXECUTORS[0]
     if kind not in EXECUTORS:
-        raise UsageError(f"LED_ROS_EXECUTOR={kind!r} is not an executor; valid: {', '.join(EXECUTORS)}")
+        raise UsageError(f"LED_ROS_EXECUTOR={shown(kind)} is not an executor; valid: {', '.join(EXECUTORS)}")
     return kind
 
 
@@ -102,12 +102,12 @@ def declare_parameters(node: Any, parameters: Mapping[str, tuple[Any, str]], *, 
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
-    from led_ros.errors import UsageError
+    from led_ros.errors import UsageError, cut, shown
 
     read_only, ranges = set(read_only), ranges or {}
     unknown = sorted(name for name in node._parameter_overrides if refuse_unknown
                      and name not in parameters and name not in ROS_PARAMETERS and not name.startswith("qos_overrides."))
-    problem = (f"unknown parameter {unknown[0]!r}; the {node.get_name()} node's parameters: "
+    problem = (f"unknown parameter {shown(unknown[0])}; the {node.get_name()} node's parameters: "
                f"{', '.join(parameters)}") if unknown else None
     if problem is None:
         try:
@@ -120,7 +120,7 @@ def declare_parameters(node: Any, parameters: Mapping[str, tuple[Any, str]], *, 
                     descriptor.floating_point_range = [bound]
                 node.declare_parameter(name, default, descriptor)
         except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
-            problem = " ".join(str(exc).split())
+            problem = cut(" ".join(str(exc).split()), 200)  # rclpy's text holds the value given
     if problem is not None:
         # The caller never gets this half-built node to destroy, and a context torn down under a
         # live node can block: it goes now.

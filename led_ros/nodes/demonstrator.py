@@ -39,7 +39,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from led_ros import messages as m
 from led_ros.nodes import qos
-from led_ros.errors import UsageError
+from led_ros.errors import UsageError, shown
 from led_ros.nodes._ros import declare_parameters, run
 from led_ros.tasks import DEFAULT_TASK, TASK_NAMES, get_task
 
@@ -78,7 +78,7 @@ class DemonstratorNode(Node):
         declare_parameters(self, PARAMETERS, refuse_unknown=refuse_unknown_parameters)
         task = self.get_parameter("task").value
         if task not in TASK_NAMES:
-            raise UsageError(f"unknown task {task!r}; valid tasks: {', '.join(TASK_NAMES)}")
+            raise UsageError(f"unknown task {shown(task)}; valid tasks: {', '.join(TASK_NAMES)}")
         self._configure(task)
         self._drive = bool(self.get_parameter("drive").value)
         self.add_on_set_parameters_callback(self.parameters_callback)
@@ -123,7 +123,7 @@ class DemonstratorNode(Node):
     def parameters_callback(self, params: list[Parameter]) -> SetParametersResult:
         for p in params:
             if p.name == "task" and p.value not in TASK_NAMES:
-                return SetParametersResult(successful=False, reason=f"unknown task {p.value!r}; valid tasks: "
+                return SetParametersResult(successful=False, reason=f"unknown task {shown(p.value)}; valid tasks: "
                                            + ", ".join(TASK_NAMES))
         for p in params:
             if p.name == "task":

@@ -67,7 +67,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from led_ros.config import MAX_COUNT, MAX_SEED
 from led_ros.core.training import GRAPH_RUN_FILE
-from led_ros.errors import UsageError
+from led_ros.errors import UsageError, shown
 from led_ros import messages as m
 from led_ros.nodes import qos
 from led_ros.nodes._ros import (
@@ -146,7 +146,7 @@ def settings_from_values(values: dict[str, Any]) -> LearnerSettings:
         if values[name] is not None and values[name] < 1:
             raise UsageError(f"{name} must be a positive integer, got {values[name]}")
     if values["backend"] not in BACKENDS:
-        raise UsageError(f"unknown backend {values['backend']!r}; valid choices: {', '.join(BACKENDS)}")
+        raise UsageError(f"unknown backend {shown(values['backend'])}; valid choices: {', '.join(BACKENDS)}")
     if values["show_every"] < 0:
         raise UsageError(f"show_every must be >= 0 (0: no visible episodes), got {values['show_every']}")
     if not (values["sim_timeout"] > 0 and math.isfinite(values["sim_timeout"])):
@@ -176,7 +176,7 @@ def settings_from_values(values: dict[str, Any]) -> LearnerSettings:
     try:
         validate_topic_name(teacher)
     except InvalidTopicNameException:
-        raise UsageError(f"teacher must be a topic name, got {teacher!r}") from None
+        raise UsageError(f"teacher must be a topic name, got {shown(teacher)}") from None
     return LearnerSettings(config, out, bool(values["use_external_sim"]), teacher, int(values["show_every"]), backend,
                            float(values["sim_timeout"]), bool(values["exit_when_done"]), bool(values["force"]))
 

@@ -26,7 +26,7 @@ from led_ros import messages as m
 from led_ros.config import RunConfig, from_dict
 from led_ros.core.controller import load_controller
 from led_ros.engines.pymunk_common import NetworkPolicy
-from led_ros.errors import UsageError
+from led_ros.errors import UsageError, shown
 from led_ros.nodes import qos
 from led_ros.nodes._ros import declare_parameters, run
 from led_ros.tasks import TASK_NAMES, get_task
@@ -46,7 +46,7 @@ class LoadedPolicy:
             raise UsageError("parameter 'controller' is required: the path of a .npz from led-ros train")
         loaded = load_controller(Path(path))
         if loaded.task not in TASK_NAMES:
-            raise UsageError(f"controller file {path} is for task {loaded.task!r}; the policy node runs "
+            raise UsageError(f"controller file {path} is for task {shown(loaded.task)}; the policy node runs "
                              f"{', '.join(TASK_NAMES)}")
         try:
             run_config = from_dict(RunConfig, loaded.config)

@@ -34,7 +34,7 @@ import numpy as np
 
 from led_ros.config import TASKS, load_run_config, load_yaml
 from led_ros.core.network import NetworkShape
-from led_ros.errors import UsageError
+from led_ros.errors import UsageError, shown, shown_key
 from led_ros.reproduce.campaign import FULL, claim_campaign_dir, config_file
 from led_ros.tasks import get_task
 
@@ -85,7 +85,7 @@ class Combination:
 
 def _mapping(value: Any, what: str) -> dict[str, Any]:
     if not isinstance(value, dict):
-        raise UsageError(f"calibration {what} must be a mapping, got {value!r}")
+        raise UsageError(f"calibration {what} must be a mapping, got {shown(value)}")
     return value
 
 
@@ -94,19 +94,20 @@ def load_calibration_spec(path: Path) -> CalibrationSpec:
     data = load_yaml(path, "calibration spec")
     unknown = [k for k in data if k not in _SPEC_KEYS]
     if unknown:
-        raise UsageError(f"unknown calibration key {unknown[0]!s}; valid keys: {', '.join(_SPEC_KEYS)}")
+        raise UsageError(f"unknown calibration key {shown_key(unknown[0])}; valid keys: {', '.join(_SPEC_KEYS)}")
     task = data.get("task")
     if task not in TASKS:
-        raise UsageError(f"calibration task must be one of {', '.join(TASKS)}, got {task!r}")
+        raise UsageError(f"calibration task must be one of {', '.join(TASKS)}, got {shown(task)}")
     numbers = {}
     for key, kind, default in (("target", float, None), ("target_rounding", float, 0.0), ("trials", int, 500),
                                ("seed", int, None), ("bootstrap", int, 2000)):
         value = data.get(key, default)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind is int and not isinstance(value, int)):
-            raise UsageError(f"calibration {key} must be a{'n integer' if kind is int else ' number'}, got {value!r}")
+            raise UsageError(f"calibration {key} must be a{'n integer' if kind is int else ' number'}, "
+                             f"got {shown(value)}")
         if value < 0 or (kind is int and value < 1 and key != "seed"):
             raise UsageError(f"calibration {key} must be {'>= 0' if kind is float or key == 'seed' else '>= 1'}, "
-                             f"got {value!r}")
+                             f"got {shown(value)}")
         numbers[key] = kind(value)
     entries = data.get("dimensions")
     if not isinstance(entries, list) or not entries:
@@ -116,21 +117,22 @@ def load_calibration_spec(path: Path) -> CalibrationSpec:
         entry = _mapping(entry, "dimension")
         name, literal, values = entry.get("name"), entry.get("literal"), entry.get("readings")
         if not isinstance(name, str) or not name:
-            raise UsageError(f"a calibration dimension needs a name, got {name!r}")
+            raise UsageError(f"a calibration dimension needs a name, got {shown(name)}")
         if not isinstance(values, list) or not values:
-            raise UsageError(f"calibration dimension {name!r} needs a non-empty list of readings")
+            raise UsageError(f"calibration dimension {shown(name)} needs a non-empty list of readings")
         readings = []
         for value in values:
-            value = _mapping(value, f"reading of {name!r}")
-            label, overrides = value.get("label"), _mapping(value.get("set", {}), f"set of {name!r}")
+            value = _mapping(value, f"reading of {shown(name)}")
+            label, overrides = value.get("label"), _mapping(value.get("set", {}), f"set of {shown(name)}")
             if not isinstance(label, str) or not label:
-                raise UsageError(f"every reading of calibration dimension {name!r} needs a label")
+                raise UsageError(f"every reading of calibration dimension {shown(name)} needs a label")
             readings.append(Reading(label, tuple(sorted(overrides.items()))))
         labels = [r.label for r in readings]
         if len(set(labels)) != len(labels):
-            raise UsageError(f"calibration dimension {name!r} repeats a reading's label")
+            raise UsageError(f"calibration dimension {shown(name)} repeats a reading's label")
         if literal is not None and literal not in labels:
-            raise UsageError(f"calibration dimension {name!r}: literal {literal!r} is not one of its readings")
+            raise UsageError(f"calibration dimension {shown(name)}: literal {shown(literal)} "
+                             "is not one of its readings")
         dimensions.append(Dimension(name, tuple(readings), literal))
     spec = CalibrationSpec(task, numbers["target"], numbers["target_rounding"], numbers["trials"], numbers["seed"],
                            numbers["bootstrap"], tuple(dimensions))

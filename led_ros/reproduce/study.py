@@ -47,7 +47,7 @@ from led_ros.config import CONDITIONS, PAPER_CONDITIONS, TASKS, load_yaml
 from led_ros.core.conditions import results_fingerprint
 from led_ros.core.controller import atomic_write_text
 from led_ros.core.network import NetworkShape
-from led_ros.errors import UsageError
+from led_ros.errors import UsageError, shown, shown_key
 from led_ros.evaluation import DEMONSTRATOR_REFERENCE_TRIALS
 from led_ros.reproduce import figures
 from led_ros.reproduce.campaign import FULL, QUICK, Budget, Job, claim_campaign_dir, job_config, run_campaign
@@ -86,13 +86,13 @@ def _names(value: Any, what: str, choices: tuple[str, ...]) -> tuple[str, ...]:
         raise UsageError(f"study {what} must be a non-empty list of names")
     for v in value:
         if v not in choices:
-            raise UsageError(f"unknown {what[:-1]} {v!r} in the study; valid choices: {', '.join(choices)}")
+            raise UsageError(f"unknown {what[:-1]} {shown(v)} in the study; valid choices: {', '.join(choices)}")
     return tuple(value)
 
 
 def _replications(value: Any, what: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise UsageError(f"{what} must be a positive integer, got {value!r}")
+        raise UsageError(f"{what} must be a positive integer, got {shown(value)}")
     return value
 
 
@@ -101,7 +101,7 @@ def load_study_spec(path: Path) -> StudySpec:
     data = load_yaml(path, "study spec")
     unknown = [k for k in data if k not in _SPEC_KEYS]
     if unknown:
-        raise UsageError(f"unknown study key {unknown[0]!s}; valid keys: {', '.join(_SPEC_KEYS)}")
+        raise UsageError(f"unknown study key {shown_key(unknown[0])}; valid keys: {', '.join(_SPEC_KEYS)}")
     replications = _replications(data.get("replications", FULL.replications), "study replications")
     tasks = _names(data.get("tasks", list(paper_tasks())), "tasks", TASKS)
     conditions = _names(data.get("conditions", list(PAPER_CONDITIONS)), "conditions", CONDITIONS)
@@ -111,32 +111,34 @@ def load_study_spec(path: Path) -> StudySpec:
     readings, labels = [], set()
     for entry in entries:
         if not isinstance(entry, dict):
-            raise UsageError(f"a study reading must be a mapping with a label, got {entry!r}")
+            raise UsageError(f"a study reading must be a mapping with a label, got {shown(entry)}")
         unknown = [k for k in entry if k not in _READING_KEYS]
         if unknown:
-            raise UsageError(f"unknown key {unknown[0]!s} in a study reading; valid keys: {', '.join(_READING_KEYS)}")
+            raise UsageError(f"unknown key {shown_key(unknown[0])} in a study reading; "
+                             f"valid keys: {', '.join(_READING_KEYS)}")
         label = entry.get("label")
         if not isinstance(label, str) or not label or not all(c.isalnum() or c in "-_." for c in label):
-            raise UsageError(f"a study reading's label must be a name of letters, digits, '-', '_' or '.', got {label!r}")
+            raise UsageError("a study reading's label must be a name of letters, digits, '-', '_' or '.', "
+                             f"got {shown(label)}")
         if label in labels:
-            raise UsageError(f"study reading {label!r} appears twice")
+            raise UsageError(f"study reading {shown(label)} appears twice")
         labels.add(label)
         overrides = entry.get("set", {}) or {}
         if not isinstance(overrides, dict) or not all(isinstance(k, str) for k in overrides):
-            raise UsageError(f"study reading {label!r}: set must map config keys to values")
+            raise UsageError(f"study reading {shown(label)}: set must map config keys to values")
         if any(k in ("task", "condition", "seed", "iterations") for k in overrides):
-            raise UsageError(f"study reading {label!r}: task, condition, seed and iterations are the study's own")
+            raise UsageError(f"study reading {shown(label)}: task, condition, seed and iterations are the study's own")
         readings.append(Reading(label, tuple(sorted(overrides.items())),
                                 _names(entry.get("tasks", list(tasks)), "tasks", TASKS),
                                 _names(entry.get("conditions", list(conditions)), "conditions", CONDITIONS),
                                 _replications(entry.get("replications", replications),
-                                              f"study reading {label!r}: replications")))
+                                              f"study reading {shown(label)}: replications")))
     choose = data.get("choose_default", [])
     if not isinstance(choose, list) or not all(isinstance(c, str) for c in choose):
         raise UsageError("study choose_default must be a list of reading labels")
     for label in choose:
         if label not in labels:
-            raise UsageError(f"study choose_default names {label!r}, which is not a reading")
+            raise UsageError(f"study choose_default names {shown(label)}, which is not a reading")
     return StudySpec(tuple(readings), replications, tuple(choose))
 
 
@@ -181,7 +183,7 @@ def plan_study(spec: StudySpec, budget: Budget | None = None) -> StudyPlan:
                     try:
                         fingerprint = results_fingerprint(job_config(job, run_budget))
                     except UsageError as exc:
-                        raise UsageError(f"study reading {reading.label!r}, {task}: {exc}") from None
+                        raise UsageError(f"study reading {shown(reading.label)}, {task}: {exc}") from None
                     if fingerprint == results_fingerprint(job_config(plain, run_budget)):
                         job = plain
                     group.append(by_fingerprint.setdefault(fingerprint, job))

@@ -18,6 +18,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from led_ros.errors import shown
 from led_ros.worlds.ir import IRModel
 
 __all__ = ["KheperaArenaConfig", "Trials", "make_trials"]
@@ -63,15 +64,15 @@ class KheperaArenaConfig:
         positive = ("arena_size", "cylinder_radius", "robot_radius", "axle", "max_wheel_speed", "dt")
         for name in positive:
             if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+                raise ValueError(f"{name} must be > 0, got {shown(getattr(self, name))}")
         for name in ("trial_steps", "trials_per_evaluation"):
             if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+                raise ValueError(f"{name} must be >= 1, got {shown(getattr(self, name))}")
         if self.n_cylinders < 0:
-            raise ValueError(f"n_cylinders must be >= 0, got {self.n_cylinders}")
+            raise ValueError(f"n_cylinders must be >= 0, got {shown(self.n_cylinders)}")
         for name in ("sensor_noise", "motor_noise"):
             if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+                raise ValueError(f"{name} must be in [0, 1], got {shown(getattr(self, name))}")
         if 2 * max(self.robot_radius, self.cylinder_radius) >= self.arena_size:
             raise ValueError("the arena is too small for the robot and cylinders")
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from led_ros.errors import shown
 from led_ros.worlds.arena import KheperaArenaConfig
 
 __all__ = ["FITNESS_SPEEDS", "AvoidanceConfig", "demonstrator_speeds", "step_fitness"]
@@ -50,13 +51,14 @@ class AvoidanceConfig(KheperaArenaConfig):
         """Raise ValueError naming the first value that cannot describe a world."""
         super().validate()
         if self.fitness_speed not in FITNESS_SPEEDS:
-            raise ValueError(f"fitness_speed must be one of {', '.join(FITNESS_SPEEDS)}, got {self.fitness_speed!r}")
+            raise ValueError(f"fitness_speed must be one of {', '.join(FITNESS_SPEEDS)}, "
+                             f"got {shown(self.fitness_speed)}")
         for name in ("demonstrator_left_sensors", "demonstrator_right_sensors"):
             if not getattr(self, name):
                 raise ValueError(f"{name} must name at least one IR sensor")
         self.check_sensor_indices("demonstrator_left_sensors", "demonstrator_right_sensors")
         if not 0.0 < self.demonstrator_gain <= 2.0:
-            raise ValueError(f"demonstrator_gain must be in (0, 2], got {self.demonstrator_gain}")
+            raise ValueError(f"demonstrator_gain must be in (0, 2], got {shown(self.demonstrator_gain)}")
 
     @property
     def signed_speed(self) -> bool:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from led_ros.errors import shown
 from led_ros.worlds.arena import KheperaArenaConfig
 
 __all__ = ["ExplorationConfig", "cell_index", "demonstrator_speeds"]
@@ -33,7 +34,7 @@ class ExplorationConfig(KheperaArenaConfig):
         """Raise ValueError naming the first value that cannot describe a world."""
         super().validate()
         if self.grid_cells < 1:
-            raise ValueError(f"grid_cells must be >= 1, got {self.grid_cells}")
+            raise ValueError(f"grid_cells must be >= 1, got {shown(self.grid_cells)}")
         self.check_sensor_indices("demonstrator_left_sensors", "demonstrator_right_sensors")
 
 

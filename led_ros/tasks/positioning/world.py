@@ -116,6 +116,7 @@ import numba
 import numpy as np
 
 from led_ros.core.vmath import asin, atan2
+from led_ros.errors import shown
 from led_ros.worlds.ir import IRModel
 from led_ros.worlds.noise import noise_uniform
 
@@ -291,12 +292,13 @@ class PositioningConfig:
                     "robot_radius", "axle", "max_wheel_speed", "dt", "position_scale", "demonstrator_vmax")
         for name in positive:
             if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+                raise ValueError(f"{name} must be > 0, got {shown(getattr(self, name))}")
         for name in ("trial_steps", "trials_per_evaluation", "n_ir", "ir_group_size", "camera_sectors"):
             if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+                raise ValueError(f"{name} must be >= 1, got {shown(getattr(self, name))}")
         if self.n_ir % self.ir_group_size:
-            raise ValueError(f"n_ir ({self.n_ir}) must be a multiple of ir_group_size ({self.ir_group_size})")
+            raise ValueError(f"n_ir ({shown(self.n_ir)}) must be a multiple of ir_group_size "
+                             f"({shown(self.ir_group_size)})")
         if self.n_ir != N_IR_CHANNELS or self.camera_sectors != 12:
             # The noise channel layout (module docstring) is fixed to 24 IR sensors and 12 sectors.
             raise ValueError("the positioning world has 24 IR sensors and 12 camera sectors")
@@ -305,17 +307,17 @@ class PositioningConfig:
         if self.demonstrator_vmax > self.max_wheel_speed or self.demonstrator_vmin < -self.max_wheel_speed:
             raise ValueError("the demonstrator's speeds must lie within the wheels' range")
         if self.demonstrator_k < 0:
-            raise ValueError(f"demonstrator_k must be >= 0, got {self.demonstrator_k}")
+            raise ValueError(f"demonstrator_k must be >= 0, got {shown(self.demonstrator_k)}")
         if self.camera_range < 0:
-            raise ValueError(f"camera_range must be >= 0 (0: unlimited), got {self.camera_range}")
+            raise ValueError(f"camera_range must be >= 0 (0: unlimited), got {shown(self.camera_range)}")
         for name, choices in (("demonstrator_theta", THETA_CONVENTIONS), ("position_norm", POSITION_NORMS),
                               ("demonstrator_side", DEMONSTRATOR_SIDES), ("demonstrator_alpha_frame", ALPHA_FRAMES),
                               ("demonstrator_line", DEMONSTRATOR_LINES)):
             if getattr(self, name) not in choices:
-                raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
+                raise ValueError(f"{name} must be one of {choices}, got {shown(getattr(self, name))}")
         for name in ("sensor_noise", "motor_noise"):
             if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+                raise ValueError(f"{name} must be in [0, 1], got {shown(getattr(self, name))}")
         if not self.red_area_bearings_deg or not self.robot_area_bearings_deg:
             raise ValueError("there must be at least one red area and one robot area")
         for name in ("red_area_size", "robot_area_size"):
