@@ -19,6 +19,7 @@ from typing import Any, Union
 
 import yaml
 
+from led_ros import strict_yaml
 from led_ros.errors import UsageError, cut, shown, shown_key
 from led_ros.tasks import DEFAULT_TASK, TASK_NAMES, get_task
 
@@ -371,8 +372,8 @@ def resolve_config(value: str | Path) -> Path:
 
 
 def load_yaml(path: Path, what: str = "config") -> dict[str, Any]:
-    """A YAML mapping from ``path`` (safe loader: a config file never runs code); ``what`` names the
-    file in the messages."""
+    """A YAML mapping from ``path``, read with ``led_ros.strict_yaml`` (no code runs, no aliases,
+    no duplicate keys); ``what`` names the file in the messages."""
     try:
         text = Path(path).read_text(encoding="utf-8")
     except UnicodeDecodeError:
@@ -380,9 +381,9 @@ def load_yaml(path: Path, what: str = "config") -> dict[str, Any]:
     except OSError as exc:
         raise UsageError(f"cannot read {what} {path}: {exc.strerror}") from None
     try:
-        data = yaml.safe_load(text)
+        data = strict_yaml.load(text)
     except yaml.YAMLError as exc:
-        raise UsageError(f"{what} {path} is not valid YAML: {str(exc).splitlines()[0]}") from None
+        raise UsageError(f"{what} {path} is not valid YAML: {strict_yaml.problem(exc)}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):

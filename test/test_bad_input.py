@@ -139,6 +139,9 @@ def case(family: str, build: Callable[[Where], list[str]], *words: str, **kwargs
 
 MCAP = "run/bags/best/best_0.mcap"  # the session run's recording of its best controller
 BAG = "run/bags/best"
+# Nine levels of nine aliases under a known key, 400 bytes: 9**9 strings once expanded.
+ALIAS_BOMB = "iterations:\n" + '  - &l0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]\n' + "".join(
+    f"  - &l{k} [{', '.join([f'*l{k - 1}'] * 9)}]\n" for k in range(1, 9))
 
 CASES = {
     # --- led-ros train ---------------------------------------------------------------------------
@@ -184,6 +187,13 @@ CASES = {
         "train", lambda w: led("train", "--config", w.file("tab.yaml", "iterations: 3\nworld:\n\ttrial_steps: 60\n"),
                                "--out", "out"),
         "config tab.yaml is not valid YAML"),
+    "train an alias bomb under iterations: in the config": case(
+        "train", lambda w: led("train", "--config", w.file("bomb.yaml", ALIAS_BOMB), "--out", "out"),
+        "config bomb.yaml is not valid YAML", "found the alias *l0", "(line 3, column"),
+    "train task: twice in the config": case(
+        "train", lambda w: led("train", "--config", w.file("twice.yaml", "task: exploration\niterations: 2\n"
+                                                                        "task: positioning\n"), "--out", "out"),
+        "config twice.yaml is not valid YAML", "found the key 'task' twice (line 3, column 1)"),
     "train --config a directory": case(
         "train", lambda w: led("train", "--config", f"{w.dir('configs')}/", "--out", "out"),
         "cannot read config configs", "Is a directory"),
@@ -289,6 +299,10 @@ CASES = {
         "study", lambda w: led("study", w.file("spec.yaml", "readings: [{label: a}]\nreplicas: 3\n"), "--quick",
                                "--out", "out"),
         "unknown study key replicas", "replications"),
+    "study a spec with readings: twice": case(
+        "study", lambda w: led("study", w.file("twice.yaml", "readings: [{label: a}]\nreadings: [{label: b}]\n"),
+                               "--quick", "--out", "out"),
+        "study spec twice.yaml is not valid YAML", "found the key 'readings' twice (line 2, column 1)"),
     "study a spec that is a list": case(
         "study", lambda w: led("study", w.file("list.yaml", "- 1\n- 2\n"), "--quick", "--out", "out"),
         "list.yaml must be a mapping"),

@@ -1,16 +1,23 @@
-"""A user's YAML, however big or odd: messages cut the value to about 80 characters.
+"""A user's YAML, however big or odd: one strict loader, and messages that cut the value short.
 
-Issue 28: a 50 MB ``task:`` was echoed whole as one 52 MB line, and the repr of an alias bomb under
-``iterations:`` ran 56 s into a MemoryError.
+Issue 28: an alias bomb under ``iterations:`` ran 56 s into a MemoryError (its repr, for the
+message), a 50 MB ``task:`` was echoed whole as one 52 MB line, and a second ``task:`` silently
+trained another task.
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
+import numpy as np
 import pytest
 
+from led_ros import strict_yaml
+from led_ros.bags.reader import BagError, open_bag
 from led_ros.config import RunConfig, from_dict, load_run_config
+from led_ros.core.controller import Controller, load_controller, save_controller
+from led_ros.core.network import NetworkShape
 from led_ros.errors import SHOWN_CHARACTERS, UsageError, shown
 from led_ros.reproduce.calibration import load_calibration_spec
 from led_ros.reproduce.study import load_study_spec
@@ -19,6 +26,9 @@ LONG = "x" * 10_000
 LONGEST_LINE = 300  # characters: a message names the key and the choices beside the cut value
 READERS = {"config": lambda path: load_run_config(path, {}), "study spec": load_study_spec,
            "calibration spec": load_calibration_spec}
+
+
+PACKAGE = Path(__file__).resolve().parents[1] / "led_ros"
 
 
 def alias_bomb(levels: int = 9) -> list:
@@ -83,3 +93,71 @@ def test_shown_gives_the_size_of_an_integer_python_will_not_print():
 def test_shown_cuts_a_long_value_to_its_limit():
     for value in (LONG, [LONG] * 3, {LONG: LONG}, alias_bomb(), 10**4000, b"x" * 10_000):
         assert len(shown(value)) <= SHOWN_CHARACTERS, shown(value)
+
+
+def alias_bomb_yaml(key: str = "iterations") -> str:
+    """The YAML of ``alias_bomb`` under ``key``: 400 bytes."""
+    lines = [f"{key}:", '  - &l0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    lines += [f"  - &l{k} [" + ", ".join([f"*l{k - 1}"] * 9) + "]" for k in range(1, 9)]
+    return "\n".join(lines) + "\n"
+
+
+# --- the strict loader ------------------------------------------------------------------------------
+
+
+REFUSED = [
+    (alias_bomb_yaml(), "found the alias *l0: led_ros reads YAML without aliases (line 3, column"),
+    ("task: exploration\niterations: 2\ntask: positioning\n", "found the key 'task' twice (line 3, column 1)"),
+    ("world:\n  dt: 0.1\n  dt: 0.2\n", "found the key 'dt' twice (line 3, column 3)"),
+    ("iterations: " + "[" * 1000 + "]" * 1000 + "\n", "nested more than 100 levels deep"),  # was a RecursionError
+    ("iterations: " + "9" * 5000 + "\n", "Exceeds the limit (4300 digits)"),  # was a ValueError traceback
+    ("task: 2020-13-01\n", "month must be in 1..12 (line 1, column 7)"),  # likewise
+]
+
+
+@pytest.mark.parametrize("reader", READERS)
+@pytest.mark.parametrize("text, words", REFUSED, ids=["alias bomb", "duplicate key", "duplicate nested key",
+                                                      "1000 levels", "5000-digit integer", "month 13"])
+def test_every_spec_reader_refuses_what_the_strict_loader_refuses(write_yaml, reader, text, words):
+    start = time.perf_counter()
+    with pytest.raises(UsageError) as info:
+        READERS[reader](write_yaml("refused.yaml", text))
+    assert time.perf_counter() - start < 1.0
+    message = str(info.value)
+    assert message.startswith(f"{reader} ") and "is not valid YAML: " in message and words in message, message
+    assert "\n" not in message and len(message) < LONGEST_LINE
+
+
+def test_anchors_alone_merge_keys_and_repeated_values_load():
+    assert strict_yaml.load("a: &x 1\nb: {<<: {c: 1, d: 2}, c: 3}\nd: [1, 1]\ne: {f: 1, g: 1}\n") == {
+        "a": 1, "b": {"c": 3, "d": 2}, "d": [1, 1], "e": {"f": 1, "g": 1}}
+
+
+def test_the_shipped_yaml_files_load_strictly():
+    for path in sorted((PACKAGE.parent / "config").glob("*.yaml")):
+        assert isinstance(strict_yaml.load(path.read_text()), dict), path
+
+
+def test_a_controller_files_config_is_read_strictly(tmp_path):
+    path = tmp_path / "best.npz"
+    save_controller(path, Controller(np.zeros(NetworkShape(2, 1, 2).n_params), NetworkShape(2, 1, 2), "exploration",
+                                     "ed", 1, 0.5, {}))
+    arrays = dict(np.load(path))
+    arrays["config"] = np.array(alias_bomb_yaml())
+    np.savez(path, **arrays)
+    with pytest.raises(UsageError, match=r"best.npz: its config is not valid YAML: found the alias \*l0"):
+        load_controller(path)
+
+
+def test_a_bags_metadata_with_an_alias_bomb_is_ignored_at_once(tmp_path):
+    """As unreadable metadata always was: the reader falls back to the directory's MCAP files
+    (before, str() of each relative_file_paths entry expanded the bomb: 91 s to a MemoryError)."""
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n"
+                                       + alias_bomb_yaml("  relative_file_paths").replace("\n  ", "\n    "))
+    start = time.perf_counter()
+    with pytest.raises(BagError, match="holds no MCAP file"):
+        open_bag(bag)
+    assert time.perf_counter() - start < 1.0
+

@@ -36,6 +36,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 
+from led_ros import strict_yaml
 from led_ros.bags.schemas import UnknownMessageType, normalize_type
 from led_ros.bags.writer import INFINITE_NS, QosSpec
 from led_ros.errors import UsageError
@@ -115,7 +116,7 @@ def parse_qos(text: str) -> tuple[QosSpec, ...]:
     if not text:
         return ()
     try:
-        profiles = yaml.safe_load(text) if isinstance(text, str) else text
+        profiles = strict_yaml.load(text) if isinstance(text, str) else text
         out = []
         for p in profiles or ():
             policies = {}
@@ -225,7 +226,8 @@ def _mcap_files(path: Path) -> tuple[Path, list[Path], dict | None]:
     meta_file = path / "metadata.yaml"
     if meta_file.is_file():
         try:
-            loaded = yaml.safe_load(meta_file.read_text(encoding="utf-8"))
+            # The strict loader: a recording is the user's file, and its YAML may be an alias bomb.
+            loaded = strict_yaml.load(meta_file.read_text(encoding="utf-8"))
             metadata = loaded.get("rosbag2_bagfile_information") if isinstance(loaded, dict) else None
         except (yaml.YAMLError, UnicodeDecodeError):
             metadata = None
@@ -259,7 +261,7 @@ class Bag:
                 for record in scan.metadata:
                     if record.name == "rosbag2" and "serialized_metadata" in record.metadata:
                         try:
-                            self.metadata = yaml.safe_load(record.metadata["serialized_metadata"])
+                            self.metadata = strict_yaml.load(record.metadata["serialized_metadata"])
                         except yaml.YAMLError:
                             pass
         messages: list[BagMessage] = []

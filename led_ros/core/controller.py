@@ -22,6 +22,7 @@ from typing import BinaryIO, Callable
 import numpy as np
 import yaml
 
+from led_ros import strict_yaml
 from led_ros.core.network import NetworkShape
 from led_ros.errors import UsageError, shown
 
@@ -125,9 +126,9 @@ def load_controller(path: Path) -> Controller:
         if arrays[key].shape != () or arrays[key].dtype.kind not in kind:
             raise UsageError(f"controller file {path}: {key} must be a single number, got {shown(arrays[key])}")
     try:
-        config = yaml.safe_load(str(arrays["config"]))
-    except yaml.YAMLError:
-        raise UsageError(f"controller file {path}: its config is not valid YAML") from None
+        config = strict_yaml.load(str(arrays["config"]))
+    except yaml.YAMLError as exc:
+        raise UsageError(f"controller file {path}: its config is not valid YAML: {strict_yaml.problem(exc)}") from None
     return Controller(params.astype(np.float64), shape, str(arrays["task"]), str(arrays["condition"]),
                       int(arrays["seed"]), float(arrays["selection_fitness"]),
                       config if isinstance(config, dict) else {})
