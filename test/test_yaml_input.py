@@ -7,6 +7,7 @@ trained another task.
 
 from __future__ import annotations
 
+import ast
 import time
 from pathlib import Path
 
@@ -161,3 +162,12 @@ def test_a_bags_metadata_with_an_alias_bomb_is_ignored_at_once(tmp_path):
         open_bag(bag)
     assert time.perf_counter() - start < 1.0
 
+
+def test_no_module_reads_yaml_but_through_the_strict_loader():
+    readers = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "yaml"
+                    and node.attr in ("load", "safe_load", "full_load", "unsafe_load", "load_all", "safe_load_all")):
+                readers.append(f"{path.relative_to(PACKAGE)}:{node.lineno}")
+    assert [reader for reader in readers if not reader.startswith("strict_yaml.py:")] == []

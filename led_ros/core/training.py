@@ -56,6 +56,7 @@ import numpy as np
 import yaml
 from threadpoolctl import threadpool_limits
 
+from led_ros import strict_yaml
 from led_ros.config import RunConfig, from_dict
 from led_ros.core.conditions import SELECTION_STREAM, Condition, IterationRecord, make_condition, results_fingerprint
 from led_ros.core.controller import Controller, atomic_savez, atomic_write_text, save_controller, temporary_path
@@ -113,7 +114,7 @@ def _legacy_run(out: Path, fingerprint: str) -> bool | None:
     if not (config_file.is_file() and (out / "checkpoint.npz").is_file()):
         return None
     try:
-        return results_fingerprint(from_dict(RunConfig, yaml.safe_load(config_file.read_text()))) == fingerprint
+        return results_fingerprint(from_dict(RunConfig, strict_yaml.load(config_file.read_text()))) == fingerprint
     except (yaml.YAMLError, UsageError, TypeError, AttributeError, UnicodeDecodeError):
         return None
 
