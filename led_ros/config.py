@@ -27,6 +27,7 @@ __all__ = [
     "CONDITIONS",
     "PAPER_CONDITIONS",
     "MAX_SEED",
+    "MAX_YAML_BYTES",
     "TASKS",
     "world_config_class",
     "DThenEConfig",
@@ -371,15 +372,26 @@ def resolve_config(value: str | Path) -> Path:
     return path
 
 
+MAX_YAML_BYTES = 1 << 20  # the shipped configs and specs are under 10 kB; a bigger file is no config
+
+
 def load_yaml(path: Path, what: str = "config") -> dict[str, Any]:
     """A YAML mapping from ``path``, read with ``led_ros.strict_yaml`` (no code runs, no aliases,
-    no duplicate keys); ``what`` names the file in the messages."""
+    no duplicate keys); ``what`` names the file in the messages.
+
+    A file over MAX_YAML_BYTES is refused unread: PyYAML parses about a megabyte a second.
+    """
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise UsageError(f"{what} {path} is not UTF-8 text") from None
+        with open(path, "rb") as stream:
+            raw = stream.read(MAX_YAML_BYTES + 1)
     except OSError as exc:
         raise UsageError(f"cannot read {what} {path}: {exc.strerror}") from None
+    if len(raw) > MAX_YAML_BYTES:
+        raise UsageError(f"{what} {path} is larger than {MAX_YAML_BYTES >> 20} MiB: not a led_ros YAML file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise UsageError(f"{what} {path} is not UTF-8 text") from None
     try:
         data = strict_yaml.load(text)
     except yaml.YAMLError as exc:

@@ -174,6 +174,9 @@ CASES = {
     "train a 10000-character task in the config (cut to 80 in the line)": case(
         "train", lambda w: led("train", "--config", w.file("long.yaml", f"task: {'x' * 10_000}\n"), "--out", "out"),
         "unknown task 'xxxxxxxxxx", "...", "valid choices: exploration"),
+    "train a config file of 50 MB": case(
+        "train", lambda w: led("train", "--config", w.file("big.yaml", f"task: {'x' * 50_000_000}\n"), "--out", "out"),
+        "config big.yaml is larger than 1 MiB: not a led_ros YAML file"),
     "train iterations a 5000-digit hex integer in the config": case(
         "train", lambda w: led("train", "--config", w.file("hex.yaml", f"iterations: 0x{'f' * 5000}\n"), "--out", "out"),
         "iterations must be a positive integer up to 2**31 - 1", "got <an integer of 20000 bits>"),

@@ -16,7 +16,7 @@ import pytest
 
 from led_ros import strict_yaml
 from led_ros.bags.reader import BagError, open_bag
-from led_ros.config import RunConfig, from_dict, load_run_config
+from led_ros.config import MAX_YAML_BYTES, RunConfig, from_dict, load_run_config
 from led_ros.core.controller import Controller, load_controller, save_controller
 from led_ros.core.network import NetworkShape
 from led_ros.errors import SHOWN_CHARACTERS, UsageError, shown
@@ -127,6 +127,16 @@ def test_every_spec_reader_refuses_what_the_strict_loader_refuses(write_yaml, re
     message = str(info.value)
     assert message.startswith(f"{reader} ") and "is not valid YAML: " in message and words in message, message
     assert "\n" not in message and len(message) < LONGEST_LINE
+
+
+@pytest.mark.parametrize("reader", READERS)
+def test_a_file_over_a_mebibyte_is_refused_unread(write_yaml, reader):
+    """Issue 28's 50 MB task: took 31 s to parse before its one line."""
+    path = write_yaml("big.yaml", "task: " + "x" * MAX_YAML_BYTES + "\n")
+    start = time.perf_counter()
+    with pytest.raises(UsageError, match=rf"^{reader} .*big.yaml is larger than 1 MiB: not a led_ros YAML file$"):
+        READERS[reader](path)
+    assert time.perf_counter() - start < 0.5
 
 
 def test_anchors_alone_merge_keys_and_repeated_values_load():
