@@ -191,7 +191,7 @@ def _graph_figures(seconds: float) -> dict:
     figures["executor"] = executor_kind()
     apply_loopback_default()  # before rclpy.init: rcl reads it there
     # The project's own domain (as scripts/env.sh), not the ROS default 0 that other graphs use.
-    os.environ.setdefault("ROS_DOMAIN_ID", "42")
+    os.environ["ROS_DOMAIN_ID"] = os.environ.get("ROS_DOMAIN_ID") or "42"  # empty is unset, to rcl
     try:
         import rclpy
         from rclpy.context import Context
@@ -350,7 +350,13 @@ def campaign_estimate(workers: int = 2, tasks: Sequence[str] | None = None) -> d
 
 
 def run_bench(seconds: float = 2.0) -> dict:
-    """Measure both engines of every task; return figures and the printable lines."""
+    """Measure both engines of every task; return figures and the printable lines.
+
+    UsageError, before any timing, for a ROS_DOMAIN_ID the graph figures could not run on.
+    """
+    from led_ros.nodes._ros import check_domain_id
+
+    check_domain_id()
     per_task = {task: _task_figures(task, seconds) for task in TASK_NAMES}
     e_runs = {task: paper_e_run_steps(task) for task in TASK_NAMES}
     cpu = cpu_model()

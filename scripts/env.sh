@@ -8,6 +8,15 @@ PYTHON="${LED_ROS_PYTHON:-python3.11}"
 EXTRAS="${LED_ROS_EXTRAS:-ros}"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${LED_ROS_DOMAIN_ID:-42}"
+# ROS 2's rule: "choose a domain ID between 0 and 101, inclusive" (docs.ros.org, Concepts >
+# Intermediate > The ROS_DOMAIN_ID), in decimal (rcl reads 042 as octal).  Checked before anything
+# is installed or run: rcl and Fast DDS answer a bad one with a traceback or coloured lines, or
+# (-1) silently use domain 0.  %q keeps any value on one line.
+[[ "$ROS_DOMAIN_ID" =~ ^(0|[1-9][0-9]?|10[01])$ ]] || {
+    printf 'led_ros: LED_ROS_DOMAIN_ID=%q is not a ROS domain id: use an integer from 0 to 101\n' \
+        "${LED_ROS_DOMAIN_ID:0:80}" >&2
+    exit 2
+}
 
 if [ ! -x "$VENV/bin/python" ]; then
     command -v "$PYTHON" >/dev/null || { echo "led_ros: $PYTHON not found (the ROS 2 wheels need CPython 3.11)" >&2; exit 2; }

@@ -8,9 +8,10 @@ the case set up in it is byte-for-byte unchanged.
 One table, ``CASES``: each case names its command family, builds its input files and argv in a
 fresh ``tmp_path`` (the working directory of the run), the words its one line must contain, and the
 paths that must not exist afterwards.  Every case runs the real executable in a subprocess:
-``python -m led_ros`` (conftest's ``cli_command``), the installed learner node
-(``<prefix>/lib/led_ros/learner``, what ``ros2 run led_ros learner`` runs) and ``scripts/train.sh``.
-All of them get one ROS domain of their own (test/domains.py) with DDS on loopback.
+``python -m led_ros`` (conftest's ``cli_command``), the installed nodes
+(``<prefix>/lib/led_ros/learner``, ``sim``, ``record``: what ``ros2 run led_ros ...`` runs) and
+``scripts/train.sh``.  All of them get one ROS domain of their own (test/domains.py) with DDS on
+loopback, but for the cases whose bad input is the domain id itself.
 
 Inputs that are refused with a good message elsewhere too are in test_cli.py, test_learner.py and
 test_study.py; these are the ones a user meets, one of a kind each, across every command.
@@ -39,6 +40,8 @@ from recordings import rerecord
 
 ROOT = Path(__file__).resolve().parents[1]
 LEARNER = executable("learner")  # what ros2 run led_ros learner runs, in either install layout
+SIM = executable("sim")
+RECORD = executable("record")
 TRAIN_SH = ROOT / "scripts" / "train.sh"
 TIMEOUT = 30.0  # s; a bad input is refused in about one; a missed one would train or benchmark
 LONGEST_LINE = 1000  # characters: a line names the problem and the choices, and cuts a user's value to 80
@@ -46,8 +49,10 @@ LONGEST_LINE = 1000  # characters: a line names the problem and the choices, and
 LED_ROS_ERROR = r"led-ros: error: "
 LEARNER_ERROR = r"\[ERROR\] \[\d+\.\d+\] \[learner\]: "
 SCRIPT_ERROR = r"train\.sh: "
+ENV_SH_ERROR = r"led_ros: "  # scripts/env.sh, which every script sources first
 NODE_ARGS_ERROR = r"learner: error: "  # bad --ros-args, refused before rclpy starts (and its logging)
-FAMILIES = ("train", "evaluate", "reproduce", "study", "plot-bag", "bench", "learner", "scripts")
+NODE_ERROR = r"\w+: error: "  # the other nodes, likewise
+FAMILIES = ("train", "evaluate", "reproduce", "study", "plot-bag", "bench", "learner", "nodes", "scripts")
 
 
 # --- building a case's input ------------------------------------------------------------------------
@@ -126,11 +131,13 @@ class Case:
     words: tuple[str, ...]  # in the one line
     unwritten: tuple[str, ...] = ("out",)  # paths (relative to the working directory) never created
     prefix: str | None = None  # regex the line starts with (default: the family's)
+    env: tuple[tuple[str, str], ...] = ()  # (name, value) over the suite's environment
 
     def line_prefix(self) -> str:
         if self.prefix is not None:
             return self.prefix
-        return {"learner": LEARNER_ERROR, "scripts": SCRIPT_ERROR}.get(self.family, LED_ROS_ERROR)
+        prefixes = {"learner": LEARNER_ERROR, "nodes": NODE_ERROR, "scripts": SCRIPT_ERROR}
+        return prefixes.get(self.family, LED_ROS_ERROR)
 
 
 def case(family: str, build: Callable[[Where], list[str]], *words: str, **kwargs) -> Case:
@@ -355,6 +362,9 @@ CASES = {
         "bench", lambda w: led("bench", "--seconds", "nan"), "--seconds", "(0, 3600)", "got nan"),
     "bench --seconds 1e400 (overflows to inf)": case(
         "bench", lambda w: led("bench", "--seconds", "1e400"), "--seconds", "(0, 3600)", "got inf"),
+    "bench with ROS_DOMAIN_ID=abc (refused before any timing)": case(
+        "bench", lambda w: led("bench", "--seconds", "0.1"), "ROS_DOMAIN_ID='abc' is not a ROS domain id",
+        "from 0 to 101", env=(("ROS_DOMAIN_ID", "abc"),)),
     # --- the learner node ------------------------------------------------------------------------
     "learner seed:=-4": case(
         "learner", lambda w: learner(w, "seed:=-4"), "seed out of range", "value: -4"),
@@ -397,6 +407,18 @@ CASES = {
         "Couldn't parse params file", "params.yaml", prefix=NODE_ARGS_ERROR),
     "learner unknown parameter iteration:=2 (a typo)": case(
         "learner", lambda w: learner(w, "iteration:=2"), "unknown parameter 'iteration'", "iterations"),
+    # ROS 2's safe domain ids are 0-101: rcl gave "abc" a 25-line traceback, Fast DDS 300 coloured lines.
+    # (Ids a missed check would run DDS on, -1 for domain 0 or 232, are test_the_domain_id_rule's.)
+    "learner with ROS_DOMAIN_ID=300": case(
+        "learner", lambda w: learner(w), "ROS_DOMAIN_ID='300' is not a ROS domain id", "from 0 to 101",
+        prefix=NODE_ARGS_ERROR, env=(("ROS_DOMAIN_ID", "300"),)),
+    # --- the other nodes (ros2 run led_ros sim, record, ...) ----------------------------------------
+    "sim with ROS_DOMAIN_ID=abc": case(
+        "nodes", lambda w: [str(SIM)], "sim: error: ROS_DOMAIN_ID='abc' is not a ROS domain id", "from 0 to 101",
+        env=(("ROS_DOMAIN_ID", "abc"),)),
+    "record with ROS_DOMAIN_ID=300": case(
+        "nodes", lambda w: [str(RECORD), "out"], "record: error: ROS_DOMAIN_ID='300' is not a ROS domain id",
+        env=(("ROS_DOMAIN_ID", "300"),)),
     # --- scripts/train.sh ------------------------------------------------------------------------
     "train.sh --unknown-flag": case(
         "scripts", lambda w: script("--out", w.abs("out"), "--unknown-flag"),
@@ -409,6 +431,12 @@ CASES = {
     "train.sh --condition x": case(
         "scripts", lambda w: script("--config", w.abs(w.config("c.yaml")), "--out", w.abs("out"), "--condition", "x"),
         "unknown condition 'x'", prefix=LEARNER_ERROR),
+    "train.sh with LED_ROS_DOMAIN_ID=abc": case(
+        "scripts", lambda w: script("--out", w.abs("out")), "LED_ROS_DOMAIN_ID=abc is not a ROS domain id",
+        "from 0 to 101", prefix=ENV_SH_ERROR, env=(("LED_ROS_DOMAIN_ID", "abc"),)),
+    "train.sh with LED_ROS_DOMAIN_ID=300": case(
+        "scripts", lambda w: script("--out", w.abs("out")), "LED_ROS_DOMAIN_ID=300 is not a ROS domain id",
+        prefix=ENV_SH_ERROR, env=(("LED_ROS_DOMAIN_ID", "300"),)),
     "train.sh --ros-args --params-file that does not exist": case(
         "scripts", lambda w: script("--config", w.abs(w.config("c.yaml")), "--out", w.abs("out"),
                                     "--ros-args", "--params-file", w.abs("absent-params.yaml")),
@@ -457,7 +485,7 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(entry: Case, tmp_pat
     w = Where(tmp_path, request)
     argv = entry.build(w)
     before = tree(tmp_path)
-    result = run(argv, tmp_path, base_env())
+    result = run(argv, tmp_path, {**base_env(), **dict(entry.env)})
     output = result.stdout + result.stderr
     assert "Traceback" not in output, output[-3000:]
     assert result.returncode == 2, (result.returncode, output[-3000:])
@@ -494,8 +522,8 @@ def test_quiet_training_still_warns_about_its_demonstrations(recording, flags, t
 
 
 def test_the_table_covers_every_command_with_distinct_inputs(tmp_path, request):
-    """At least 25 distinct bad inputs across every command family; no two the same (argv and input
-    files)."""
+    """At least 25 distinct bad inputs across every command family; no two the same (argv, input
+    files and environment)."""
     assert len(CASES) >= 25, len(CASES)
     families = {name: entry.family for name, entry in CASES.items()}
     assert set(families.values()) == set(FAMILIES)
@@ -507,6 +535,38 @@ def test_the_table_covers_every_command_with_distinct_inputs(tmp_path, request):
         root.mkdir()
         argv = [a.replace(str(root), "<tmp>") for a in entry.build(Where(root, request))]
         files = frozenset((path, data) for path, (data, _) in snapshot(root).items())
-        inputs.setdefault((tuple(argv), files), []).append(name)
+        inputs.setdefault((tuple(argv), files, entry.env), []).append(name)
     assert [names for names in inputs.values() if len(names) > 1] == []
     assert all(entry.words for entry in CASES.values())
+
+
+# --- the domain id rule, for ids a missed check would start DDS on ---------------------------------
+
+DOMAIN_IDS = [("0", True), ("42", True), ("101", True), ("", True),  # empty: unset, to rcl and to env.sh
+              ("102", False), ("232", False), ("-1", False), ("042", False), ("0x2a", False), (" 42", False),
+              ("4\n2", False)]
+
+
+@pytest.mark.parametrize("value, valid", DOMAIN_IDS)
+def test_the_nodes_take_ros_2s_safe_domain_ids_only(value, valid):
+    from led_ros.errors import UsageError
+    from led_ros.nodes._ros import check_domain_id
+
+    if valid:
+        check_domain_id({"ROS_DOMAIN_ID": value})
+    else:
+        with pytest.raises(UsageError, match=r"^ROS_DOMAIN_ID=.* is not a ROS domain id: use an integer from 0 to 101"):
+            check_domain_id({"ROS_DOMAIN_ID": value})
+
+
+@pytest.mark.skipif(not PIP_LAYOUT, reason=SCRIPTS_NEED_PIP_LAYOUT)
+@pytest.mark.parametrize("value, valid", DOMAIN_IDS)
+def test_env_sh_takes_ros_2s_safe_domain_ids_only(tmp_path, value, valid):
+    env = {**base_env(), "LED_ROS_DOMAIN_ID": value}
+    result = run(["bash", "-c", f"source {ROOT / 'scripts' / 'env.sh'} && echo $ROS_DOMAIN_ID"], tmp_path, env)
+    if valid:
+        assert (result.returncode, result.stdout, result.stderr) == (0, f"{value or 42}\n", ""), result
+    else:
+        assert result.returncode == 2 and result.stdout == "", result
+        assert re.fullmatch(r"led_ros: LED_ROS_DOMAIN_ID=.+ is not a ROS domain id: use an integer from 0 to 101\n",
+                            result.stderr), result.stderr

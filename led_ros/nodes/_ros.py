@@ -6,6 +6,8 @@ Every executable's ``main(args=None)`` calls ``run``:
   ``ROS_LOCALHOST_ONLY`` is set, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` is set for this
   process before ``rclpy.init``, so a simulation never talks to other machines by accident.  Set
   ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` to reach other hosts.
+* **A checked domain id.**  A ``ROS_DOMAIN_ID`` outside ROS 2's safe range (``check_domain_id``)
+  ends the program in ``non_ros_args``, first thing, with one line and status 2.
 * **Arguments.**  ``--ros-args ...`` goes to rclpy; anything else is parsed by argparse, so
   ``--help`` prints the node's parameters and exits 0 and an unknown argument exits 2.
 * **One executor** (``make_executor``): rclpy's ``EventsExecutor``, which runs each callback as
@@ -39,14 +41,15 @@ from __future__ import annotations
 import argparse
 import faulthandler
 import os
+import re
 import signal
 import sys
 import threading
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-__all__ = ["EXECUTORS", "ROS_PARAMETERS", "TEARDOWN_SECONDS", "StopRequest", "apply_loopback_default",
-           "declare_parameters", "executor_kind", "finish", "init", "make_executor", "non_ros_args", "run",
-           "spin_until", "tear_down"]
+__all__ = ["DOMAIN_IDS", "EXECUTORS", "ROS_PARAMETERS", "TEARDOWN_SECONDS", "StopRequest", "apply_loopback_default",
+           "check_domain_id", "declare_parameters", "executor_kind", "finish", "init", "make_executor", "non_ros_args",
+           "run", "spin_until", "tear_down"]
 
 ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")  # every rclpy node's own
 
@@ -56,6 +59,25 @@ def apply_loopback_default(environ: dict | None = None) -> None:
     env = os.environ if environ is None else environ
     if "ROS_AUTOMATIC_DISCOVERY_RANGE" not in env and "ROS_LOCALHOST_ONLY" not in env:
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+# ROS 2's rule (docs.ros.org, Concepts > Intermediate > "The ROS_DOMAIN_ID"): "simply choose a
+# domain ID between 0 and 101, inclusive", the ids whose DDS ports are clear of the ephemeral ones
+# on every platform; past 232 there is no UDP port at all.  Unchecked, rcl turned "abc" into a
+# 25-line RCLError traceback, Fast DDS 300 into lines in ANSI colour, and -1 into rcl's default,
+# domain 0, which other graphs share.
+DOMAIN_IDS = range(0, 102)
+
+
+def check_domain_id(environ: Mapping[str, str] | None = None) -> None:
+    """UsageError unless ``ROS_DOMAIN_ID`` is unset, empty (rcl's default) or a decimal integer in
+    DOMAIN_IDS.  Leading zeros are refused too: rcl would read 042 as octal, domain 34."""
+    from led_ros.errors import UsageError, shown
+
+    value = (os.environ if environ is None else environ).get("ROS_DOMAIN_ID", "")
+    if value and not (re.fullmatch(r"0|[1-9][0-9]{0,2}", value) and int(value) in DOMAIN_IDS):
+        raise UsageError(f"ROS_DOMAIN_ID={shown(value)} is not a ROS domain id: use an integer from "
+                         f"{DOMAIN_IDS[0]} to {DOMAIN_IDS[-1]} (LED_ROS_DOMAIN_ID for the scripts)")
 
 
 EXECUTORS = ("events", "single-threaded")  # LED_ROS_EXECUTOR's values; the first is the default
@@ -129,18 +151,27 @@ def declare_parameters(node: Any, parameters: Mapping[str, tuple[Any, str]], *, 
 
 
 def non_ros_args(argv: Sequence[str], prog: str) -> list[str]:
-    """The arguments outside ``--ros-args ... --`` (program name first); bad ROS arguments (a params
-    file that is missing or not valid YAML, a malformed ``-p``) end the program with one line and
-    status 2."""
+    """The arguments outside ``--ros-args ... --`` (program name first).
+
+    Every node calls it before anything else, so bad ROS input ends the program here, before
+    rclpy starts or a file is written, with one line and status 2: a ROS_DOMAIN_ID outside ROS 2's
+    safe range (``check_domain_id``), or bad ROS arguments (a params file that is missing or not
+    valid YAML, a malformed ``-p``).
+    """
     from rclpy.utilities import remove_ros_args
 
+    from led_ros.errors import UsageError
+
     try:
+        check_domain_id()
         return remove_ros_args(args=list(argv))
+    except UsageError as exc:
+        text = str(exc)
     except RuntimeError as exc:  # rclpy's RCLInvalidROSArgsError
         # "Failed to parse ROS arguments: ... Error: <reason>, at <C source>, at ...": the reason.
         text = " ".join(str(exc).split(", at /")[0].split())
-        print(f"{prog}: error: {text}", file=sys.stderr)
-        raise SystemExit(2) from None
+    print(f"{prog}: error: {text}", file=sys.stderr)
+    raise SystemExit(2) from None
 
 
 TEARDOWN_SECONDS = 2.0  # the longest wait for DDS teardown once a node is done
