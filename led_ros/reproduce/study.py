@@ -19,7 +19,7 @@ a short label, the tasks, the conditions and the replications::
         replications: 20
     choose_default: [sequential, sequential-batch, default]
 
-``choose_default`` is the rule for the default, fixed before the results are seen: the readings the
+``choose_default`` is the rule for the default, fixed before the readings' runs exist: the readings the
 text allows, most literal first.  The one that reproduces the most of the paper's five claims
 across both tasks wins; ties go to the one with more of the claims' individual tests holding, then
 to the more literal.  STUDY.md applies it.
@@ -305,7 +305,8 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
         lines.append(f"| {r.label} | **reproduced** | **{sum(c['reproduces'] for c in found)} of {len(found)}** | |")
     decision = chosen_default(spec, per_reading)
     if decision is not None:
-        lines += ["", f"**The default by the spec's rule** (`choose_default`, fixed before the results): "
+        lines += ["", f"**The default by the spec's rule** (`choose_default`, fixed before the readings' runs; "
+                  "docs/choices.md says what was known when): "
                   f"**{decision[0]}**: {decision[1]}."]
     for task in TASKS:
         report = get_task(task).report
