@@ -138,6 +138,32 @@ def test_sequential_is_d_training_of_a_copy_with_the_right_driver(task_name, dem
     np.testing.assert_array_equal(ed.optimizer.mean, ind)  # the centre itself is not trained
 
 
+@pytest.mark.parametrize("accumulation", ["sequential", "sequential-batch", "trial-mean"])
+def test_e_and_ds_learning_rate_is_its_own_not_ds(accumulation):
+    """ed.learning_rate and demonstration.learning_rate share the paper's 0.2: set apart, S_d is
+    made at ed's, for every reading (issue 33: a twin knob swapped was caught by nothing)."""
+    rates = {"ed": {"accumulation": accumulation, "learning_rate": 0.3}, "demonstration": {"learning_rate": 0.05}}
+    _, ed = started(tiny_ed(**rates))
+    special, _ = ed.special_sample(ed.backprop_trials(1))
+    _, same = started(tiny_ed(ed={"accumulation": accumulation, "learning_rate": 0.3},
+                              demonstration={"learning_rate": 0.7}))
+    np.testing.assert_array_equal(special, same.special_sample(same.backprop_trials(1))[0])  # D's rate plays no part
+    _, other = started(tiny_ed(ed={"accumulation": accumulation, "learning_rate": 0.05}))
+    assert not np.allclose(special, other.special_sample(other.backprop_trials(1))[0])
+
+
+@pytest.mark.parametrize("condition", ["d-offline", "d-online"])
+def test_ds_learning_rate_is_its_own_not_e_and_ds(condition):
+    def trained(demonstration_rate: float, ed_rate: float) -> np.ndarray:
+        _, d = started(load_run_config(None, tiny(condition=condition, demonstration={"learning_rate": demonstration_rate},
+                                                  ed={"learning_rate": ed_rate})))
+        d.iterate(1)
+        return d.params
+
+    np.testing.assert_array_equal(trained(0.05, 0.3), trained(0.05, 0.9))
+    assert not np.allclose(trained(0.05, 0.3), trained(0.3, 0.3))
+
+
 def test_ed_trials_sets_the_backprop_pass_length():
     """ed.trials extends the iteration's trial set: the same first trials, then more of the set."""
     config = tiny_ed(ed={"trials": 5})

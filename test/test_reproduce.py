@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from led_ros.reproduce.campaign import Budget, Job, plan, run_campaign
@@ -360,3 +361,24 @@ def test_replications_on_the_command_line(run_cli, tmp_path):
         result = run_cli("reproduce", "--quick", "--replications", *args, "--out", tmp_path / "out")
         assert result.returncode == 2 and result.stderr.count("\n") == 1 and message in result.stderr, result.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_every_claims_level_is_the_one_written():
+    """Samples with .01 < p < .05 on the paper's side: a test at .05 reproduces, one at .01 does not
+    (issue 33: claim 1 at .05 instead of .01 was caught by nothing)."""
+    from scipy import stats
+
+    from led_ros.reproduce.report import _test_row
+    from led_ros.tasks import TASK_NAMES, get_task
+
+    spread = stats.norm.ppf((np.arange(15) + 0.5) / 15)
+    high, low = list(0.9 + spread), list(np.random.default_rng(1).permutation(spread))
+    assert 0.01 < mann_whitney(high, low).p < 0.05
+    seen = set()
+    for task in TASK_NAMES:
+        for test in get_task(task).report.claims:
+            a, b = (low, high) if test.a_greater is False else (high, low)
+            row = _test_row(test, a, b)
+            assert row["verdict"] == ("reproduces" if test.level == 0.05 else "undecided"), test.label
+            seen.add(test.level)
+    assert seen == {0.01, 0.05}
