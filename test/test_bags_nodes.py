@@ -436,7 +436,9 @@ def test_replay_loops_until_interrupted(tmp_path):
                                 NetworkShape(6, 6, 2), trial_seed=1)
     probe = None
     logs = tmp_path
-    player = start("loop", ["replay", str(bag_dir), "--loop", "--rate", "5", "--ros-args", "-r", "/ir:=/looped/ir",
+    # The recording as a parameter (a launch file's way), not the positional argument.
+    player = start("loop", ["replay", "--loop", "--rate", "5", "--ros-args", "-p", f"bag:={bag_dir}",
+                            "-r", "/ir:=/looped/ir",
                             "-r", "/clock:=/looped/clock", "-r", "/cmd_vel:=/looped/cmd_vel",
                             "-r", "/odom:=/looped/odom", "-r", "/teaching_input:=/looped/teaching_input",
                             "-r", "/markers:=/looped/markers", "-r", "/episode/result:=/looped/episode/result"], logs)
@@ -455,6 +457,32 @@ def test_replay_loops_until_interrupted(tmp_path):
         graph_processes.stop(player)
         if probe is not None:
             probe.close()
+
+
+def test_replay_takes_the_recording_as_an_argument_or_a_parameter_not_two_different_ones(tmp_path):
+    from rclpy.parameter import Parameter
+
+    from led_ros.errors import UsageError
+    from led_ros.nodes.replay import open_recording
+
+    world = dataclasses.replace(ExplorationConfig(), trial_steps=5)
+    bag_dir = record_controller(tmp_path / "b", "exploration", world, make_trials(world, 1, 1), None,
+                                NetworkShape(6, 6, 2), trial_seed=1)
+    by_parameter, topics = open_recording(None, None, {"bag": Parameter("bag", value=str(bag_dir)),
+                                                       "topics": Parameter("topics", value=["ir"])})
+    assert by_parameter.path == open_bag(bag_dir).path and topics == ["/ir"]
+    assert open_recording(bag_dir, None, {"bag": Parameter("bag", value=str(bag_dir))})[0].path == by_parameter.path
+    for path, overrides, needle in [(None, {}, "no recording given"),
+                                    (bag_dir, {"bag": Parameter("bag", value="other.mcap")}, "bag is given twice"),
+                                    (bag_dir, {"topics": Parameter("topics", value=["ir"])}, None)]:
+        if needle is None:
+            assert open_recording(path, ["odom"], {})[1] == ["/odom"]
+            with pytest.raises(UsageError, match="topics is given twice"):
+                open_recording(path, ["odom"], overrides)
+            continue
+        with pytest.raises(UsageError, match=needle) as caught:
+            open_recording(path, None, overrides)
+        assert "\n" not in str(caught.value)
 
 
 def test_replay_state_is_parameters(tmp_path):

@@ -317,16 +317,10 @@ def test_lockstep_policy_matches_the_engine_and_clock_is_monotonic(graph, tmp_pa
 
 
 def test_services_and_parameters(graph):
-    sim = graph.add(SimNode, task="no-such-task", autostart=False)
-    response = graph.call(m.SERVICE_RESET)
-    assert not response.success and "unknown task 'no-such-task'" in response.message
-    assert "exploration" in response.message
-    assert not graph.call(m.SERVICE_STATUS).success
+    sim = graph.add(SimNode, autostart=False)
+    assert not graph.call(m.SERVICE_STATUS).success  # no episode yet
     assert not graph.call(m.SERVICE_END).success
-    # A start-up error can be fixed one parameter at a time; then reset works.
     assert sim.set_parameters([Parameter("trial_index", value=1)])[0].successful
-    assert "unknown task" in graph.call(m.SERVICE_RESET).message
-    assert sim.set_parameters([Parameter("task", value="exploration")])[0].successful
     assert graph.call(m.SERVICE_RESET).success
     # Invalid values are refused at set time, with the reason; the settings stay as they were.
     for name, value, needle in [("task", "bogus", "unknown task"), ("mode", "fast", "unknown mode"),

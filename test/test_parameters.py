@@ -177,6 +177,13 @@ def test_an_undeclared_override_is_refused_in_one_line(context, tmp_path, make):
     assert "\n" not in str(caught.value)
 
 
+def test_an_invalid_start_up_value_is_one_line(context):
+    """As the learner does (issue 28): the sim does not run on with a task it cannot simulate."""
+    with pytest.raises(UsageError, match=r"invalid parameters: unknown task 'nope'; valid tasks: exploration") as caught:
+        sim.SimNode(context=context, namespace="/bad", parameter_overrides=[Parameter("task", value="nope")])
+    assert "\n" not in str(caught.value)
+
+
 def test_an_override_out_of_range_is_one_line(context):
     with pytest.raises(UsageError, match="trial_index out of range") as caught:
         sim.SimNode(context=context, namespace="/range", parameter_overrides=[Parameter("trial_index", value=-2)])

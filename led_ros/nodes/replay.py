@@ -1,6 +1,7 @@
 """The replay node: a recording republished on its topics with the original timing.
 
-``ros2 run led_ros replay BAG [--rate R] [--loop] [--start-paused] [--topics ...]``
+``ros2 run led_ros replay BAG [--rate R] [--loop] [--start-paused] [--topics ...]``, or
+``ros2 run led_ros replay --ros-args -p bag:=BAG``
 
 It reads any recording ``led_ros.bags.reader`` reads (led_ros's own, ``ros2 bag record -s mcap``,
 the ``record`` node; cut-short files too, with a warning saying what was recovered) and publishes
@@ -20,7 +21,9 @@ log times are (divided by ``--rate``).
 * **Parameters.**  The node has the standard parameter services: ``rate`` (double > 0), ``loop`` and
   ``paused`` (bool) are the player's state, and setting them (``ros2 param set /replay rate 2.0``)
   changes it at once, the timing going on from the current message; the services above keep
-  ``paused`` up to date.  ``bag`` and ``topics`` are read-only: what is replayed.
+  ``paused`` up to date.  ``bag`` and ``topics`` are read-only: what is replayed.  They may be
+  given as parameters instead of ``BAG`` and ``--topics`` (``-p bag:=BAG``, a launch file's
+  ``parameters``); given both ways, they must agree.
 * **Subscribers.**  Each subscriber matched to a topic is logged (``/ir: 1 subscriber matched``): a
   message played before that is not delivered to it.
 * **Exit.**  After the last message (without ``--loop``) the node keeps its publishers for 0.3 s (and
@@ -37,7 +40,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 from led_ros.nodes._ros import (
     apply_loopback_default,
@@ -50,7 +53,7 @@ from led_ros.nodes._ros import (
     tear_down,
 )
 
-__all__ = ["Player", "main"]
+__all__ = ["Player", "main", "open_recording"]
 
 MIN_RATE, MAX_RATE = 1e-3, 1e3  # the replay's speed factors
 ANNOUNCE_PERIOD = 0.1  # s between counts of each topic's subscribers (Player.announce_subscribers)
@@ -70,8 +73,8 @@ def _parser() -> argparse.ArgumentParser:
 
     parser = Parser(prog="replay", description=__doc__.split("\n\n")[0],
                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                    usage="replay [-h] BAG [options] [--ros-args ...]")
-    parser.add_argument("bag", type=Path, help="a bag directory or .mcap file")
+                    usage="replay [-h] [BAG] [options] [--ros-args [-p bag:=BAG] ...]")
+    parser.add_argument("bag", type=Path, nargs="?", help="a bag directory or .mcap file (or -p bag:=BAG)")
     parser.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1: the original timing)")
     parser.add_argument("--loop", action="store_true", help="start again after the last message")
     parser.add_argument("--start-paused", action="store_true", help="wait for ~/resume before publishing")
@@ -276,6 +279,46 @@ class Player:
             self._lock.notify_all()
 
 
+def given_once(name: str, flag: Any, overrides: Mapping[str, Any]) -> Any:
+    """A value given by its flag or by ``-p NAME:=...`` (a launch file's parameters), or None."""
+    from led_ros.errors import UsageError, shown
+
+    if name not in overrides:
+        return flag
+    value = overrides[name].value
+    if flag is not None and value != flag:
+        raise UsageError(f"{name} is given twice, as an argument and as -p {name}:={shown(value)}: give it once")
+    return value
+
+
+def open_recording(path: Path | None, topic_names: list[str] | None,
+                   overrides: Mapping[str, Any]) -> tuple[Any, list[str]]:
+    """The recording and the topics to replay (``BAG`` or ``-p bag:=BAG``, ``--topics`` or
+    ``-p topics:=[...]``); UsageError, one line, for anything that cannot be replayed."""
+    from led_ros.bags.reader import message_class, open_bag
+    from led_ros.errors import UsageError
+
+    bag_value = given_once("bag", None if path is None else str(path), overrides)
+    if bag_value is None or not str(bag_value):
+        raise UsageError("no recording given: replay BAG, or --ros-args -p bag:=BAG")
+    names = given_once("topics", topic_names, overrides)
+    bag = open_bag(Path(str(bag_value)))
+    if names:
+        topics = []
+        for name in names:
+            found = bag.find_topic(name)
+            if found is None:
+                raise UsageError(f"{bag.path} lacks the topic {name} (recorded: {', '.join(bag.topics) or 'none'})")
+            topics.append(found)
+    else:
+        topics = [t for t, info in bag.topics.items() if info.count > 0]
+    if not topics:
+        raise UsageError(f"{bag.path} holds no messages to replay")
+    for topic in topics:
+        message_class(bag.topics[topic].type)
+    return bag, topics
+
+
 def main(args: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if args is None else args)
     apply_loopback_default()
@@ -285,40 +328,21 @@ def main(args: Sequence[str] | None = None) -> int:
         print(f"replay: error: --rate must be in [{MIN_RATE:g}, {MAX_RATE:g}], --delay and --wait-for-all-acked >= 0",
               file=sys.stderr)
         return finish(2, args)
-    from led_ros.bags.reader import message_class, open_bag
-    from led_ros.errors import UsageError
-
-    try:
-        bag = open_bag(options.bag)
-        if options.topics:
-            topics = []
-            for name in options.topics:
-                found = bag.find_topic(name)
-                if found is None:
-                    raise UsageError(f"{bag.path} lacks the topic {name} (recorded: {', '.join(bag.topics) or 'none'})")
-                topics.append(found)
-        else:
-            topics = [t for t, info in bag.topics.items() if info.count > 0]
-        if not topics:
-            raise UsageError(f"{bag.path} holds no messages to replay")
-        for topic in topics:
-            message_class(bag.topics[topic].type)
-    except UsageError as exc:
-        print(f"replay: error: {exc}", file=sys.stderr)
-        return finish(2, args)
-    for line in bag.recovery_lines():
-        print(f"replay: warning: {line}", file=sys.stderr)
-    # A replayed clock topic (the sim's /clock, or a namespaced one) is the clock; without one,
-    # /clock is published from the log times.
-    own_clock = not options.no_clock and not any(t == "/clock" or t.endswith("/clock") for t in topics)
-
     import rclpy
+
+    from led_ros.errors import UsageError
 
     stop = init(argv)
     node = rclpy.create_node("replay")
     player = None
     status = 0
     try:
+        bag, topics = open_recording(options.bag, options.topics, node._parameter_overrides)
+        for line in bag.recovery_lines():
+            print(f"replay: warning: {line}", file=sys.stderr)
+        # A replayed clock topic (the sim's /clock, or a namespaced one) is the clock; without one,
+        # /clock is published from the log times.
+        own_clock = not options.no_clock and not any(t == "/clock" or t.endswith("/clock") for t in topics)
         executor = make_executor()
         player = Player(node, bag, topics, options.rate, options.loop, options.start_paused, own_clock,
                         options.delay)
@@ -339,7 +363,7 @@ def main(args: Sequence[str] | None = None) -> int:
                     publisher.wait_for_all_acked(
                         rclpy.duration.Duration(seconds=max(0.0, deadline - time.monotonic())))
             node.get_logger().info(f"replayed {player.index} messages")
-    except UsageError as exc:  # a -p override out of range or of the wrong type
+    except UsageError as exc:  # the recording, or a -p override out of range or of the wrong type
         print(f"replay: error: {exc}", file=sys.stderr)
         status = 2
     finally:

@@ -56,6 +56,7 @@ from led_ros.config import MAX_COUNT, MAX_SEED
 from led_ros import messages as m
 from led_ros.nodes import qos
 from led_ros.nodes._ros import declare_parameters, run
+from led_ros.errors import UsageError
 from led_ros.tasks import DEFAULT_TASK, TASK_NAMES, get_task
 
 __all__ = ["SimNode", "SimSettings", "check_parameter", "main", "settings_from_parameters"]
@@ -134,13 +135,14 @@ class SimNode(Node):
     def __init__(self, refuse_unknown_parameters: bool = True, **kwargs: Any) -> None:
         super().__init__("sim", **kwargs)
         declare_parameters(self, PARAMETERS, ranges=PARAMETER_RANGES, refuse_unknown=refuse_unknown_parameters)
-        self._settings: SimSettings | None = None
-        self._settings_error = ""
+        # Invalid at start-up is bad input, as for the learner (one line, exit 2); later sets are
+        # refused by parameters_callback.
         try:
-            self._settings = settings_from_parameters(self._parameter_values())
+            self._settings: SimSettings | None = settings_from_parameters(self._parameter_values())
         except ValueError as exc:
-            self._settings_error = str(exc)
-            self.get_logger().error(f"invalid parameters: {exc}; reset will fail until they are fixed")
+            self.destroy_node()
+            raise UsageError(f"invalid parameters: {exc}") from None
+        self._settings_error = ""
         if self.get_parameter("use_sim_time").value:
             self.get_logger().warn("use_sim_time is true, but the sim is the clock source: it has no effect on "
                                    "stepping or stamps")
@@ -202,8 +204,8 @@ class SimNode(Node):
     def parameters_callback(self, params: list[Parameter]) -> SetParametersResult:
         """Refuse an invalid value, with the reason; convert a valid set once into SimSettings.
 
-        Each changed value is checked on its own, so that parameters that were invalid at start-up
-        can be fixed one at a time; the settings are rebuilt from the whole set.
+        Each changed value is checked on its own; the settings are rebuilt from the whole set, and a
+        set whose values are valid alone but not together leaves reset failing until it is fixed.
         """
         for p in params:
             if p.name == "use_sim_time" and p.value:
