@@ -19,7 +19,7 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("rate", default_value="1.0", description="speed factor, 0.001 to 1000"),
         DeclareLaunchArgument("loop", default_value="false", description="start again after the last message"),
         Node(package="led_ros", executable="replay", name="replay", output="screen",
-             arguments=[LaunchConfiguration("bag")],
-             parameters=[{"rate": ParameterValue(LaunchConfiguration("rate"), value_type=float),
+             parameters=[{"bag": ParameterValue(LaunchConfiguration("bag"), value_type=str),
+                          "rate": ParameterValue(LaunchConfiguration("rate"), value_type=float),
                           "loop": ParameterValue(LaunchConfiguration("loop"), value_type=bool)}]),
     ])
