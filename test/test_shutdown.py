@@ -160,3 +160,25 @@ def test_a_stalled_teardown_ends_the_process_anyway_with_its_status(stall, statu
         assert done.stdout.strip() == "teardown stalled"
     else:  # Python never ran again; faulthandler's C thread logged where it was stuck
         assert done.stdout == "" and "in <lambda>" in done.stderr, done.stderr[-2000:]
+
+
+SAMPLE_BAG = Path(__file__).resolve().parents[1] / "bags" / "sample_exploration_demonstrator"
+
+
+@pytest.mark.parametrize("name, args", [("sim", []), ("demonstrator", []),
+                                        ("replay", [str(SAMPLE_BAG), "--start-paused"])], ids=["sim", "demonstrator", "replay"])
+def test_a_node_that_exits_leaves_the_graph_at_once(tmp_path, name, args):
+    """After a clean Ctrl-C the node is gone from `ros2 node list` within 2 s (issue 29: a node on the
+    events executor, torn down without the executor's shutdown, stayed listed for 10 to 18 s)."""
+    domain = domain_id(f"leave-{name}")
+    probe = graph_processes.Probe(domain, "leave_probe")
+    node = graph_processes.start(name, [name, *args], tmp_path, domain)
+    try:
+        listed = lambda: any(n == name for n, _ in probe.node.get_node_names_and_namespaces())  # noqa: E731
+        assert probe.spin_until(listed, deadline(30)), (tmp_path / f"{name}.err").read_text()[-1500:]
+        node.send_signal(signal.SIGINT)
+        assert node.wait(timeout=deadline(5)) == 0
+        assert probe.spin_until(lambda: not listed(), 2.0), f"/{name} still listed 2 s after it exited"
+    finally:
+        graph_processes.stop(node)
+        probe.close()

@@ -244,8 +244,10 @@ def _exit_later(seconds: float, status: int) -> Callable[[], None]:
     return lambda: libc.timer_delete(timer)
 
 
-def tear_down(nodes: Sequence[Any], status: int = 0) -> bool:
-    """Shut rclpy down and destroy ``nodes``, at most ``TEARDOWN_SECONDS``; whether it finished.
+def tear_down(nodes: Sequence[Any], status: int = 0, executor: Any = None) -> bool:
+    """Shut ``executor`` and rclpy down and destroy ``nodes``, at most ``TEARDOWN_SECONDS``;
+    whether it finished.  The executor goes first: a node left on a live EventsExecutor stays in
+    ``ros2 node list`` for 10 to 18 s after its process has gone.
 
     The work runs in a thread, so a stall in DDS cannot hold the process.  A stall that holds the
     GIL is logged (every thread's stack) and ends the process with ``status`` a second later (see
@@ -255,6 +257,8 @@ def tear_down(nodes: Sequence[Any], status: int = 0) -> bool:
 
     def work() -> None:
         try:
+            if executor is not None:
+                executor.shutdown()
             rclpy.try_shutdown()
             for node in nodes:
                 node.destroy_node()
@@ -292,7 +296,7 @@ def run(make_node: Callable[[], object], args: Sequence[str] | None, *, prog: st
     from led_ros.errors import UsageError
 
     stop = init(argv)
-    node = None
+    node = executor = None
     status = 0
     try:
         executor = make_executor()  # first: a bad LED_ROS_EXECUTOR is then the only line
@@ -302,7 +306,7 @@ def run(make_node: Callable[[], object], args: Sequence[str] | None, *, prog: st
     except UsageError as exc:
         rclpy.logging.get_logger(prog).error(str(exc))
         status = 2
-    torn_down = tear_down([node] if node is not None else [], status)
+    torn_down = tear_down([node] if node is not None else [], status, executor)
     return finish(status, args, torn_down)
 
 

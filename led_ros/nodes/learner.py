@@ -390,6 +390,7 @@ def main(args: Sequence[str] | None = None) -> int:
     nodes: list = []
     status = 0
     training: _Training | None = None
+    executor = None
     try:
         executor = make_executor()
         learner = LearnerNode()
@@ -433,7 +434,7 @@ def main(args: Sequence[str] | None = None) -> int:
                 logger.info(f"interrupted while {training.phase}: {training._kept()}")
         else:
             status = 0
-    torn_down = tear_down(nodes, status)
+    torn_down = tear_down(nodes, status, executor)
     return finish(status, args, torn_down)
 
 

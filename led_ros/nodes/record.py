@@ -508,7 +508,7 @@ def main(args: Sequence[str] | None = None) -> int:
     stop = init(argv)
     node = rclpy.create_node("record", start_parameter_services=False)
     log = node.get_logger().info
-    recorder = None
+    recorder = executor = None
     try:
         recorder = RecorderNode(node, writer, options.topics, options.all, options.time,
                                 {"duration": options.duration, "messages": options.messages,
@@ -525,7 +525,7 @@ def main(args: Sequence[str] | None = None) -> int:
         writer.close()
         node.get_logger().info(f"recorded {writer.message_count} messages on {len(writer.topics)} topics "
                                f"into {writer.directory}")
-    return finish(0, args, tear_down([node]))
+    return finish(0, args, tear_down([node], executor=executor))
 
 
 

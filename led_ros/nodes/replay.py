@@ -334,7 +334,7 @@ def main(args: Sequence[str] | None = None) -> int:
 
     stop = init(argv)
     node = rclpy.create_node("replay")
-    player = None
+    player = executor = None
     status = 0
     try:
         bag, topics = open_recording(options.bag, options.topics, node._parameter_overrides)
@@ -369,7 +369,7 @@ def main(args: Sequence[str] | None = None) -> int:
     finally:
         if player is not None:
             player.stop()
-    return finish(status, args, tear_down([node], status))
+    return finish(status, args, tear_down([node], status, executor))
 
 
 
