@@ -169,3 +169,42 @@ def test_config_validation_names_the_value():
         dataclasses.replace(CONFIG, sensor_noise=2.0).validate()
     with pytest.raises(ValueError, match="demonstrator_left_sensors"):
         dataclasses.replace(CONFIG, demonstrator_left_sensors=(0, 9)).validate()
+
+
+@pytest.mark.parametrize("engine", ["fast", "pymunk"])
+def test_ir_sums_every_object_then_saturates_at_one(engine):
+    """The rule of docs/choices.md, in each engine (issue 33: only the parity test caught a change):
+    a sensor reads min(1, the sum of what each object adds), not the larger of the two, nor each
+    object clipped on its own and then added; facing a wall up close it reads exactly 1."""
+    from led_ros.core.network import NetworkShape
+    from led_ros.tasks.exploration.fast_engine import FastExplorationEngine
+    from led_ros.tasks.exploration.pymunk_engine import PymunkExplorationEngine
+
+    ir = (FastExplorationEngine(CONFIG, NetworkShape(6, 6, 2)) if engine == "fast"
+          else PymunkExplorationEngine(CONFIG)).ir_readings
+    r, rc, size = CONFIG.robot_radius, CONFIG.cylinder_radius, CONFIG.arena_size
+    away = np.full((1, CONFIG.n_cylinders, 2), -10.0)  # no cylinder within reach
+
+    def readings(wall_gap: float, cylinder_gap: float, degrees: float) -> tuple[np.ndarray, ...]:
+        """A robot ``wall_gap`` from the right wall, facing it, with a cylinder ``cylinder_gap``
+        away at ``degrees`` to its left: the wall alone, the cylinder alone (placed alike around a
+        robot in the open), and both."""
+        offset = (r + rc + cylinder_gap) * np.array([math.cos(math.radians(degrees)), math.sin(math.radians(degrees))])
+        by_wall, in_open = np.array([size - r - wall_gap, 0.5, 0.0]), np.array([0.5, 0.5, 0.0])
+        with_cylinder, open_cylinder = away.copy(), away.copy()
+        with_cylinder[0, 0], open_cylinder[0, 0] = by_wall[:2] + offset, in_open[:2] + offset
+        return ir(by_wall[None], away)[0], ir(in_open[None], open_cylinder)[0], ir(by_wall[None], with_cylinder)[0]
+
+    # A sensor that each object alone leaves below 1 and the two push past it; then one that the
+    # two together leave below 1 (the case is checked to be what it is meant to be).
+    for (wall_gap, cylinder_gap, degrees), together_over_one in [((0.014, 0.006, 66), True),
+                                                                  ((0.020, 0.012, 60), False)]:
+        wall, cylinder, both = readings(wall_gap, cylinder_gap, degrees)
+        alone_below = (wall > 0.1) & (wall < 0.95) & (cylinder > 0.1) & (cylinder < 0.95)
+        case = alone_below & ((wall + cylinder > 1.2) if together_over_one else (wall + cylinder < 0.95))
+        assert case.any(), (wall, cylinder)
+        np.testing.assert_allclose(both, np.minimum(wall + cylinder, 1.0), rtol=0.0, atol=1e-9)
+        assert np.all(both[case] == 1.0) if together_over_one else np.all(both[case] > wall[case] + 0.1)
+    # Facing a wall 5 mm away: the strength is far above 1 there, and the reading is exactly 1.
+    close = ir(np.array([[size - r - 0.005, 0.5, 0.0]]), away)[0]
+    assert close.max() == 1.0 and np.all(close <= 1.0)

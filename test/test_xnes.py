@@ -122,6 +122,15 @@ def test_utilities_n4_by_hand() -> None:
     np.testing.assert_allclose(utilities(4), raw / raw.sum(), rtol=0, atol=1e-15)
 
 
+def test_baseline_utilities_n4_by_hand() -> None:
+    """``xnes.utility: baseline``: equation 4 minus 1/lambda, so the worse half pulls away from
+    itself (issue 33: this was tested only through the readings)."""
+    raw = np.array([math.log(3) - math.log(1), math.log(3) - math.log(2), 0.0, 0.0])
+    u = utilities(4, "baseline")
+    np.testing.assert_allclose(u, raw / raw.sum() - 0.25, rtol=0, atol=1e-15)
+    assert math.isclose(u.sum(), 0.0, abs_tol=1e-15) and u[2] == u[3] == -0.25
+
+
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 9, 16, 17, 20])
 def test_utilities_properties(n: int) -> None:
     u = utilities(n)
