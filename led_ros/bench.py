@@ -66,6 +66,7 @@ from led_ros.config import PAPER_CONDITIONS, RunConfig
 from led_ros.core.network import NetworkShape
 from led_ros.core.xnes import XNES, XNESParams, default_popsize
 from led_ros.engines.pymunk_common import NetworkPolicy
+from led_ros.errors import die_with_parent
 from led_ros.tasks import DEFAULT_TASK, TASK_NAMES, get_task, paper_tasks
 
 __all__ = ["campaign_estimate", "compare_bench", "cpu_model", "fast_populations", "run_bench", "schedule_seconds",
@@ -243,7 +244,8 @@ def _graph_figures(seconds: float) -> dict:
         log = tempfile.TemporaryFile()
         proc = subprocess.Popen([sys.executable, "-m", "led_ros.nodes.sim", "--ros-args", "-r", f"__ns:={namespace}/across",
                                  "-p", "autostart:=false", "--log-level", "warn"], env=dict(os.environ),
-                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=log)
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=log,
+                                preexec_fn=die_with_parent)  # no sim left spinning after a kill -9
         executor = make_executor(context=context)
         node = rclpy.create_node("bench_client", namespace=f"{namespace}/across", context=context,
                                  start_parameter_services=False)

@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import ctypes
 import errno
 import reprlib
 import signal
+import sys
 import threading
 from contextlib import contextmanager
 from typing import Any, Iterator
 
-__all__ = ["SHOWN_CHARACTERS", "UsageError", "cut", "errno_name", "os_error_line", "raise_interrupt", "shown",
-           "shown_key", "sigterm_as_interrupt"]
+__all__ = ["SHOWN_CHARACTERS", "UsageError", "cut", "die_with_parent", "errno_name", "os_error_line", "raise_interrupt",
+           "shown", "shown_key", "sigterm_as_interrupt"]
 
 SHOWN_CHARACTERS = 80  # the most of a user's value a message shows
 
@@ -88,3 +90,20 @@ def sigterm_as_interrupt() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+PR_SET_PDEATHSIG = 1  # prctl option, from <linux/prctl.h>
+
+
+def die_with_parent() -> bool:
+    """Have the kernel SIGKILL this process when the thread that started it ends, even by kill -9
+    (Linux's PR_SET_PDEATHSIG; it survives exec).  Whether it could: False off Linux.
+
+    Call it first thing in a child, or as a ``subprocess.Popen`` preexec_fn.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+    return True

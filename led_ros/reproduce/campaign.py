@@ -15,11 +15,9 @@ run's name.  Started again, the campaign resumes.
 
 from __future__ import annotations
 
-import ctypes
 import json
 import os
 import signal
-import sys
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed, wait
@@ -32,7 +30,7 @@ from typing import Any, Callable, Iterable, Sequence
 from led_ros.config import PAPER_CONDITIONS, RunConfig, load_run_config, shipped_config
 from led_ros.core.controller import atomic_write_text
 from led_ros.core.training import check_run_dir, train
-from led_ros.errors import UsageError, errno_name, raise_interrupt, sigterm_as_interrupt
+from led_ros.errors import UsageError, die_with_parent, errno_name, raise_interrupt, sigterm_as_interrupt
 from led_ros.reproduce.postevaluation import post_evaluate
 from led_ros.tasks import get_task, paper_tasks
 
@@ -125,9 +123,6 @@ class CampaignStopped(Exception):
 _STOP: Any = None
 
 
-PR_SET_PDEATHSIG = 1  # prctl option, from <linux/prctl.h>
-
-
 def _init_worker(stop: Any, campaign_pid: int) -> None:
     global _STOP
     _STOP = stop
@@ -146,11 +141,7 @@ def _end_with_campaign(campaign_pid: int) -> None:
     workers from the thread that submits the runs (``_run_local``'s) or from its manager thread,
     and both outlive the pool.  Elsewhere a thread waits for the parent's end (``_exit_with_parent``).
     """
-    if sys.platform.startswith("linux"):
-        libc = ctypes.CDLL(None, use_errno=True)
-        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
-            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
-    else:
+    if not die_with_parent():
         threading.Thread(target=_exit_with_parent, name="exit-with-parent", daemon=True).start()
     if os.getppid() != campaign_pid:  # the campaign ended before the prctl, so no signal will come
         os._exit(1)
