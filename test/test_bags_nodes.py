@@ -527,6 +527,31 @@ def test_replay_state_is_parameters(tmp_path):
             probe.close()
 
 
+def test_replay_with_exit_when_done_false_stays_up_and_answers_after_the_last_message(tmp_path):
+    """-p exit_when_done:=false: after the last message the node stays, and ~/resume answers (a
+    call to a node that had gone would wait for ever); set true, the node exits 0."""
+    world = dataclasses.replace(ExplorationConfig(), trial_steps=5)
+    bag_dir = record_controller(tmp_path / "s", "exploration", world, make_trials(world, 1, 1), None,
+                                NetworkShape(6, 6, 2), trial_seed=1)
+    remap = ["--ros-args", "-r", "__node:=stay_replay", "-p", "exit_when_done:=false"] + sum(
+        (["-r", f"{t}:=/stay_replay{t}"] for t in open_bag(bag_dir).topics), [])
+    player = start("stay", ["replay", str(bag_dir), "--rate", "10", *remap], tmp_path)
+    probe = None
+    try:
+        probe = Probe()
+        log = tmp_path / "stay.err"
+        assert probe.spin_until(lambda: "staying up until Ctrl-C" in log.read_text(), 30), log.read_text()[-2000:]
+        answer = probe.trigger("/stay_replay/resume")
+        assert (answer.success, answer.message) == (False, "the replay is over: every message was published")
+        assert player.poll() is None
+        assert probe.set_parameter("/stay_replay", "exit_when_done", True)
+        assert probe.spin_until(lambda: player.poll() is not None, 10) and player.returncode == 0
+    finally:
+        graph_processes.stop(player)
+        if probe is not None:
+            probe.close()
+
+
 def test_killed_record_node_leaves_its_completed_chunks(graph, tmp_path):
     """SIGKILL the record node in the middle of an episode: the chunks it finished come back."""
     _, probe, logs = graph

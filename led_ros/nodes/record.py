@@ -479,6 +479,51 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+# The options, as read-only parameters (``ros2 param list /record``, ``ros2 param get /record
+# duration``): name: (option attribute, description).  An unset limit is 0.
+PARAMETERS: dict[str, tuple[str, str]] = {
+    "output": ("output", "the recording being written (OUTPUT)"),
+    "topics": ("topics", "the topics recorded, as given (--topics; relative names in the node's namespace)"),
+    "all": ("all", "bool: every topic that appears is recorded (--all)"),
+    "force": ("force", "bool: an existing recording was overwritten (--force)"),
+    "time": ("time", "log times: sim (the messages' stamps) or wall (arrival) (--time)"),
+    "duration": ("duration", "s of wall time after which the recording ends; 0 = no limit (--duration)"),
+    "messages": ("messages", "messages after which the recording ends; 0 = no limit (--messages)"),
+    "episodes": ("episodes", "episode results after which the recording ends; 0 = no limit (--episodes)"),
+    "chunk_size": ("chunk_size", "bytes: MCAP chunk size (--chunk-size)"),
+    "compression": ("compression", "zstd, lz4 or none (--compression)"),
+    "flush_period": ("flush_period", "s of wall time: the longest a chunk stays open; 0 = until full (--flush-period)"),
+}
+
+
+def declare_options(node: Any, options: argparse.Namespace) -> None:
+    """Declare the recorder's options as read-only parameters, with the values of its arguments.
+
+    They are set by the arguments only: a ``-p`` for one of them would show a value the recording
+    does not use, so it is refused (UsageError, one line), as is a parameter the node does not have.
+    """
+    from led_ros.errors import UsageError
+    from led_ros.nodes._ros import declare_parameters
+
+    given = sorted(set(node._parameter_overrides) & set(PARAMETERS))
+    if given:
+        flag = given[0].replace("_", "-")
+        raise UsageError(f"record takes its options as arguments (--{flag} ...), not as -p {given[0]}:=")
+    values = {}
+    for name, (attribute, text) in PARAMETERS.items():
+        value = getattr(options, attribute)
+        if name == "output":
+            value = str(value)
+        elif name == "topics":
+            value = [str(t) for t in value]
+        elif name in ("duration", "flush_period"):
+            value = float(value or 0.0)
+        elif name in ("messages", "episodes", "chunk_size"):
+            value = int(value or 0)
+        values[name] = (value, text)
+    declare_parameters(node, values, read_only=PARAMETERS)
+
+
 def main(args: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if args is None else args)
     apply_loopback_default()
@@ -495,18 +540,18 @@ def main(args: Sequence[str] | None = None) -> int:
     from led_ros.bags.writer import BagWriter
     from led_ros.errors import UsageError
 
-    try:
-        writer = BagWriter(options.output, force=options.force, chunk_size=options.chunk_size,
-                           compression=options.compression)
-    except UsageError as exc:
-        print(f"record: error: {exc}", file=sys.stderr)
-        return finish(2, args)
-
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     stop = init(argv)
-    node = rclpy.create_node("record", start_parameter_services=False)
+    node = rclpy.create_node("record")
+    try:
+        declare_options(node, options)
+        writer = BagWriter(options.output, force=options.force, chunk_size=options.chunk_size,
+                           compression=options.compression)
+    except UsageError as exc:
+        print(f"record: error: {exc}", file=sys.stderr)
+        return finish(2, args, tear_down([node], 2))
     log = node.get_logger().info
     recorder = executor = None
     try:

@@ -19,7 +19,7 @@ log times are (divided by ``--rate``).
   time.  ``--loop`` starts again from the first message after the last.  ``--delay S`` waits S
   seconds first (for subscribers to be discovered).
 * **Parameters.**  The node has the standard parameter services: ``rate`` (double > 0), ``loop`` and
-  ``paused`` (bool) are the player's state, and setting them (``ros2 param set /replay rate 2.0``)
+  ``paused`` and ``exit_when_done`` (bool) are the player's state, and setting them (``ros2 param set /replay rate 2.0``)
   changes it at once, the timing going on from the current message; the services above keep
   ``paused`` up to date.  ``bag`` and ``topics`` are read-only: what is replayed.  They may be
   given as parameters instead of ``BAG`` and ``--topics`` (``-p bag:=BAG``, a launch file's
@@ -28,7 +28,11 @@ log times are (divided by ``--rate``).
   message played before that is not delivered to it.
 * **Exit.**  After the last message (without ``--loop``) the node keeps its publishers for 0.3 s (and
   with ``--wait-for-all-acked S`` until reliable subscribers acknowledged everything, at most S s)
-  and exits 0; Ctrl-C exits 0 at once.  A path that is not
+  and exits 0, as ``ros2 bag play``; meanwhile its services answer that the replay is over, and they
+  are withdrawn 0.2 s before the node goes, so a later ``ros2 service call`` waits for the service
+  instead of hanging on a request nobody answers.  With ``-p exit_when_done:=false`` the node stays
+  up after the last message, its services answering, until Ctrl-C (for driving it by services).
+  Ctrl-C exits 0 at once.  A path that is not
   an MCAP recording, ``--topics`` the recording lacks, and message types that are not installed are
   one line on stderr and exit status 2, before anything is published.
 """
@@ -64,6 +68,8 @@ PARAMETERS = {  # name: description; the defaults are the flags' (see Player.dec
     "rate": "speed factor (1: the recorded timing)",
     "loop": "start again from the first message after the last",
     "paused": "hold the replay (~/play_next publishes one message)",
+    "exit_when_done": "exit after the last message (without loop), as ros2 bag play; false: stay up, answering "
+                      "the services, until Ctrl-C",
 }
 
 def _parser() -> argparse.ArgumentParser:
@@ -132,11 +138,12 @@ class Player:
         self._retime = False  # the rate changed: the timing goes on from the current message
         self.index = 0
         self.finished = threading.Event()
+        self.exit_when_done = True
         self.stopping = False
         self.delay = delay
-        for name, handler in (("~/pause", self._pause), ("~/resume", self._resume),
-                              ("~/toggle_paused", self._toggle), ("~/play_next", self._play_next)):
-            node.create_service(Trigger, name, handler)
+        self.services = [node.create_service(Trigger, name, handler) for name, handler in (
+            ("~/pause", self._pause), ("~/resume", self._resume), ("~/toggle_paused", self._toggle),
+            ("~/play_next", self._play_next))]
         self.thread = threading.Thread(target=self._run, name="replay", daemon=True)
 
     def _matched_callback(self, topic: str) -> Any:
@@ -172,13 +179,14 @@ class Player:
 
         node = self.node
         values = {"bag": bag_path, "topics": topics, "rate": float(self.rate), "loop": bool(self.loop),
-                  "paused": bool(self.paused)}
+                  "paused": bool(self.paused), "exit_when_done": bool(self.exit_when_done)}
         declare_parameters(node, {name: (values[name], text) for name, text in PARAMETERS.items()},
                            read_only=("bag", "topics"),
                            ranges={"rate": FloatingPointRange(from_value=MIN_RATE, to_value=MAX_RATE, step=0.0)})
         self.rate = float(node.get_parameter("rate").value)
         self.loop = bool(node.get_parameter("loop").value)
         self.paused = bool(node.get_parameter("paused").value)
+        self.exit_when_done = bool(node.get_parameter("exit_when_done").value)
         node.add_post_set_parameters_callback(self._parameters_set)
 
     def _parameters_set(self, params: list[Any]) -> None:
@@ -190,6 +198,8 @@ class Player:
                     self.loop = bool(p.value)
                 elif p.name == "paused":
                     self.paused = bool(p.value)
+                elif p.name == "exit_when_done":
+                    self.exit_when_done = bool(p.value)
             self._lock.notify_all()
 
     def _set_paused(self, paused: bool) -> None:
@@ -204,21 +214,36 @@ class Player:
         response.success, response.message = ok, text
         return response
 
+    def _over(self, response: Any) -> Any | None:
+        """The answer of every service once the last message is out (without loop), else None."""
+        if not self.finished.is_set():
+            return None
+        return self._answer(response, False, "the replay is over: every message was published"
+                            + ("; exiting" if self.exit_when_done else ""))
+
     def _pause(self, request: Any, response: Any) -> Any:
+        if self._over(response):
+            return response
         self._set_paused(True)
         return self._answer(response, True, "paused")
 
     def _resume(self, request: Any, response: Any) -> Any:
+        if self._over(response):
+            return response
         self._set_paused(False)
         return self._answer(response, True, "playing")
 
     def _toggle(self, request: Any, response: Any) -> Any:
+        if self._over(response):
+            return response
         with self._lock:
             paused = not self.paused
         self._set_paused(paused)
         return self._answer(response, True, "paused" if paused else "playing")
 
     def _play_next(self, request: Any, response: Any) -> Any:
+        if self._over(response):
+            return response
         with self._lock:
             if not self.paused:
                 return self._answer(response, False, "not paused")
@@ -354,7 +379,8 @@ def main(args: Sequence[str] | None = None) -> int:
         executor.add_node(node)
         spin_until(executor, stop, player.finished.is_set, period=0.05)
         if player.finished.is_set() and not stop.requested:
-            # Let the last messages reach their subscribers before the publishers go away.
+            # Let the last messages reach their subscribers before the publishers go away; the
+            # services answer meanwhile ("the replay is over").
             linger = time.monotonic() + 0.3
             spin_until(executor, stop, lambda: time.monotonic() >= linger, period=0.05)
             if options.wait_for_all_acked > 0:
@@ -362,7 +388,17 @@ def main(args: Sequence[str] | None = None) -> int:
                 for publisher in player.reliable:
                     publisher.wait_for_all_acked(
                         rclpy.duration.Duration(seconds=max(0.0, deadline - time.monotonic())))
-            node.get_logger().info(f"replayed {player.index} messages")
+            node.get_logger().info(f"replayed {player.index} messages" + (
+                "" if player.exit_when_done else "; staying up until Ctrl-C (exit_when_done false)"))
+            # exit_when_done false: up until Ctrl-C, every service answering (a ros2 service call
+            # sent to a node that has gone would wait for ever).
+            spin_until(executor, stop, lambda: player.exit_when_done, period=0.05)
+            # The services go first, and a moment passes before the node goes: a call made
+            # from now on waits for the service instead of being taken and never answered.
+            for service in player.services:
+                node.destroy_service(service)
+            gone = time.monotonic() + 0.2
+            spin_until(executor, stop, lambda: time.monotonic() >= gone, period=0.05)
     except UsageError as exc:  # the recording, or a -p override out of range or of the wrong type
         print(f"replay: error: {exc}", file=sys.stderr)
         status = 2
