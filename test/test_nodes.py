@@ -433,6 +433,17 @@ def test_realtime_mode_steps_on_a_timer_and_markers_are_latched(graph):
     assert graph.spin_until(lambda: len(markers) == 1)
     cylinders = [[mk.pose.position.x, mk.pose.position.y] for mk in markers[0].markers if mk.ns == "cylinders"]
     assert cylinders == state["cylinders"]
+    # So does a volatile one (RViz2's default), within MARKERS_CHECK s: the sim resends the arena.
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from led_ros.nodes.sim import MARKERS_CHECK
+
+    volatile = graph.record(MarkerArray, m.TOPIC_MARKERS, QoSProfile(
+        depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE))
+    assert graph.spin_until(lambda: len(volatile) == 1, timeout=MARKERS_CHECK + 5.0)
+    assert volatile[0] == markers[0]  # the same arena, the same stamp
+    graph.spin_until(lambda: False, timeout=2 * MARKERS_CHECK + 0.2)
+    assert len(volatile) == 1  # once per new subscriber, not at every check
     # Switched to lockstep at run time, each command is one step.
     assert sim.set_parameters([Parameter("mode", value="lockstep")])[0].successful
     assert graph.call(m.SERVICE_RESET).success
@@ -476,12 +487,30 @@ def test_lockstep_resends_at_its_period(graph):
     from led_ros.nodes.sim import RESEND_CHECK
 
     arrivals: list[float] = []
-    graph.probe.create_subscription(LaserScan, m.TOPIC_IR, lambda _msg: arrivals.append(time.monotonic()),
-                                    qos.STREAM)
+    stamps: set[int] = set()
+
+    def arrived(msg: LaserScan) -> None:
+        arrivals.append(time.monotonic())
+        stamps.add(m.ns_from_time(msg.header.stamp))
+
+    graph.probe.create_subscription(LaserScan, m.TOPIC_IR, arrived, qos.STREAM)
     graph.add(SimNode, trial_steps=20, resend_period=0.25)  # autostart; nobody answers: step 0 waits
     assert graph.spin_until(lambda: len(arrivals) >= 8, timeout=10.0)
     intervals = np.diff(arrivals[1:])  # the first may come before the probe matched
     assert np.median(intervals) == pytest.approx(0.25 + RESEND_CHECK / 2, abs=RESEND_CHECK), intervals
+    # A resend is the same measurement: it keeps the stamp of the step it was taken at (step 0: 0 s).
+    assert stamps == {0}
+
+
+def test_lockstep_sim_says_at_start_that_it_waits_for_commands(graph, capfd):
+    """One line at start-up: a lockstep sim waits for cmd_vel (or reset), and -p mode:=realtime runs a
+    20 Hz clock."""
+    graph.add(SimNode, trial_steps=20, autostart=False)
+    graph.spin_until(lambda: False, timeout=0.2)
+    lines = [line for line in capfd.readouterr().err.splitlines() if "lockstep mode" in line]
+    assert len(lines) == 1, lines
+    for needle in ("waits for commands", "cmd_vel", "reset service", "-p mode:=realtime"):
+        assert needle in lines[0], lines[0]
 
 
 def test_policy_refuses_a_bad_controller(context, tmp_path):

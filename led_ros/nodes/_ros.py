@@ -48,7 +48,7 @@ import threading
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 __all__ = ["DOMAIN_IDS", "EXECUTORS", "ROS_PARAMETERS", "TEARDOWN_SECONDS", "StopRequest", "apply_loopback_default",
-           "check_domain_id", "declare_parameters", "executor_kind", "finish", "init", "make_executor", "non_ros_args",
+           "check_domain_id", "declare_parameters", "describe_use_sim_time", "executor_kind", "finish", "init", "make_executor", "non_ros_args",
            "run", "spin_until", "tear_down"]
 
 ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")  # every rclpy node's own
@@ -108,14 +108,28 @@ def make_executor(context: Any = None) -> Any:
     return SingleThreadedExecutor(context=context)
 
 
+USE_SIM_TIME = ("bool: take ROS time (now(), timers, log times) from /clock, the sim's, instead of the "
+                "system clock; the messages' stamps do not depend on it")
+
+
+def describe_use_sim_time(node: Any, text: str = USE_SIM_TIME) -> None:
+    """Give rclpy's own ``use_sim_time`` parameter a description (rclpy declares it without one), so
+    ``ros2 param describe NODE use_sim_time`` says what it does; its value is kept."""
+    from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+
+    if node.has_parameter("use_sim_time"):
+        node.set_descriptor("use_sim_time", ParameterDescriptor(description=text, type=ParameterType.PARAMETER_BOOL))
+
+
 def declare_parameters(node: Any, parameters: Mapping[str, tuple[Any, str]], *, read_only: Iterable[str] = (),
-                       ranges: Mapping[str, Any] | None = None, refuse_unknown: bool = True) -> None:
+                       ranges: Mapping[str, Any] | None = None, refuse_unknown: bool = True,
+                       use_sim_time: str = USE_SIM_TIME) -> None:
     """Declare a node's ``parameters`` {name: (default, description)}.
 
     Every one gets a typed default, so ``ros2 param dump`` shows them all (rclpy answers a
     get_parameters request that names an unset parameter with an empty list).  The descriptor says
     which are read-only and carries ``ranges`` {name: IntegerRange or FloatingPointRange}, which
-    rclpy then enforces on every set.  An override for a name the node does not declare is refused
+    rclpy then enforces on every set; rclpy's ``use_sim_time`` gets the description ``use_sim_time``.  An override for a name the node does not declare is refused
     (``refuse_unknown``): rclpy would ignore it, so a misspelt ``-p trial_sead:=3`` would silently
     run the default.  A node that shares its process with others (the learner's sim) passes False,
     since a process's ``-p`` overrides reach every node in it.
@@ -141,6 +155,7 @@ def declare_parameters(node: Any, parameters: Mapping[str, tuple[Any, str]], *, 
                 elif isinstance(bound, FloatingPointRange):
                     descriptor.floating_point_range = [bound]
                 node.declare_parameter(name, default, descriptor)
+            describe_use_sim_time(node, use_sim_time)
         except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
             problem = cut(" ".join(str(exc).split()), 200)  # rclpy's text holds the value given
     if problem is not None:

@@ -75,7 +75,9 @@ class DemonstratorNode(Node):
         # a params file or the constructor's parameter_overrides (all in _parameter_overrides) win.
         if "use_sim_time" not in self._parameter_overrides:
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
-        declare_parameters(self, PARAMETERS, refuse_unknown=refuse_unknown_parameters)
+        declare_parameters(self, PARAMETERS, refuse_unknown=refuse_unknown_parameters,
+                           use_sim_time="bool, true by default here: log times in sim time (/clock); teaching "
+                                        "inputs carry the observation's stamp either way; false is faster")
         task = self.get_parameter("task").value
         if task not in TASK_NAMES:
             raise UsageError(f"unknown task {shown(task)}; valid tasks: {', '.join(TASK_NAMES)}")

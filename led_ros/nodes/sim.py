@@ -65,6 +65,7 @@ __all__ = ["SimNode", "SimSettings", "check_parameter", "main", "settings_from_p
 MODES = ("lockstep", "realtime")
 REALTIME_PERIOD = 0.05  # s of wall time per step in realtime mode (20 Hz)
 RESEND_CHECK = 0.01  # s: how often lockstep looks whether the waiting observation is due again
+MARKERS_CHECK = 1.0  # s of wall time: how often the sim looks for new volatile subscribers of markers
 
 # name: (default, description).  Types follow the defaults.
 PARAMETERS: dict[str, tuple[Any, str]] = {
@@ -132,9 +133,13 @@ def settings_from_parameters(values: dict[str, Any]) -> SimSettings:
 class SimNode(Node):
     """One simulated robot: observations out, wheel commands in, episodes through services."""
 
-    def __init__(self, refuse_unknown_parameters: bool = True, **kwargs: Any) -> None:
+    def __init__(self, refuse_unknown_parameters: bool = True, announce: bool = True, **kwargs: Any) -> None:
+        """``announce``: log, at start-up in lockstep mode, that the sim waits for commands (the
+        learner, which drives its own sim, passes False)."""
         super().__init__("sim", **kwargs)
-        declare_parameters(self, PARAMETERS, ranges=PARAMETER_RANGES, refuse_unknown=refuse_unknown_parameters)
+        declare_parameters(self, PARAMETERS, ranges=PARAMETER_RANGES, refuse_unknown=refuse_unknown_parameters,
+                           use_sim_time="bool: must stay false: the sim is the clock source (/clock); its stamps "
+                                        "come from its step counter and its timers run on the steady clock")
         # Invalid at start-up is bad input, as for the learner (one line, exit 2); later sets are
         # refused by parameters_callback.
         try:
@@ -167,6 +172,11 @@ class SimNode(Node):
         self._realtime_timer = self.create_timer(REALTIME_PERIOD, self.realtime_callback, clock=steady,
                                                  autostart=False)
         self._resend_timer = self.create_timer(RESEND_CHECK, self.resend_callback, clock=steady, autostart=False)
+        # markers is transient-local, but RViz2's marker display subscribes volatile by default and
+        # would see an arena only at the next reset: a new volatile subscriber gets it resent.
+        self._markers_msg: MarkerArray | None = None
+        self._markers_served: set[bytes] = set()  # the volatile subscribers (gids) that had the arena
+        self.create_timer(MARKERS_CHECK, self.markers_callback, clock=steady)
         self._mode, self._resend_period = "lockstep", 0.0  # set from valid settings by _apply_settings
 
         # Episode state.
@@ -189,10 +199,22 @@ class SimNode(Node):
         self._scan_msgs: dict[str, LaserScan] = {}
 
         self._apply_settings()
+        if announce and self._settings is not None and self._settings.mode == "lockstep":
+            self.get_logger().info(self.lockstep_note())
         if self._settings is not None and self._settings.autostart:
             ok, text = self.start_episode()
             if not ok:
                 self.get_logger().error(f"autostart failed: {text}")
+
+    def lockstep_note(self) -> str:
+        """The start-up line of a lockstep sim: why nothing moves yet, and how to get realtime."""
+        settings = self._settings
+        resend = (f"; meanwhile it resends the waiting observation every {settings.resend_period:g} s with its "
+                  f"original stamp" if settings.resend_period > 0 else "")
+        return (f"lockstep mode: the sim waits for commands, one {settings.world.dt * 1000:g} ms step per cmd_vel (a controller answering "
+                f"each {m.TOPIC_IR}), and starts an episode on the {m.SERVICE_RESET} service"
+                f"{' (one is started now)' if settings.autostart else ''}{resend}. "
+                f"For a 20 Hz wall clock (teleop), run with -p mode:=realtime")
 
     # --- parameters ---------------------------------------------------------------------------
 
@@ -277,7 +299,9 @@ class SimNode(Node):
         self._twist = (0.0, 0.0)
         self._command = (0.0, 0.0)
         stamp = m.time_from_ns(self._start_ns)
-        self._markers_pub.publish(layout.markers(self._engine.cylinders, stamp))
+        self._markers_msg = layout.markers(self._engine.cylinders, stamp)
+        self._markers_pub.publish(self._markers_msg)
+        self._markers_served = self._volatile_marker_readers()
         self.publish_observation()
         state = {
             "task": settings.task, "trial_seed": settings.trial_seed, "trial": settings.trial_index,
@@ -374,6 +398,22 @@ class SimNode(Node):
         if (self._running and self._mode == "lockstep"
                 and time.monotonic() - self._last_publish >= self._resend_period):
             self.publish_observation()
+
+    def _volatile_marker_readers(self) -> set[bytes]:
+        from rclpy.qos import DurabilityPolicy
+
+        return {bytes(info.endpoint_gid) for info in self.get_subscriptions_info_by_topic(self._markers_pub.topic_name)
+                if info.qos_profile.durability == DurabilityPolicy.VOLATILE}
+
+    def markers_callback(self) -> None:
+        """Resend the current arena once a volatile subscriber has appeared since it was last sent
+        (transient-local subscribers have it already: they get it again then, same stamp)."""
+        if self._markers_msg is None:
+            return
+        readers = self._volatile_marker_readers()
+        if readers - self._markers_served:
+            self._markers_pub.publish(self._markers_msg)
+        self._markers_served = readers
 
     def reset_callback(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         response.success, response.message = self.start_episode()
