@@ -4,7 +4,8 @@
         [iterations:=-1] [show_every:=50] [backend:=fast] [out:=runs/...]
 
 The arguments are the learner's parameters (msg_docs/topics.md); '' and -1 take the config file's.
-The learner exits 0 when the training is done and 130 when Ctrl-C cuts it short.
+The learner exits 0 when the training is done, and 0 when Ctrl-C cuts it short (its checkpoint
+resumes; interrupt_status:=130 gives led-ros train's 130, as scripts/train.sh sets).
 """
 
 from launch import LaunchDescription

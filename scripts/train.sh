@@ -13,7 +13,8 @@
 # shipped config whatever the working directory holds, and a relative path naming nothing there is
 # looked for among the shipped files (--config config/positioning.yaml from anywhere).  Everything
 # after --ros-args goes to ROS as it is (e.g. --ros-args -p show_every:=50).  Exit status: 0 done,
-# 130 interrupted (the checkpoint resumes), 2 bad input.
+# 130 interrupted (the checkpoint resumes; the learner's interrupt_status, which is 0 for a plain
+# `ros2 run led_ros learner`), 2 bad input.
 source "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 params=()
 ros=()
@@ -40,4 +41,5 @@ while [ $# -gt 0 ]; do
     esac
 done
 exec "$VENV/lib/led_ros/learner" --ros-args --params-file "$ROOT/config/learner.yaml" -p exit_when_done:=true \
+    -p interrupt_status:=130 \
     ${params[@]+"${params[@]}"} ${ros[@]+"${ros[@]}"}

@@ -30,7 +30,7 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from std_msgs.msg import Float64MultiArray  # noqa: E402
+from std_msgs.msg import Float64, Float64MultiArray  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from led_ros.nodes._ros import make_executor  # noqa: E402
@@ -39,7 +39,7 @@ from led_ros.config import load_run_config  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
 from led_ros.nodes.graph_episodes import EpisodeClient, graph_trial_seed  # noqa: E402
-from led_ros.nodes.learner import PARAMETERS, PROGRESS_FIELDS, train_with_graph  # noqa: E402
+from led_ros.nodes.learner import PARAMETERS, PROGRESS_FIELDS, Reporter, train_with_graph  # noqa: E402
 from led_ros.nodes.sim import SimNode  # noqa: E402
 from led_ros.tasks.exploration.pymunk_engine import PymunkExplorationEngine  # noqa: E402
 from deadlines import deadline
@@ -197,6 +197,34 @@ class Probe:
         rclpy.try_shutdown(context=self.context)
 
 
+def same(a: float, b: float) -> bool:
+    """Equal float64 values, NaN equal to NaN (a value the condition does not have)."""
+    return a == b or (a != a and b != b)
+
+
+class Plotter:
+    """What rqt_plot, PlotJuggler and Foxglove do with a topic: discover it and its type on the graph,
+    subscribe, and plot each numeric field as a series named ``<topic>/<field>``.  Here: every
+    std_msgs/msg/Float64 topic under /training, its series ``<topic>/data``."""
+
+    def __init__(self, probe: Probe) -> None:
+        self.probe = probe
+        self.series: dict[str, list[float]] = {}
+        self.subscribed: set[str] = set()
+        latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._qos = latched
+        probe.node.create_timer(0.05, self.discover)
+
+    def discover(self) -> None:
+        for topic, types in self.probe.node.get_topic_names_and_types():
+            if topic.startswith("/training/") and types == ["std_msgs/msg/Float64"] and topic not in self.subscribed:
+                self.subscribed.add(topic)
+                self.probe.node.create_subscription(
+                    Float64, topic, lambda msg, name=f"{topic}/data": self.series.setdefault(name, []).append(msg.data),
+                    self._qos)
+
+
 @pytest.fixture
 def probe_factory():
     probes: list[Probe] = []
@@ -239,6 +267,7 @@ def test_learner_process_graph_progress_and_bit_identical_results(tmp_path, prob
         progress.append(dict(zip(PROGRESS_FIELDS, msg.data)))
 
     probe.node.create_subscription(Float64MultiArray, "/training/progress", on_progress, latched)
+    plotter = Plotter(probe)
     proc = learner("seed:=2", domain=domain, logs=tmp_path, params_file=params)
     processes.append(proc)
     lines = reference_run(config, tmp_path / "reference", seed=2)  # meanwhile, in this process
@@ -281,6 +310,20 @@ def test_learner_process_graph_progress_and_bit_identical_results(tmp_path, prob
     for message in progress:
         row = [float(v) for v in rows[int(message["iteration"])].split(",")]
         np.testing.assert_array_equal(row, list(message.values()))
+    # What a plotting tool shows: every value as a series named by its topic and field, with the
+    # values of the progress.csv column of that name, in order, up to the last iteration's.
+    table = [[float(v) for v in row.split(",")] for row in rows[1:]]
+    names = [f"/training/{name}/data" for name in PROGRESS_FIELDS]
+
+    def plotted() -> bool:
+        return sorted(plotter.series) == sorted(names) and all(
+            same(plotter.series[name][-1], table[-1][column]) for column, name in enumerate(names))
+
+    assert probe.until(plotted, 10), (plotter.series, table[-1])
+    for column, name in enumerate(names):
+        values, wanted = plotter.series[name], iter([row[column] for row in table])
+        assert all(any(same(value, row) for row in wanted) for value in values), (name, values)
+    assert len(plotter.series["/training/iteration/data"]) >= 2  # a series, not just the latched last value
     # The run's sim is still up (exit_when_done false): its last episode is the chosen controller's.
     status = probe.trigger("/episode_status")
     assert status.success and json.loads(status.message)["reason"] == "truncated"
@@ -355,8 +398,9 @@ def test_two_learners_side_by_side_in_namespaces(tmp_path, probe_factory, proces
 
 
 def test_sigint_mid_iteration_stops_at_once_and_the_run_resumes(tmp_path, processes):
-    """SIGINT while an iteration runs: exit 130 (as `led-ros train`) within 2 s, a valid checkpoint,
-    and the same command resumes and ends bit-identical to `led-ros train`."""
+    """SIGINT while an iteration runs: exit 0 (a ROS node's Ctrl-C, so ros2 launch reports no error;
+    interrupt_status:=130, train.sh's, is test_scripts') within 2 s, a valid checkpoint, and the same
+    command resumes and ends bit-identical to `led-ros train`."""
     domain = domain_id("learner-213")
     # Full-length trials: ~0.1 s per iteration, so the signal lands inside one.
     config = tmp_path / "mid.yaml"
@@ -371,7 +415,7 @@ def test_sigint_mid_iteration_stops_at_once_and_the_run_resumes(tmp_path, proces
     proc.popen.send_signal(signal.SIGINT)
     sent = time.monotonic()
     code = proc.wait(2.0)
-    assert code == 130, (code, proc.stderr()[-2000:])
+    assert code == 0, (code, proc.stderr()[-2000:])
     print(f"\nlearner stopped {time.monotonic() - sent:.2f} s after SIGINT mid-training")
     err = proc.stderr()
     assert "Traceback" not in err and "rosout" not in err, err[-2000:]
@@ -498,9 +542,13 @@ def test_backend_graph_fitness_is_the_pymunk_engines(tmp_path):
         client = EpisodeClient(node, executor=executor, timeout=10.0)
         assert client.wait_for_sim()
         evaluations: list = []
+        said: list[str] = []
+        statuses: list = []
+        reporter = Reporter(config, "graph", said.append, statuses.append)
         started = time.perf_counter()
         summary = train_with_graph(config, tmp_path / "run", backend="graph", client=client, log=lambda _l: None,
-                                   warn=lambda _l: None, on_evaluate=lambda p, trials, f: evaluations.append((p.copy(), trials, f.copy())))
+                                   warn=lambda _l: None, on_evaluate=lambda p, trials, f: evaluations.append((p.copy(), trials, f.copy())),
+                                   on_iteration=lambda record, _best: reporter.iteration_done(record), reporter=reporter)
         seconds = time.perf_counter() - started
     finally:
         for n in (sim, demo, node):
@@ -520,6 +568,26 @@ def test_backend_graph_fitness_is_the_pymunk_engines(tmp_path):
     assert [f.shape for _, _, f in evaluations] == [(3, 2), (17, 2), (17, 2), (3, 2)]
     assert evaluations[1][1].seeds[0].tolist() == [graph_trial_seed((config.seed, 1, 1)), 0]
     assert (tmp_path / "run" / "backend-graph").exists() and summary["iterations"] == 2
+    # The reporter said each phase as it began, then its first episode, with the measured rate.
+    assert said[0] == ("choosing the initial individual: the best of 3 random candidates on 2 trials (6 episodes "
+                       "through the sim; the time it takes follows from the first episode's)"), said
+    assert re.fullmatch(r"choosing the initial individual: 1 of 6 episodes, [0-9.]+ episodes/s, about [0-9.]+ (s|min) left",
+                        said[1]), said
+    # Iteration 1's episodes: 2 of demonstration learning, then 17 samples on 2 trials.
+    firsts = [line for line in said if line.startswith("iteration 1 of 2: ") and "through the sim, about" in line]
+    assert firsts and "17 samples on 2 trials (34 episodes" in " ".join(firsts), said
+    assert any(re.match(r"expected: [0-9.]+ (s|min) more for the 1 iteration left \(36 episodes each, as iteration 1\) "
+                        r"and the choice of the controller, at the measured [0-9.]+ episodes/s", line)
+               for line in said), said
+    assert any(line.startswith("choosing the controller: 3 networks on 2 held-out trials (6 episodes") for line in said)
+    status = {kv.key: kv.value for kv in statuses[1].status[0].values}  # after the first episode
+    assert statuses[1].status[0].message == said[1]
+    assert {k: status[k] for k in ("phase", "iteration", "iterations", "backend", "phase_episodes_done",
+                                   "phase_episodes")} == {"phase": "initial", "iteration": "0", "iterations": "2",
+                                                          "backend": "graph", "phase_episodes_done": "1",
+                                                          "phase_episodes": "6"}
+    assert float(status["episodes_per_second"]) > 0 and float(status["phase_seconds_left"]) >= 0
+    print("\n" + "\n".join(said))
     print(f"\nbackend graph: {episodes} episodes of 40 steps in {seconds:.2f} s "
           f"({episodes * 40 / seconds:.0f} steps/s including resets)")
 

@@ -31,7 +31,7 @@ from led_ros.config import MAX_COUNT, MAX_SEED, RunConfig  # noqa: E402
 from led_ros.core.controller import Controller, save_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.errors import UsageError  # noqa: E402
-from led_ros.nodes import demonstrator, learner, policy, replay, sim  # noqa: E402
+from led_ros.nodes import demonstrator, learner, policy, record, replay, sim  # noqa: E402
 
 SAMPLE = Path(__file__).resolve().parents[1] / "bags" / "sample_exploration_demonstrator"
 
@@ -95,7 +95,7 @@ def check_table(values: dict, descriptors: dict, table: dict[str, Any], read_onl
         assert descriptors[name].read_only == (name in read_only), name
         assert descriptors[name].description, name
         assert range_of(descriptors[name]) == ranges.get(name), name
-    assert "use_sim_time" in values
+    assert "use_sim_time" in values and descriptors["use_sim_time"].description  # rclpy's own, described too
 
 
 def test_sim_dumps_every_parameter_with_its_ranges(context):
@@ -140,7 +140,7 @@ def test_learner_dumps_every_parameter_read_only(context, tmp_path):
                                                                       "use_external_sim": True}
         check_table(values, descriptors, table, set(learner.PARAMETERS), {
             "seed": (-1, MAX_SEED), "iterations": (-1, MAX_COUNT), "threads": (-1, 1024),
-            "show_every": (0, MAX_COUNT)})
+            "show_every": (0, MAX_COUNT), "interrupt_status": (0, 255)})
     finally:
         node.destroy_node()
 
@@ -158,8 +158,33 @@ def test_replay_dumps_its_state_and_the_bag_read_only(context):
         assert player.rate == 2.5  # the override wins over the flag
         values, descriptors = ask(context, node)
         check_table(values, descriptors, {"bag": str(bag.path), "topics": topics, "rate": 2.5, "loop": False,
-                                          "paused": True}, {"bag", "topics"},
+                                          "paused": True, "exit_when_done": True}, {"bag", "topics"},
                     {"rate": (replay.MIN_RATE, replay.MAX_RATE)})
+    finally:
+        node.destroy_node()
+
+
+def test_record_dumps_its_options_read_only(context, tmp_path):
+    """`ros2 param list /record` answers (the node has parameter services): its options, read-only,
+    with the values of its arguments; a -p for one of them is refused in one line."""
+    options = record._parser().parse_args([str(tmp_path / "rec"), "--topics", "ir", "odom", "--episodes", "2"])
+    node = rclpy.create_node("record", namespace="/params_record", context=context)
+    try:
+        record.declare_options(node, options)
+        values, descriptors = ask(context, node)
+        check_table(values, descriptors, {
+            "output": str(tmp_path / "rec"), "topics": ["ir", "odom"], "all": False, "force": False, "time": "sim",
+            "duration": 0.0, "messages": 0, "episodes": 2, "chunk_size": 256 * 1024, "compression": "zstd",
+            "flush_period": 2.0}, set(record.PARAMETERS), {})
+        assert set(values) == set(record.PARAMETERS) | {"use_sim_time", "start_type_description_service"}
+    finally:
+        node.destroy_node()
+    node = rclpy.create_node("record", namespace="/params_record", context=context,
+                             parameter_overrides=[Parameter("duration", value=5.0)])
+    try:
+        with pytest.raises(UsageError, match=r"record takes its options as arguments \(--duration") as caught:
+            record.declare_options(node, options)
+        assert "\n" not in str(caught.value)
     finally:
         node.destroy_node()
 

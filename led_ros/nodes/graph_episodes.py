@@ -483,15 +483,22 @@ class GraphEngine:
     ``client``; every other attribute (demonstration learning, ``steps_per_trial``, ...) is the fast
     engine's.  The trials must be sim-addressable (``sim_trial``): use ``graph_task``.
     ``on_evaluate``, if given, is called with (params (P, n), trials, fitness (P, T)) after each
-    evaluation.
+    evaluation; ``on_episode``, if given, after each episode (the learner's progress reports).
     """
 
     def __init__(self, fast: Any, client: EpisodeClient, shape: NetworkShape, world: Any, task: str,
-                 on_evaluate: Callable[[np.ndarray, Any, np.ndarray], None] | None = None) -> None:
+                 on_evaluate: Callable[[np.ndarray, Any, np.ndarray], None] | None = None,
+                 on_episode: Callable[[], None] | None = None) -> None:
         self._fast = fast
         self.client, self.shape, self.world, self.task = client, shape, world, task
         self.on_evaluate = on_evaluate
+        self.on_episode = on_episode
         self.episodes = 0
+
+    def _episode_done(self) -> None:
+        self.episodes += 1
+        if self.on_episode is not None:
+            self.on_episode()
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._fast, name)
@@ -506,7 +513,7 @@ class GraphEngine:
             for t, (seed, index) in enumerate(addresses):
                 result = self.client.run(params[p], self.shape, self.world, seed, index, self.task)
                 fitness[p, t], steps[p, t] = result.fitness, result.steps
-                self.episodes += 1
+                self._episode_done()
         if self.on_evaluate is not None:
             self.on_evaluate(params, trials, fitness)
         return fitness, steps
@@ -542,12 +549,13 @@ class GraphEngine:
             seed, index = sim_trial(trials, t)
             result = self.client.run(learning.params, self.shape, self.world, seed, index, self.task, learning)
             fitness[t], steps[t] = result.fitness, result.steps
-            self.episodes += 1
+            self._episode_done()
         return fitness, steps
 
 
 def graph_task(task: Any, client: EpisodeClient,
-               on_evaluate: Callable[[np.ndarray, Any, np.ndarray], None] | None = None) -> Any:
+               on_evaluate: Callable[[np.ndarray, Any, np.ndarray], None] | None = None,
+               on_episode: Callable[[], None] | None = None) -> Any:
     """``task`` (a ``led_ros.tasks.Task``) with its fitness evaluations on the graph.
 
     Its engine becomes a ``GraphEngine``, and its trial sets sim sets: the set ``key`` becomes the sim
@@ -560,5 +568,5 @@ def graph_task(task: Any, client: EpisodeClient,
     def sim_sets(world: Any, key: int | Sequence[int], n: int) -> Any:
         return make_trials(world, graph_trial_seed(key), n)
 
-    engine = GraphEngine(task.engine, client, task.shape, task.world, task.name, on_evaluate)
+    engine = GraphEngine(task.engine, client, task.shape, task.world, task.name, on_evaluate, on_episode)
     return dataclasses.replace(task, engine=engine, spec=dataclasses.replace(task.spec, make_trials=sim_sets))
