@@ -188,12 +188,11 @@ def test_positioning_policy_matches_the_engine(graph, tmp_path):
         assert result["fitness"] == pytest.approx(own[0][index], rel=1e-6, abs=1e-9)
 
 
-def test_unknown_task_fails_the_reset_with_a_reason(graph):
-    sim = graph.add(SimNode, task="no-such-task", autostart=False)
-    response = graph.call(m.SERVICE_RESET)
-    assert not response.success
-    assert "no-such-task" in response.message and "positioning" in response.message
-    # Fixed at run time, the positioning task starts.
+def test_the_task_can_be_changed_at_run_time_and_an_unknown_one_is_refused(graph):
+    sim = graph.add(SimNode, autostart=False)
+    refused = sim.set_parameters([Parameter("task", value="no-such-task")])[0]
+    assert not refused.successful and "no-such-task" in refused.reason and "positioning" in refused.reason
+    # Set at run time, the positioning task starts.
     assert sim.set_parameters([Parameter("task", value="positioning")])[0].successful
     response = graph.call(m.SERVICE_RESET)
     assert response.success, response.message
