@@ -71,7 +71,6 @@ __all__ = [
     "ns_from_time",
     "odometry",
     "pose_from_odometry",
-    "quaternion_from_yaw",
     "result_fields",
     "result_from_msg",
     "result_json",
@@ -314,12 +313,6 @@ class ObservationAssembler:
 
 
 # --- Odometry ---------------------------------------------------------------------------------
-
-
-def quaternion_from_yaw(yaw: float) -> Quaternion:
-    """The rotation by ``yaw`` rad about +z (w >= 0 for yaw in [-pi, pi])."""
-    half = 0.5 * math.remainder(float(yaw), 2.0 * math.pi)
-    return Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half))
 
 
 def yaw_from_quaternion(q: Quaternion) -> float:

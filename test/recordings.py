@@ -1,4 +1,7 @@
-"""Recordings the tests derive from real ones: a recording's messages written again, one thing changed.
+"""Recordings the tests make: a controller's rollout recorded, or a real recording written again changed.
+
+``record_controller`` runs a controller on trials with an engine and writes the episodes as the node
+graph would have recorded them (``led_ros.bags.rollouts``).
 
 ``rerecord`` reads a recording (``led_ros.bags.reader``) and writes its messages, topics, QoS and
 times into a new one with ``BagWriter``: with every header stamp 0 (a driver that stamps
@@ -8,8 +11,37 @@ nothing), or stopped without finishing (an interrupted recording: no footer, no 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
-__all__ = ["rerecord"]
+import numpy as np
+
+from led_ros.core.network import NetworkShape
+
+__all__ = ["record_controller", "rerecord"]
+
+
+def record_controller(target: Path | str, task: str, world: Any, trials: Any, params: np.ndarray | None,
+                      shape: NetworkShape, *, trial_seed: int, first: int = 0, protocol: str = "random",
+                      engine: str = "fast", force: bool = False, namespace: str = "/") -> Path:
+    """Run a controller (``params`` None: the demonstrator) on ``trials`` with an engine and record it."""
+    from led_ros.bags.rollouts import episodes_from_pymunk, episodes_from_rollout, write_episodes
+    from led_ros.bags.writer import check_target
+    from led_ros.tasks import get_task
+
+    check_target(target, force)
+    spec = get_task(task)
+    if engine == "fast":
+        rollout = spec.fast_engine(world, shape).rollout(params, trials)
+        episodes = episodes_from_rollout(world, trials, rollout, params, shape, first)
+    else:
+        from led_ros.engines.pymunk_common import make_policy
+
+        slow = spec.pymunk_engine_class()(world)
+        policy = make_policy(params, shape)
+        runs = [slow.run_episode(policy, trials, k) for k in range(len(trials))]
+        episodes = episodes_from_pymunk(world, trials, runs, params, shape, first)
+    return write_episodes(target, task, world, episodes, trial_seed=trial_seed, protocol=protocol,
+                          namespace=namespace, force=force)
 
 
 def rerecord(source: Path, target: Path, *, zero_stamps: bool = False, finished: bool = True) -> Path:

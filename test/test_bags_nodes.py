@@ -37,11 +37,11 @@ from rclpy.serialization import serialize_message  # noqa: E402
 
 from led_ros import messages as m  # noqa: E402
 from led_ros.bags.reader import message_class, open_bag  # noqa: E402
-from led_ros.bags.rollouts import record_controller  # noqa: E402
 from led_ros.core.network import NetworkShape  # noqa: E402
 from led_ros.tasks.exploration.world import ExplorationConfig  # noqa: E402
 from led_ros.worlds.arena import make_trials  # noqa: E402
 import graph_processes  # noqa: E402
+from recordings import record_controller  # noqa: E402
 from deadlines import deadline
 from domains import domain_id
 

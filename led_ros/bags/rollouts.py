@@ -34,7 +34,7 @@ from led_ros.config import PAIRINGS
 from led_ros.core.network import NetworkShape, forward
 
 __all__ = ["Demonstrations", "EpisodeRecord", "demonstration_pairs", "episodes_from_pymunk", "episodes_from_rollout",
-           "record_controller", "topic_names", "write_episodes"]
+           "topic_names", "write_episodes"]
 
 @dataclass(frozen=True)
 class EpisodeRecord:
@@ -200,28 +200,6 @@ def write_episodes(target: Path | str, task: str, world: Any, episodes: Sequence
             bag.write(names[m.TOPIC_RESULT], m.result_msg(result, end), end)
             start = end + dt
     return bag.directory
-
-
-def record_controller(target: Path | str, task: str, world: Any, trials: Any, params: np.ndarray | None,
-                      shape: NetworkShape, *, trial_seed: int, first: int = 0, protocol: str = "random",
-                      engine: str = "fast", force: bool = False, namespace: str = "/") -> Path:
-    """Run a controller (``params`` None: the demonstrator) on ``trials`` with an engine and record it."""
-    from led_ros.tasks import get_task
-
-    check_target(target, force)
-    spec = get_task(task)
-    if engine == "fast":
-        rollout = spec.fast_engine(world, shape).rollout(params, trials)
-        episodes = episodes_from_rollout(world, trials, rollout, params, shape, first)
-    else:
-        from led_ros.engines.pymunk_common import make_policy
-
-        slow = spec.pymunk_engine_class()(world)
-        policy = make_policy(params, shape)
-        runs = [slow.run_episode(policy, trials, k) for k in range(len(trials))]
-        episodes = episodes_from_pymunk(world, trials, runs, params, shape, first)
-    return write_episodes(target, task, world, episodes, trial_seed=trial_seed, protocol=protocol,
-                          namespace=namespace, force=force)
 
 
 # --- Recorded demonstrations -----------------------------------------------------------------
