@@ -40,7 +40,7 @@ try:
 except ImportError:  # setuptools < 64: `pip install -e` runs `setup.py develop`
     pass
 else:
-    class editable_wheel(_editable_wheel):  # noqa: N801 (the command's own name)
+    class editable_wheel(_editable_wheel):  # the command's own name
         def _run_install(self, category):
             super()._run_install(category)
             if category == "data" and self.distribution.has_data_files():
@@ -79,7 +79,9 @@ setup(
         # led-ros reproduce --executor ray.
         "ray": ["ray>=2.9"],
         # rosbags: the second, independent reader the recording tests check led_ros's files with.
-        "test": ["pytest>=8.0", "pytest-timeout>=2.3", "pytest-xdist>=3.5", "ray>=2.9", "rosbags>=0.11"],
+        "test": ["pytest>=8.0", "pytest-timeout>=2.3", "pytest-xdist>=3.5", "ray>=2.9", "rosbags>=0.11",
+                 # scripts/test.sh's gate before pytest: ruff (ruff.toml) and mypy (setup.cfg [mypy]).
+                 "ruff>=0.17", "mypy>=2.4", "types-PyYAML>=6.0"],
         # scripts/mutate.sh (mutation testing) and the random-order check of the suite.
         "dev": ["mutmut>=3.8", "pytest-randomly>=5.1"],
     },

@@ -15,7 +15,8 @@ def compiled_sources() -> list[Path]:
     """The modules where compiled functions may live: the core, the shared world and engine
     pieces, and every task folder."""
     package = Path(__file__).parent
-    return sorted(path for folder in ("core", "worlds", "engines", "tasks") for path in (package / folder).rglob("*.py"))
+    folders = ("core", "worlds", "engines", "tasks")
+    return sorted(path for folder in folders for path in (package / folder).rglob("*.py"))
 
 
 # The numba settings this package chose (not the user): ``led_ros.bench --compare`` starts another

@@ -27,7 +27,7 @@ __all__ = ["Lateralisation", "action_difference", "lateralisation"]
 
 
 class Lateralisation(NamedTuple):
-    index: float  # 100 |L - R| / (L + R); NaN when there is no turn
+    index: float  # type: ignore[assignment]  # (shadows tuple.index) 100 |L - R| / (L + R); NaN when no turn
     left: int
     right: int
 

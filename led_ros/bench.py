@@ -55,8 +55,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -160,7 +161,8 @@ def _fast_figures(task: str, populations: dict[str, np.ndarray], seconds: float)
     figures = {}
     for name, population in populations.items():
         fast.evaluate(population, trials)  # compile, or load the cache
-        runs = [_rate(lambda: int(fast.evaluate_with_steps(population, trials)[1].sum()), seconds / REPEATS)
+        runs = [_rate(lambda population=population: int(fast.evaluate_with_steps(population, trials)[1].sum()),
+                      seconds / REPEATS)
                 for _ in range(REPEATS)]
         figures[name] = _summary([rate for rate, _ in runs])
         figures[name]["generation_seconds"] = float(np.median([per_call for _, per_call in runs]))
@@ -242,9 +244,9 @@ def _graph_figures(seconds: float) -> dict:
 
         # (b) the sim in a subprocess (the node as `led-ros node sim` runs it); the client here.
         log = tempfile.TemporaryFile()
-        proc = subprocess.Popen([sys.executable, "-m", "led_ros.nodes.sim", "--ros-args", "-r", f"__ns:={namespace}/across",
-                                 "-p", "autostart:=false", "--log-level", "warn"], env=dict(os.environ),
-                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=log,
+        proc = subprocess.Popen([sys.executable, "-m", "led_ros.nodes.sim", "--ros-args",
+                                 "-r", f"__ns:={namespace}/across", "-p", "autostart:=false", "--log-level", "warn"],
+                                env=dict(os.environ), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=log,
                                 preexec_fn=die_with_parent)  # no sim left spinning after a kill -9
         executor = make_executor(context=context)
         node = rclpy.create_node("bench_client", namespace=f"{namespace}/across", context=context,
@@ -283,7 +285,8 @@ def _graph_line(where: str, executor: str, rate: float | None, target: float, er
 
 
 def _range(figure: dict, scale: float, digits: int = 2) -> str:
-    return f"{figure['median'] / scale:.{digits}f} [{figure['min'] / scale:.{digits}f}-{figure['max'] / scale:.{digits}f}]"
+    median, low, high = (figure[key] / scale for key in ("median", "min", "max"))
+    return f"{median:.{digits}f} [{low:.{digits}f}-{high:.{digits}f}]"
 
 
 def paper_e_run_steps(task: str) -> int:
@@ -379,11 +382,12 @@ def run_bench(seconds: float = 2.0) -> dict:
     for k, (task, f) in enumerate(per_task.items()):
         where = f"1 core of {cpu}, vector gathers {report['vector_gathers']}" if k == 0 else "1 core"
         lines += [
-            f"{task}, fast engine, {f['shape']} network, {where}: M robot-steps/s, median [range] of "
-            f"{REPEATS}: N(0, 1) {_range(f['fast']['n01'], 1e6)}, trained {_range(f['fast']['trained'], 1e6)} "
-            f"({f['fast_generation_seconds'] * 1e3:.0f} ms per N(0, 1) generation of {f['population']} x {f['trials']} trials)",
-            f"{task}, pymunk engine, {f['shape']} network:       {f['pymunk_steps_per_s'] / 1e3:.1f} k robot-steps/s "
-            f"(fast / pymunk: {f['fast_over_pymunk']:.0f}x)",
+            (f"{task}, fast engine, {f['shape']} network, {where}: M robot-steps/s, median [range] of "
+             f"{REPEATS}: N(0, 1) {_range(f['fast']['n01'], 1e6)}, trained {_range(f['fast']['trained'], 1e6)} "
+             f"({f['fast_generation_seconds'] * 1e3:.0f} ms per N(0, 1) generation of {f['population']} x "
+             f"{f['trials']} trials)"),
+            (f"{task}, pymunk engine, {f['shape']} network:       {f['pymunk_steps_per_s'] / 1e3:.1f} k robot-steps/s "
+             f"(fast / pymunk: {f['fast_over_pymunk']:.0f}x)"),
         ]
     for task, steps in e_runs.items():
         lines.append(f"a paper-budget {task} E run ({steps / 1e6:.0f} M steps) needs about "
@@ -535,8 +539,8 @@ def compare_bench(rev: str, seconds: float = 2.0, repeats: int = REPEATS, tree: 
         workers = [_Worker(base, data, tmp), _Worker(here, data, tmp)]
         known = [set(worker.wait_ready()) for worker in workers]
         tasks = [task for task in TASK_NAMES if all(task in k for k in known)]  # tasks both trees have
-        figures, lines = {}, [f"1 core of {cpu_model()}: {rev} ({sha[:10]}) against this tree "
-                              f"({here}), median [range] of {repeats} interleaved repeats"]
+        figures, lines = {}, [(f"1 core of {cpu_model()}: {rev} ({sha[:10]}) against this tree "
+                               f"({here}), median [range] of {repeats} interleaved repeats")]
 
         def add(key: str, label: str, rates: list[list[float]], scale: float, unit: str, digits: int) -> None:
             ratios = [new / old for old, new in zip(*rates)]
@@ -547,12 +551,14 @@ def compare_bench(rev: str, seconds: float = 2.0, repeats: int = REPEATS, tree: 
 
         for task in tasks:
             for name in ("n01", "trained"):
-                rates = _interleaved(workers, repeats, lambda w: w.ask(task, name, seconds / repeats))
+                rates = _interleaved(workers, repeats,
+                                     lambda w, task=task, name=name: w.ask(task, name, seconds / repeats))
                 add(f"{task}/{name}", f"{task}, fast engine, {'N(0, 1)' if name == 'n01' else 'trained'}",
                     rates, 1e6, "M robot-steps/s", 2)
         if all("graph" in k for k in known):
             rates = _interleaved(workers, repeats, lambda w: w.ask("graph", "-", seconds))
-            for i, (key, where) in enumerate((("one_process", "one process"), ("across_processes", "across processes"))):
+            places = (("one_process", "one process"), ("across_processes", "across processes"))
+            for i, (key, where) in enumerate(places):
                 pairs = [(old[i], new[i]) for old, new in zip(*rates) if old[i] and new[i]]  # None: unavailable
                 if pairs:
                     add(f"graph/{key}", f"graph lockstep, {where}", [list(t) for t in zip(*pairs)], 1.0, "steps/s", 0)

@@ -11,12 +11,12 @@ import argparse
 import json
 import os
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from led_ros.config import CONDITIONS, TASKS, RunConfig, check_seed, load_run_config
-from led_ros.evaluation import PROTOCOLS
 from led_ros.errors import UsageError, os_error_line, sigterm_as_interrupt
+from led_ros.evaluation import PROTOCOLS
 from led_ros.tasks import DEFAULT_TASK
 
 __all__ = ["main"]
@@ -212,8 +212,8 @@ def _evaluate(args: argparse.Namespace) -> int:
         print(json.dumps(result))
     else:
         s = result["summary"]
-        print(f"{result['controller']} on {result['trials']} {args.protocol} {result['task']} trials (seed {args.seed}, "
-              f"{args.engine} engine): mean {s['mean']:.3f}  median {s['median']:.3f}  "
+        print(f"{result['controller']} on {result['trials']} {args.protocol} {result['task']} trials "
+              f"(seed {args.seed}, {args.engine} engine): mean {s['mean']:.3f}  median {s['median']:.3f}  "
               f"quartiles {s['q1']:.3f} .. {s['q3']:.3f}  min {s['min']:.3f}  max {s['max']:.3f}  "
               f"action difference from the demonstrator {result['action_difference']:.4f}")
         if "demonstrator_random_500" in result:

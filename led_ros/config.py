@@ -15,7 +15,7 @@ import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Union
+from typing import Any, Union, cast
 
 import yaml
 
@@ -48,7 +48,7 @@ __all__ = [
 TASKS = TASK_NAMES  # the registry's (led_ros.tasks.REGISTRY)
 
 
-def world_config_class(task: str) -> type:
+def world_config_class(task: str) -> Any:
     """The world configuration class of ``task``: the ``world`` section of a config is read with it."""
     return get_task(task).world
 
@@ -69,7 +69,7 @@ ACCUMULATIONS = ("trial-mean", "sum", "mean", "sequential", "sequential-batch")
 class XNESConfig:
     """xNES as the paper's Algorithm 1 (docs/choices.md gives the open points)."""
 
-    eta_cov: Union[str, float] = "authors-code"  # "paper" | "authors-code" | a number
+    eta_cov: str | float = "authors-code"  # "paper" | "authors-code" | a number
     eta_ind: float = 1.0
     popsize: int = 0  # 0: the paper's 4 + floor(3 ln p)
     initial_candidates: int = 100  # the start point is the best of this many N(0, 1) vectors
@@ -199,18 +199,20 @@ class RunConfig:
         if self.xnes.popsize < 0 or self.xnes.popsize == 1:
             raise UsageError(f"xnes.popsize must be 0 (automatic) or >= 2, got {shown(self.xnes.popsize)}")
         if self.demonstration.recording:
-            if self.condition not in ("d-offline", "ed") or (self.condition == "ed" and self.ed.demonstration != "offline"):
+            online_ed = self.condition == "ed" and self.ed.demonstration != "offline"
+            if self.condition not in ("d-offline", "ed") or online_ed:
                 raise UsageError("demonstration.recording (--demonstrations) applies to d-offline and to ed with "
                                  f"ed.demonstration offline, not to condition {self.condition}"
                                  + (" with ed.demonstration online" if self.condition == "ed" else ""))
         elif self.demonstration.allow_few_pairs:
             raise UsageError("demonstration.allow_few_pairs (--allow-few-pairs) applies only with "
                              "demonstration.recording (--demonstrations)")
-        for name, value in (("xnes.eta_ind", self.xnes.eta_ind),
-                            ("demonstration.learning_rate", self.demonstration.learning_rate),
-                            ("ed.learning_rate", self.ed.learning_rate)):
-            if not value > 0:
-                raise UsageError(f"{name} must be > 0, got {shown(value)}")
+        rates: tuple[tuple[str, float], ...] = (("xnes.eta_ind", self.xnes.eta_ind),
+                                                ("demonstration.learning_rate", self.demonstration.learning_rate),
+                                                ("ed.learning_rate", self.ed.learning_rate))
+        for name, rate in rates:
+            if not rate > 0:
+                raise UsageError(f"{name} must be > 0, got {shown(rate)}")
         try:
             self.world.validate()
         except ValueError as exc:
@@ -256,7 +258,7 @@ def _coerce(path: str, value: Any, hint: Any) -> Any:
     if dataclasses.is_dataclass(hint):
         if not isinstance(value, dict):
             raise UsageError(f"{path} must be a mapping, got {type(value).__name__}")
-        return from_dict(hint, value, prefix=f"{path}.")
+        return from_dict(cast(type, hint), value, prefix=f"{path}.")
     if origin in (Union, types.UnionType):
         for option in typing.get_args(hint):
             try:

@@ -8,8 +8,9 @@ import reprlib
 import signal
 import sys
 import threading
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any, Iterator
+from typing import Any
 
 __all__ = ["SHOWN_CHARACTERS", "UsageError", "cut", "die_with_parent", "errno_name", "os_error_line", "raise_interrupt",
            "shown", "shown_key", "sigterm_as_interrupt"]

@@ -115,5 +115,6 @@ def evaluate_controller(task: str | None, controller: str, trials: int | None, s
                                                  force=force))
     if protocol == "systematic":
         reference = spec.make_trials(world, seed, DEMONSTRATOR_REFERENCE_TRIALS)
-        result["demonstrator_random_500"] = float(spec.fast_engine(world, shape).evaluate_demonstrator(reference).mean())
+        demonstrator = spec.fast_engine(world, shape).evaluate_demonstrator(reference)
+        result["demonstrator_random_500"] = float(demonstrator.mean())
     return result

@@ -26,8 +26,9 @@ from __future__ import annotations
 import array
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time

@@ -18,11 +18,12 @@ YAML reads but Python cannot build (an integer of more than 4300 digits, a 13th 
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import yaml
 from yaml.composer import ComposerError
 from yaml.constructor import ConstructorError
+from yaml.error import Mark
 from yaml.nodes import MappingNode, Node
 
 from led_ros.errors import cut, shown
@@ -40,11 +41,12 @@ class StrictLoader(yaml.SafeLoader):
         super().__init__(stream)
         self._depth = 0
 
-    def compose_node(self, parent: Node | None, index: Any) -> Node:
+    def compose_node(self, parent: Node | None, index: Any) -> Node | None:
         event = self.peek_event()
         if isinstance(event, yaml.AliasEvent):
-            raise ComposerError(None, None, f"found the alias *{cut(event.anchor)}: led_ros reads YAML without "
-                                            "aliases", event.start_mark)
+            mark = cast(Mark, event.start_mark)  # the pure-Python SafeLoader's marks
+            raise ComposerError(None, None, f"found the alias *{cut(event.anchor or '')}: led_ros reads YAML without "
+                                            "aliases", mark)
         if self._depth >= MAX_NESTING:
             raise ComposerError(None, None, f"nested more than {MAX_NESTING} levels deep", event.start_mark)
         self._depth += 1
@@ -79,7 +81,7 @@ class StrictLoader(yaml.SafeLoader):
 def load(text: str) -> Any:
     """The data of the YAML document ``text``; a ``yaml.YAMLError`` for anything ``StrictLoader``
     refuses, as for a syntax error."""
-    return yaml.load(text, Loader=StrictLoader)  # noqa: S506 (a SafeLoader)
+    return yaml.load(text, Loader=StrictLoader)  # a SafeLoader
 
 
 def problem(exc: yaml.YAMLError) -> str:

@@ -23,7 +23,6 @@ import time
 
 import numpy as np
 
-
 PARTS = ("evaluate", "learn", "record")  # a task's kernels in three shares of about equal compile time
 
 
@@ -73,7 +72,8 @@ def main(argv: list[str] | None = None) -> int:
             self.exit(2, f"warm_kernels: error: {message}\n")
 
     parser = Parser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--jobs", type=int, default=min(os.cpu_count() or 1, 4), help="processes (default: cores, at most 4)")
+    parser.add_argument("--jobs", type=int, default=min(os.cpu_count() or 1, 4),
+                        help="processes (default: cores, at most 4)")
     parser.add_argument("--claim", metavar="DIR", help=argparse.SUPPRESS)  # a child: take parts not yet taken
     args = parser.parse_args(argv)
     if args.jobs < 1:

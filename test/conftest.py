@@ -7,7 +7,9 @@
   status and stderr are the real ones;
 * ``trained_run``: one tiny E&D run trained once per session (its directory must not be modified:
   copy it with ``copy_run`` first);
-* ``snapshot``: the bytes and mtimes of every file under a directory, to prove nothing changed.
+* ``snapshot``: the bytes and mtimes of every file under a directory, to prove nothing changed;
+* ``processes``: a list to append started processes to (anything with ``stop()``, such as
+  test_learner's ``Process``); each is stopped at teardown.
 """
 
 from __future__ import annotations
@@ -17,14 +19,15 @@ import shutil
 import signal
 import subprocess
 import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Callable
 
 import pytest
 import yaml
 
 from deadlines import deadline
 from domains import domain_id
+
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_configure(config: pytest.Config) -> None:
@@ -156,6 +159,14 @@ def snapshot(root: Path) -> dict[str, tuple[bytes, int]]:
 @pytest.fixture(name="snapshot")
 def snapshot_fixture() -> Callable[[Path], dict[str, tuple[bytes, int]]]:
     return snapshot
+
+
+@pytest.fixture
+def processes() -> Iterator[list]:
+    started: list = []
+    yield started
+    for proc in started:
+        proc.stop()
 
 
 @pytest.fixture(scope="session")

@@ -18,7 +18,7 @@ it happens later, not differently, so every deadline is ``deadline(seconds)``: t
 from __future__ import annotations
 
 import os
-from typing import Mapping
+from collections.abc import Mapping
 
 __all__ = ["SCALE", "deadline", "machine_scale"]
 

@@ -10,18 +10,18 @@ import itertools
 import json
 import os
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rclpy.parameter import Parameter
-from diagnostic_msgs.msg import DiagnosticArray
 from std_srvs.srv import Trigger
 
 import graph_processes
-from led_ros.nodes._ros import make_executor
 from led_ros import messages as m
-from led_ros.nodes import qos  # noqa: E402
+from led_ros.nodes import qos
+from led_ros.nodes._ros import make_executor
 from led_ros.nodes.sim import SimNode
 
 _namespaces = itertools.count()
@@ -39,8 +39,8 @@ class Graph:
                                        start_parameter_services=False)
         self.executor.add_node(self.probe)
         self.results: list[dict] = []
-        self.probe.create_subscription(DiagnosticArray, m.TOPIC_RESULT, lambda msg: self.results.append(m.result_from_msg(msg)),
-                                       qos.STREAM)
+        self.probe.create_subscription(DiagnosticArray, m.TOPIC_RESULT,
+                                       lambda msg: self.results.append(m.result_from_msg(msg)), qos.STREAM)
         self.clients = {name: self.probe.create_client(Trigger, name)
                         for name in (m.SERVICE_RESET, m.SERVICE_END, m.SERVICE_STATUS)}
 

@@ -15,14 +15,14 @@ import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # before rclpy.init (rcl reads it there)
 
-from led_ros.config import RunConfig, load_run_config  # noqa: E402
-from led_ros.core.controller import Controller, load_controller, save_controller  # noqa: E402
-from led_ros.core.network import NetworkShape  # noqa: E402
-from led_ros.core.training import train  # noqa: E402
-from led_ros.engines.pymunk_common import NetworkPolicy  # noqa: E402
-from led_ros.tasks import get_task  # noqa: E402
-from led_ros.tasks.avoidance.world import AvoidanceConfig, demonstrator_speeds, step_fitness  # noqa: E402
-from led_ros.worlds.arena import make_trials  # noqa: E402
+from led_ros.config import RunConfig, load_run_config
+from led_ros.core.controller import Controller, load_controller, save_controller
+from led_ros.core.network import NetworkShape
+from led_ros.core.training import train
+from led_ros.engines.pymunk_common import NetworkPolicy
+from led_ros.tasks import get_task
+from led_ros.tasks.avoidance.world import AvoidanceConfig, demonstrator_speeds, step_fitness
+from led_ros.worlds.arena import make_trials
 
 SPEC = get_task("avoidance")
 SHAPE = NetworkShape(6, 6, 2)
@@ -96,7 +96,8 @@ def test_the_fitness_is_the_mean_of_the_steps_terms(short):
     backwards = np.zeros(SHAPE.n_params)
     backwards[-2:] = -20.0  # output biases: both wheels at full speed backwards
     absolute = SPEC.fast_engine(dataclasses.replace(world, fitness_speed="absolute"), SHAPE)
-    signed_fitness, absolute_fitness = engine.rollout(backwards, trials).fitness, absolute.rollout(backwards, trials).fitness
+    signed_fitness = engine.rollout(backwards, trials).fitness
+    absolute_fitness = absolute.rollout(backwards, trials).fitness
     assert (signed_fitness < 0).all() and np.array_equal(absolute_fitness, -signed_fitness)
 
 

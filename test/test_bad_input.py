@@ -27,8 +27,8 @@ import shutil
 import signal
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import pytest
 import yaml
@@ -185,7 +185,8 @@ CASES = {
         "train", lambda w: led("train", "--config", w.file("big.yaml", f"task: {'x' * 50_000_000}\n"), "--out", "out"),
         "config big.yaml is larger than 1 MiB: not a led_ros YAML file"),
     "train iterations a 5000-digit hex integer in the config": case(
-        "train", lambda w: led("train", "--config", w.file("hex.yaml", f"iterations: 0x{'f' * 5000}\n"), "--out", "out"),
+        "train",
+        lambda w: led("train", "--config", w.file("hex.yaml", f"iterations: 0x{'f' * 5000}\n"), "--out", "out"),
         "iterations must be a positive integer up to 2**31 - 1", "got <an integer of 20000 bits>"),
     "train xnes: null in the config": case(
         "train", lambda w: led("train", "--config", w.config("null.yaml", xnes=None), "--out", "out"),
@@ -393,7 +394,8 @@ CASES = {
         "learner", lambda w: learner(w, f"config:={w.file('pretty.yaml', 'pretty: yes')}"),
         "unknown config key pretty", "iterations"),
     "learner out:= an existing file": case(
-        "learner", lambda w: learner(w, f"out:={w.file('notes', 'mine')}"), "--out notes exists and is not a directory"),
+        "learner", lambda w: learner(w, f"out:={w.file('notes', 'mine')}"),
+        "--out notes exists and is not a directory"),
     "learner truncated checkpoint.npz in an unfinished run": case(
         "learner", lambda w: (w.run(), (w.root / "run/summary.json").unlink(),
                               w.cut("run/checkpoint.npz", "run/checkpoint.npz", 500),

@@ -23,6 +23,9 @@ import numpy as np
 import pytest
 import yaml
 
+from deadlines import deadline
+from domains import domain_id
+from graph_processes import executable
 from led_ros.bags import reader as bag_reader
 from led_ros.bags.reader import BagError, open_bag
 from led_ros.bags.rollouts import (
@@ -42,9 +45,6 @@ from led_ros.tasks import get_task
 from led_ros.tasks.exploration.world import ExplorationConfig
 from led_ros.tasks.positioning.world import PositioningConfig, make_post_trials
 from led_ros.worlds.arena import make_trials as exploration_trials
-from deadlines import deadline
-from domains import domain_id
-from graph_processes import executable
 from recordings import rerecord
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -118,7 +118,8 @@ def check_episodes(decoded: dict[str, list], episodes, task: str, world, by: str
         "/ir": slice(0, 8), "/camera/red": slice(8, 20), "/camera/blue": slice(20, 32)}
     expected_topics = dict(GRAPH_TOPICS)
     if task == "positioning":
-        expected_topics.update({"/camera/red": "sensor_msgs/msg/LaserScan", "/camera/blue": "sensor_msgs/msg/LaserScan"})
+        expected_topics.update({"/camera/red": "sensor_msgs/msg/LaserScan",
+                                "/camera/blue": "sensor_msgs/msg/LaserScan"})
     assert set(decoded) == set(expected_topics), by
     for topic, entries in decoded.items():
         types = {e[-2] if by == "mcap_ros2" else e[1] for e in entries}
@@ -170,10 +171,10 @@ def check_episodes(decoded: dict[str, list], episodes, task: str, world, by: str
             teach = decoded["/teaching_input"][cursor["/teaching_input"]]
             cursor["/cmd_vel"] += 1
             cursor["/teaching_input"] += 1
-            l, r = e.commands[k]
+            left, right = e.commands[k]
             assert cmd[0] == t
-            assert math.isclose(cmd[-1].linear.x, 0.5 * (l + r), abs_tol=1e-15)
-            assert math.isclose(cmd[-1].angular.z, (r - l) / axle, abs_tol=1e-12)
+            assert math.isclose(cmd[-1].linear.x, 0.5 * (left + right), abs_tol=1e-15)
+            assert math.isclose(cmd[-1].angular.z, (right - left) / axle, abs_tol=1e-12)
             lt, rt = e.teaching[k]
             assert teach[0] == t and ns(teach[-1].header.stamp) == t and teach[-1].header.frame_id == "base_link"
             assert math.isclose(teach[-1].twist.angular.z, (rt - lt) / axle, abs_tol=1e-12)
@@ -322,8 +323,8 @@ def test_file_layout_is_rosbag2s(serialized):
     with Reader(bag_dir) as bag:  # rosbags' rosbag2 reader: metadata.yaml, QoS and hashes
         assert bag.message_count == stats.message_count
         assert {c.topic: c.digest for c in bag.connections} == {t: type_hash(v) for t, v in GRAPH_TOPICS.items()}
-        assert [q.reliability.name for q in next(c for c in bag.connections if c.topic == "/clock").ext.offered_qos_profiles] \
-            == ["BEST_EFFORT"]
+        clock = next(c for c in bag.connections if c.topic == "/clock")
+        assert [q.reliability.name for q in clock.ext.offered_qos_profiles] == ["BEST_EFFORT"]
 
 
 def test_offered_qos_yaml_is_rosbag2s_serialisation():
@@ -477,7 +478,8 @@ def rosbag2_style_file(path: Path, *, version: int = 9, start_wall: int = 1_700_
     for k in range(200):
         wall = start_wall + k * 50_000_000 + 123
         stamp = m.time_from_ns(k * DT)
-        writer.add_message(channels["/ir"], wall, serialize_message(m.ir_scan(rollout.ir[0, k], layout, stamp)), wall + 1)
+        writer.add_message(channels["/ir"], wall, serialize_message(m.ir_scan(rollout.ir[0, k], layout, stamp)),
+                           wall + 1)
         writer.add_message(channels["/odom"], wall + 5, serialize_message(
             m.odometry(rollout.poses[0, k], 0.0, 0.0, stamp)), wall + 6)
         if k % 3 == 0:  # a teleop sending a command every third step, 20 ms after the scan
@@ -527,7 +529,8 @@ def test_reads_a_rosbags_written_mcap_bag(tmp_path):
     Odometry = store.types["nav_msgs/msg/Odometry"]
     Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
     Pose, Point, Quaternion = (store.types[f"geometry_msgs/msg/{n}"] for n in ("Pose", "Point", "Quaternion"))
-    PoseCov, TwistCov = store.types["geometry_msgs/msg/PoseWithCovariance"], store.types["geometry_msgs/msg/TwistWithCovariance"]
+    PoseCov = store.types["geometry_msgs/msg/PoseWithCovariance"]
+    TwistCov = store.types["geometry_msgs/msg/TwistWithCovariance"]
     Twist, Vector3 = store.types["geometry_msgs/msg/Twist"], store.types["geometry_msgs/msg/Vector3"]
     with Writer(tmp_path / "theirs", version=9, storage_plugin=StoragePlugin.MCAP) as bag:
         connection = bag.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=store)
@@ -795,7 +798,7 @@ def claimed_whole_verdict(bag_dir: Path, whole: list[tuple[str, int]]) -> str:
             reader = make_reader(handle)
             by_mcap = [channel.topic for _, channel, _ in reader.iter_messages()]
             statistics = reader.get_summary().statistics.message_count
-    except Exception as exc:  # whatever either reader raises on a damaged file
+    except Exception as exc:  # noqa: BLE001 (whatever either reader raises on a damaged file)
         return f"claims {claimed['message_count']} messages but is unreadable: {type(exc).__name__}: {exc}"
     ours = open_bag(bag_dir)
     read = {"rosbags": len(by_rosbags), "mcap": len(by_mcap), "mcap statistics": statistics,
@@ -877,7 +880,8 @@ def bad_recordings(tmp_path: Path) -> dict[str, tuple[Path, str]]:
         bag.write("/clock", Clock(), 0)
     unknown = tmp_path / "unknown_type"
     with BagWriter(unknown) as bag:
-        bag.add_topic("/odom", "foo_msgs/msg/Pose2D", [QosSpec()], "RIHS01_" + "0" * 64, definition="float64 x\nfloat64 y\n")
+        bag.add_topic("/odom", "foo_msgs/msg/Pose2D", [QosSpec()], "RIHS01_" + "0" * 64,
+                      definition="float64 x\nfloat64 y\n")
         bag.write("/odom", b"\x00\x01\x00\x00" + bytes(16), 0)
     undecodable = tmp_path / "idl_only.mcap"  # a schema in an encoding no reader here decodes
     from mcap.writer import Writer
@@ -1030,8 +1034,8 @@ def test_train_with_demonstrations(tmp_path):
     out = tmp_path / "bad"
     for args, text in ((["--condition", "e", "--demonstrations", str(recording)], "applies to d-offline"),
                        (["--condition", "d-offline", "--demonstrations", str(tmp_path / "none")], "does not exist"),
-                       (["--condition", "d-offline", "--demonstrations", str(mcap_file(SAMPLE).parent / "metadata.yaml")],
-                        "not an MCAP file")):
+                       (["--condition", "d-offline", "--demonstrations",
+                         str(mcap_file(SAMPLE).parent / "metadata.yaml")], "not an MCAP file")):
         proc = run([sys.executable, "-m", "led_ros", "train", "--out", str(out), "--iterations", "1", *args])
         assert proc.returncode == 2 and text in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
         assert not out.exists()
@@ -1073,8 +1077,8 @@ def test_a_recording_where_the_learner_drove_teaches_the_teachers_answers(tmp_pa
     want, _ = train_patterns(before, pairs.all_inputs, teacher, 0.2, SHAPE6)
     np.testing.assert_allclose(learned, want, rtol=0, atol=1e-12)
     assert condition.notes[-1].endswith("(each observation paired with the teaching_input of its stamp)")
-    proc = run([sys.executable, "-m", "led_ros", "train", "--condition", "d-offline", "--seed", "4", "--iterations", "1",
-                "--demonstrations", str(recording), "--out", str(tmp_path / "said")])
+    proc = run([sys.executable, "-m", "led_ros", "train", "--condition", "d-offline", "--seed", "4",
+                "--iterations", "1", "--demonstrations", str(recording), "--out", str(tmp_path / "said")])
     assert proc.returncode == 0, proc.stderr
     assert "(each observation paired with the teaching_input of its stamp)" in proc.stdout + proc.stderr
 
@@ -1128,8 +1132,8 @@ def test_pairs_a_rosbag2_lockstep_recording_in_publication_order(tmp_path):
     for k in range(300):
         published_ir, published_cmd = wall + k * 1_000_000, wall + k * 1_000_000 + 400_000
         clock = max(0, k - 1) * DT  # the recorder's sim clock is a step behind
-        l, r = rollout.teaching[0, k]
-        cmd = serialize_message(m.twist_msg(*m.wheels_to_twist(l, r, world.axle)))
+        left, right = rollout.teaching[0, k]
+        cmd = serialize_message(m.twist_msg(*m.wheels_to_twist(left, right, world.axle)))
         scan = serialize_message(m.ir_scan(rollout.ir[0, k], layout, m.time_from_ns(k * DT)))
         records = [("/cmd_vel", cmd, published_cmd), ("/ir", scan, published_ir)]  # the command arrived first
         for topic, data, published in (records if k % 2 else records[::-1]):
@@ -1181,8 +1185,8 @@ def test_a_pairing_that_yields_few_pairs_is_refused_unless_allowed(serialized, t
             "anyway, use --allow-few-pairs (demonstration.allow_few_pairs)")
         allowed = demonstration_pairs(unstamped, "exploration", world, pairing=pairing, allow_few_pairs=True)
         assert allowed.n == len(episodes)
-        assert allowed.warnings == (f"{str(refused.value).split(';')[0]} (learning from them: "
-                                    "demonstration.allow_few_pairs)",)
+        assert allowed.warnings == ((f"{str(refused.value).split(';')[0]} (learning from them: "
+                                     "demonstration.allow_few_pairs)"),)
     cut = rerecord(bag_dir, tmp_path / "cut", finished=False)
     recovered = demonstration_pairs(cut, "exploration", world)
     assert recovered.n == steps and len(recovered.warnings) == 1 and "was cut short" in recovered.warnings[0]

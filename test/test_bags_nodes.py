@@ -24,26 +24,26 @@ import re
 import signal
 import subprocess
 import time
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
 
 import numpy as np
 import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # the probe's own participant
 
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from rclpy.serialization import serialize_message  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 
-from led_ros import messages as m  # noqa: E402
-from led_ros.bags.reader import message_class, open_bag  # noqa: E402
-from led_ros.core.network import NetworkShape  # noqa: E402
-from led_ros.tasks.exploration.world import ExplorationConfig  # noqa: E402
-from led_ros.worlds.arena import make_trials  # noqa: E402
-import graph_processes  # noqa: E402
-from recordings import record_controller  # noqa: E402
+import graph_processes
 from deadlines import deadline
 from domains import domain_id
+from led_ros import messages as m
+from led_ros.bags.reader import message_class, open_bag
+from led_ros.core.network import NetworkShape
+from led_ros.tasks.exploration.world import ExplorationConfig
+from led_ros.worlds.arena import make_trials
+from recordings import record_controller
 
 DOMAIN_ID = domain_id("bags-nodes")
 TRIAL = {"seed": 6, "index": 2, "steps": 200}
@@ -162,7 +162,8 @@ def test_record_and_replay_executables_resolve_like_ros2_run():
     for exe in ("record", "replay"):
         path = graph_processes.executable(exe)
         assert path.is_file() and os.access(path, os.X_OK), path
-        done = subprocess.run([str(path), "--help"], env=graph_processes.node_env(DOMAIN_ID), capture_output=True, text=True, timeout=60)
+        done = subprocess.run([str(path), "--help"], env=graph_processes.node_env(DOMAIN_ID), capture_output=True,
+                              text=True, timeout=60)
         assert done.returncode == 0 and "usage" in done.stdout.lower(), done.stderr
 
 
@@ -375,8 +376,9 @@ def test_replay_into_a_live_subscriber(graph, tmp_path):
     for topic in TOPICS:
         info = bag.topics[topic]
         latched = info.qos[0].durability == "transient_local"
-        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT if info.qos[0].reliability == "best_effort"
-                         else ReliabilityPolicy.RELIABLE,
+        best_effort = info.qos[0].reliability == "best_effort"
+        qos = QoSProfile(depth=1000,
+                         reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
         probe.subscriptions.append(probe.node.create_subscription(
             message_class(info.type), f"/replayed{topic}",
@@ -687,7 +689,8 @@ def test_a_late_teaching_input_does_not_hide_the_step_a_command_answers():
     writer = _Writer()
     recorder = RecorderNode(_NoGraph(), writer, [], False, "sim", {}, 0.0, log=lambda line: None)
     types = {"/ir": LaserScan, "/clock": Clock, "/odom": Odometry, "/teaching_input": TwistStamped, "/cmd_vel": Twist}
-    callbacks = {topic: recorder._callback(topic, stamp_offset(cls), False, False, True) for topic, cls in types.items()}
+    callbacks = {topic: recorder._callback(topic, stamp_offset(cls), False, False, True)
+                 for topic, cls in types.items()}
     ms = 1_000_000
     t0 = time.time_ns() - 5000 * ms  # publication times (source), in the order the graph published
     arrivals = [("/ir", 0, 0), ("/odom", 0, 1), ("/clock", 0, 2),

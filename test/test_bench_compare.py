@@ -3,9 +3,9 @@
 The trees are two commits of a small git repository holding a stand-in ``led_ros`` with the parts
 the bench's worker uses (RunConfig, NetworkShape, the task registry, a fast engine, the graph
 figures).  Its engine reports exactly RATE robot-steps per second of wall time, whatever the
-machine's load (to the bench loop's own time between calls), and its graph figures are constants; the newer commit is twice as fast in the
-engine and three times in the graph.  So the ratios are known exactly, and the test checks their
-direction, the interleaving and the git plumbing, not a speed.
+machine's load (to the bench loop's own time between calls), and its graph figures are constants; the
+newer commit is twice as fast in the engine and three times in the graph.  So the ratios are known
+exactly, and the test checks their direction, the interleaving and the git plumbing, not a speed.
 """
 
 from __future__ import annotations

@@ -15,16 +15,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 import yaml
 
+from deadlines import deadline
 from led_ros.cli import main
 from led_ros.config import CONDITIONS, RunConfig, XNESConfig, from_dict
 from led_ros.core.network import NetworkShape
 from led_ros.tasks.exploration.fast_engine import FastExplorationEngine
 from led_ros.tasks.exploration.world import ExplorationConfig
 from led_ros.worlds.arena import make_trials
-from deadlines import deadline
 
 SUMMARY_STATS = ("mean", "median", "q1", "q3", "min", "max")
 

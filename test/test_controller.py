@@ -17,8 +17,10 @@ from led_ros.core.controller import Controller, load_controller, save_controller
 from led_ros.core.network import NetworkShape
 from led_ros.errors import UsageError
 
+KHEPERA = NetworkShape(6, 6, 2)
 
-def controller(shape: NetworkShape = NetworkShape(6, 6, 2)) -> Controller:
+
+def controller(shape: NetworkShape = KHEPERA) -> Controller:
     params = np.random.default_rng(2).standard_normal(shape.n_params)
     return Controller(params, shape, "exploration", "ed", 3, 51.5, {"iterations": 7})
 

@@ -29,14 +29,14 @@ import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from geometry_msgs.msg import Twist  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
 
-import graph_processes  # noqa: E402
+import graph_processes
 from deadlines import deadline
-from domains import domain_id  # noqa: E402
-from led_ros import messages as m  # noqa: E402
-from led_ros.nodes import qos  # noqa: E402
+from domains import domain_id
+from led_ros import messages as m
+from led_ros.nodes import qos
 
 DOCS = Path(__file__).resolve().parents[1] / "msg_docs"
 DOMAIN_ID = domain_id("docs-examples")

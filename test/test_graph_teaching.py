@@ -21,23 +21,23 @@ import yaml
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
-import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
+import rclpy
+from rclpy.context import Context
+from rclpy.parameter import Parameter
 
 from deadlines import deadline
-from domains import domain_id  # noqa: E402
-from led_ros.nodes._ros import make_executor  # noqa: E402
-from led_ros.config import load_run_config  # noqa: E402
-from led_ros.core.controller import load_controller  # noqa: E402
-from led_ros.core.network import NetworkShape, forward  # noqa: E402
-from led_ros.core.patterns import Driver  # noqa: E402
-from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
-from led_ros.nodes.graph_episodes import EpisodeClient, GraphEngine, SimUnavailable  # noqa: E402
-from led_ros.nodes.sim import SimNode  # noqa: E402
-from led_ros.tasks import get_task  # noqa: E402
-from led_ros.tasks.exploration.world import demonstrator_speeds  # noqa: E402
-from test_learner import Process, final_visible_fitness, learner, processes  # noqa: E402,F401 (a fixture)
+from domains import domain_id
+from led_ros.config import load_run_config
+from led_ros.core.controller import load_controller
+from led_ros.core.network import NetworkShape, forward
+from led_ros.core.patterns import Driver
+from led_ros.nodes._ros import make_executor
+from led_ros.nodes.demonstrator import DemonstratorNode
+from led_ros.nodes.graph_episodes import EpisodeClient, GraphEngine, SimUnavailable
+from led_ros.nodes.sim import SimNode
+from led_ros.tasks import get_task
+from led_ros.tasks.exploration.world import demonstrator_speeds
+from test_learner import Process, final_visible_fitness, learner
 
 STEPS = 60  # per trial: short episodes keep the graph tests fast
 

@@ -16,8 +16,8 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import pytest
@@ -25,25 +25,25 @@ import yaml
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # the probes' own DDS participants
 
-import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from std_msgs.msg import Float64, Float64MultiArray  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import Trigger
 
-from led_ros.nodes._ros import make_executor  # noqa: E402
-from led_ros.cli import main as cli_main  # noqa: E402
-from led_ros.config import load_run_config  # noqa: E402
-from led_ros.core.network import NetworkShape  # noqa: E402
-from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
-from led_ros.nodes.graph_episodes import EpisodeClient, graph_trial_seed  # noqa: E402
-from led_ros.nodes.learner import PARAMETERS, PROGRESS_FIELDS, Reporter, train_with_graph  # noqa: E402
-from led_ros.nodes.sim import SimNode  # noqa: E402
-from led_ros.tasks.exploration.pymunk_engine import PymunkExplorationEngine  # noqa: E402
 from deadlines import deadline
 from domains import domain_id
+from led_ros.cli import main as cli_main
+from led_ros.config import load_run_config
+from led_ros.core.network import NetworkShape
+from led_ros.nodes._ros import make_executor
+from led_ros.nodes.demonstrator import DemonstratorNode
+from led_ros.nodes.graph_episodes import EpisodeClient, graph_trial_seed
+from led_ros.nodes.learner import PARAMETERS, PROGRESS_FIELDS, Reporter, train_with_graph
+from led_ros.nodes.sim import SimNode
+from led_ros.tasks.exploration.pymunk_engine import PymunkExplorationEngine
 
 AMENT_PREFIX_PATH = os.pathsep.join(dict.fromkeys(
     [sys.prefix] + [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]))
@@ -238,14 +238,6 @@ def probe_factory():
         probe.close()
 
 
-@pytest.fixture
-def processes():
-    started: list[Process] = []
-    yield started
-    for proc in started:
-        proc.stop()
-
-
 # --- the learner as a process -------------------------------------------------------------------------------
 
 
@@ -276,7 +268,8 @@ def test_learner_process_graph_progress_and_bit_identical_results(tmp_path, prob
     assert probe.until(lambda: nodes <= set(probe.node.get_node_names_and_namespaces()), 30), proc.stderr()[-2000:]
     topics = {"/ir": "sensor_msgs/msg/LaserScan", "/odom": "nav_msgs/msg/Odometry",
               "/cmd_vel": "geometry_msgs/msg/Twist", "/teaching_input": "geometry_msgs/msg/TwistStamped",
-              "/episode/result": "diagnostic_msgs/msg/DiagnosticArray", "/markers": "visualization_msgs/msg/MarkerArray",
+              "/episode/result": "diagnostic_msgs/msg/DiagnosticArray",
+              "/markers": "visualization_msgs/msg/MarkerArray",
               "/clock": "rosgraph_msgs/msg/Clock", "/training/progress": "std_msgs/msg/Float64MultiArray"}
     assert probe.until(lambda: topics.keys() <= dict(probe.node.get_topic_names_and_types()).keys(), 20)
     seen = dict(probe.node.get_topic_names_and_types())
@@ -490,7 +483,8 @@ def test_bad_parameters_exit_2_with_one_line(tmp_path):
         "unknown backend": (["backend:=warp"], "unknown backend 'warp'"),
         "bad teacher": (["teacher:=no spaces"], "teacher must be a topic name"),
     }
-    procs = {key: learner(*params, f"out:={out}", domain=domain_id("learner-214"), logs=tmp_path, name=key.replace(" ", "-"))
+    procs = {key: learner(*params, f"out:={out}", domain=domain_id("learner-214"), logs=tmp_path,
+                          name=key.replace(" ", "-"))
              for key, (params, _) in runs.items()}
     for key, proc in procs.items():
         code = proc.wait(60)
@@ -546,9 +540,10 @@ def test_backend_graph_fitness_is_the_pymunk_engines(tmp_path):
         statuses: list = []
         reporter = Reporter(config, "graph", said.append, statuses.append)
         started = time.perf_counter()
-        summary = train_with_graph(config, tmp_path / "run", backend="graph", client=client, log=lambda _l: None,
-                                   warn=lambda _l: None, on_evaluate=lambda p, trials, f: evaluations.append((p.copy(), trials, f.copy())),
-                                   on_iteration=lambda record, _best: reporter.iteration_done(record), reporter=reporter)
+        summary = train_with_graph(
+            config, tmp_path / "run", backend="graph", client=client, log=lambda _l: None, warn=lambda _l: None,
+            on_evaluate=lambda p, trials, f: evaluations.append((p.copy(), trials, f.copy())),
+            on_iteration=lambda record, _best: reporter.iteration_done(record), reporter=reporter)
         seconds = time.perf_counter() - started
     finally:
         for n in (sim, demo, node):
@@ -571,8 +566,8 @@ def test_backend_graph_fitness_is_the_pymunk_engines(tmp_path):
     # The reporter said each phase as it began, then its first episode, with the measured rate.
     assert said[0] == ("choosing the initial individual: the best of 3 random candidates on 2 trials (6 episodes "
                        "through the sim; the time it takes follows from the first episode's)"), said
-    assert re.fullmatch(r"choosing the initial individual: 1 of 6 episodes, [0-9.]+ episodes/s, about [0-9.]+ (s|min) left",
-                        said[1]), said
+    assert re.fullmatch(r"choosing the initial individual: 1 of 6 episodes, [0-9.]+ episodes/s, "
+                        r"about [0-9.]+ (s|min) left", said[1]), said
     # Iteration 1's episodes: 2 of demonstration learning, then 17 samples on 2 trials.
     firsts = [line for line in said if line.startswith("iteration 1 of 2: ") and "through the sim, about" in line]
     assert firsts and "17 samples on 2 trials (34 episodes" in " ".join(firsts), said

@@ -276,7 +276,7 @@ def test_forward_rejects_bad_shapes(params: np.ndarray, inputs: np.ndarray, mess
 @pytest.mark.parametrize(
     "function", [gradient, backprop_online, backprop_batch, mean_squared_error]
 )
-def test_training_functions_reject_bad_data(function) -> None:  # noqa: ANN001
+def test_training_functions_reject_bad_data(function) -> None:
     params, inputs, targets = random_problem(KHEPERA, n_patterns=3, seed=9)
     if function in (backprop_online, backprop_batch):  # the ones with a learning rate
         function = functools.partial(function, lr=0.2)

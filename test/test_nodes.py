@@ -1,7 +1,8 @@
 """The node graph in one process: message conversions, lockstep parity with the engine, bad input.
 
 Every node here runs in this process on one executor (``_ros.make_executor``), in an rclpy Context
-of its own on a ROS_DOMAIN_ID this process holds alone (test/domains.py), with discovery kept on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
+of its own on a ROS_DOMAIN_ID this process holds alone (test/domains.py), with discovery kept on
+this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
 Each test puts its nodes in a namespace of its own, so tests never hear each other's topics.
 Waits are bounded polls of the executor, never fixed sleeps.
 """
@@ -12,37 +13,37 @@ import dataclasses
 import json
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # before rclpy.init (rcl reads it there)
 
-import rclpy  # noqa: E402
-from geometry_msgs.msg import Twist, TwistStamped  # noqa: E402
-from nav_msgs.msg import Odometry  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import LaserScan  # noqa: E402
-from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
+import rclpy
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import LaserScan
+from visualization_msgs.msg import Marker, MarkerArray
 
-from led_ros import messages as m  # noqa: E402
-from led_ros.config import RunConfig  # noqa: E402
-from led_ros.core.controller import Controller, save_controller  # noqa: E402
-from led_ros.core.network import NetworkShape  # noqa: E402
-from led_ros.engines.pymunk_common import NetworkPolicy  # noqa: E402
-from led_ros.messages import ir_ring_scan_layout  # noqa: E402
-from led_ros.nodes import qos  # noqa: E402
-from led_ros.tasks.exploration.pymunk_engine import PymunkExplorationEngine  # noqa: E402
-from ros_graph import Graph  # noqa: E402
-from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
-from led_ros.nodes.policy import PolicyNode  # noqa: E402
-from led_ros.nodes.sim import SimNode  # noqa: E402
-from led_ros.tasks.exploration.world import ExplorationConfig, demonstrator_speeds  # noqa: E402
-from led_ros.worlds.arena import make_trials  # noqa: E402
 from domains import domain_id
+from led_ros import messages as m
+from led_ros.config import RunConfig
+from led_ros.core.controller import Controller, save_controller
+from led_ros.core.network import NetworkShape
+from led_ros.engines.pymunk_common import NetworkPolicy
+from led_ros.messages import ir_ring_scan_layout
+from led_ros.nodes import qos
+from led_ros.nodes.demonstrator import DemonstratorNode
+from led_ros.nodes.policy import PolicyNode
+from led_ros.nodes.sim import SimNode
+from led_ros.tasks.exploration.pymunk_engine import PymunkExplorationEngine
+from led_ros.tasks.exploration.world import ExplorationConfig, demonstrator_speeds
+from led_ros.worlds.arena import make_trials
+from ros_graph import Graph
 
 DOMAIN_ID = domain_id("nodes")
 WORLD = ExplorationConfig()
@@ -449,7 +450,7 @@ def test_realtime_mode_steps_on_a_timer_and_markers_are_latched(graph):
     assert graph.call(m.SERVICE_RESET).success
     for k in range(1, 4):
         cmd_pub.publish(m.twist_msg(0.05, 0.0))
-        assert graph.spin_until(lambda: json.loads(graph.call(m.SERVICE_STATUS).message)["steps"] == k)
+        assert graph.spin_until(lambda k=k: json.loads(graph.call(m.SERVICE_STATUS).message)["steps"] == k)
 
 
 def test_realtime_wheels_stop_when_commands_stop(graph):

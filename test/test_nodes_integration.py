@@ -30,23 +30,23 @@ import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # the probe's own DDS participant
 
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import LaserScan  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from geometry_msgs.msg import TwistStamped  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import TwistStamped
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import LaserScan
 
-from led_ros import messages as m  # noqa: E402
-from led_ros.config import RunConfig  # noqa: E402
-from led_ros.core.controller import Controller, save_controller  # noqa: E402
-from led_ros.core.network import NetworkShape  # noqa: E402
-from led_ros.nodes import qos  # noqa: E402
-from led_ros.tasks.exploration.pymunk_engine import PymunkExplorationEngine  # noqa: E402
-from led_ros.tasks.exploration.world import ExplorationConfig  # noqa: E402
-from led_ros.worlds.arena import make_trials  # noqa: E402
-import graph_processes  # noqa: E402
+import graph_processes
 from deadlines import deadline
 from domains import domain_id
+from led_ros import messages as m
+from led_ros.config import RunConfig
+from led_ros.core.controller import Controller, save_controller
+from led_ros.core.network import NetworkShape
+from led_ros.nodes import qos
+from led_ros.tasks.exploration.pymunk_engine import PymunkExplorationEngine
+from led_ros.tasks.exploration.world import ExplorationConfig
+from led_ros.worlds.arena import make_trials
 
 DOMAIN_ID = domain_id("nodes-integration")
 AMENT_PREFIX_PATH, PREFIX = graph_processes.AMENT_PREFIX_PATH, graph_processes.PREFIX
@@ -173,7 +173,8 @@ def test_graph_names_and_types(graph):
     topics = {
         "/robot1/ir": "sensor_msgs/msg/LaserScan", "/robot1/odom": "nav_msgs/msg/Odometry",
         "/robot1/cmd_vel": "geometry_msgs/msg/Twist", "/robot1/markers": "visualization_msgs/msg/MarkerArray",
-        "/robot1/teaching_input": "geometry_msgs/msg/TwistStamped", "/robot1/episode/result": "diagnostic_msgs/msg/DiagnosticArray",
+        "/robot1/teaching_input": "geometry_msgs/msg/TwistStamped",
+        "/robot1/episode/result": "diagnostic_msgs/msg/DiagnosticArray",
         "/robot2/ir": "sensor_msgs/msg/LaserScan", "/robot2/cmd_vel": "geometry_msgs/msg/Twist",
         "/robot2/teaching_input": "geometry_msgs/msg/TwistStamped",
         "/clock": "rosgraph_msgs/msg/Clock", "/robot2/clock": "rosgraph_msgs/msg/Clock",
@@ -262,7 +263,10 @@ def test_data_flows_in_both_graphs_without_cross_talk(graph):
     for r, robot in ((1, ROBOT1), (2, ROBOT2)):
         start = states[r]["start_stamp"]["sec"] * 10**9 + states[r]["start_stamp"]["nanosec"]
         last = start + (robot["steps"] - 1) * m.dt_ns(WORLD.dt)
-        assert probe.spin_until(lambda: scans[r] and m.ns_from_time(scans[r][-1].header.stamp) == last, 10)
+        def reached(r: int = r, last: int = last) -> bool:
+            return bool(scans[r]) and m.ns_from_time(scans[r][-1].header.stamp) == last
+
+        assert probe.spin_until(reached, 10)
         stamps = [m.ns_from_time(s.header.stamp) for s in scans[r] if m.ns_from_time(s.header.stamp) >= start]
         # Non-decreasing: the lockstep resend (resend_period, 1 s without a command) legitimately
         # publishes a step's scan again, with the same stamp.

@@ -16,30 +16,30 @@ import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # before rclpy.init (rcl reads it there)
 
-import rclpy  # noqa: E402
-from geometry_msgs.msg import TwistStamped  # noqa: E402
-from nav_msgs.msg import Odometry  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from sensor_msgs.msg import LaserScan  # noqa: E402
-from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
+import rclpy
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import LaserScan
+from visualization_msgs.msg import Marker, MarkerArray
 
-from led_ros import messages as m  # noqa: E402
-from led_ros.config import RunConfig  # noqa: E402
-from led_ros.core.controller import Controller, save_controller  # noqa: E402
-from led_ros.core.network import NetworkShape  # noqa: E402
-from led_ros.engines.pymunk_common import NetworkPolicy  # noqa: E402
-from led_ros.nodes import qos  # noqa: E402
-from led_ros.tasks import get_task  # noqa: E402
-from led_ros.tasks.positioning.pymunk_engine import PymunkPositioningEngine  # noqa: E402
-from led_ros.tasks.positioning.ros import TOPIC_CAMERA_BLUE, TOPIC_CAMERA_RED  # noqa: E402
-from ros_graph import Graph  # noqa: E402
-from led_ros.nodes.demonstrator import DemonstratorNode  # noqa: E402
-from led_ros.nodes.policy import PolicyNode  # noqa: E402
-from led_ros.nodes.sim import SimNode  # noqa: E402
-from led_ros.tasks.positioning import world as positioning  # noqa: E402
-from led_ros.tasks.positioning.world import PositioningConfig, make_trials  # noqa: E402
 from domains import domain_id
+from led_ros import messages as m
+from led_ros.config import RunConfig
+from led_ros.core.controller import Controller, save_controller
+from led_ros.core.network import NetworkShape
+from led_ros.engines.pymunk_common import NetworkPolicy
+from led_ros.nodes import qos
+from led_ros.nodes.demonstrator import DemonstratorNode
+from led_ros.nodes.policy import PolicyNode
+from led_ros.nodes.sim import SimNode
+from led_ros.tasks import get_task
+from led_ros.tasks.positioning import world as positioning
+from led_ros.tasks.positioning.pymunk_engine import PymunkPositioningEngine
+from led_ros.tasks.positioning.ros import TOPIC_CAMERA_BLUE, TOPIC_CAMERA_RED
+from led_ros.tasks.positioning.world import PositioningConfig, make_trials
+from ros_graph import Graph
 
 DOMAIN_ID = domain_id("nodes-positioning")
 WORLD = PositioningConfig()

@@ -85,7 +85,8 @@ def test_the_key_covers_every_module_with_compiled_code():
 
     package = Path(led_ros.__file__).parent
     compiled = {p for p in package.rglob("*.py") if "numba.njit" in p.read_text()}
-    assert len(compiled) >= 8 and compiled <= set(led_ros.compiled_sources()), compiled - set(led_ros.compiled_sources())
+    keyed = set(led_ros.compiled_sources())
+    assert len(compiled) >= 8 and compiled <= keyed, compiled - keyed
 
 
 def test_the_main_job_installs_the_runtime_only():
@@ -97,13 +98,14 @@ def test_the_main_job_installs_the_runtime_only():
     requirements = importlib.metadata.metadata("led_ros").get_all("Requires-Dist")
     runtime = [r for r in requirements if "extra ==" not in r or 'extra == "ros"' in r]
     names = {re.match(r"[A-Za-z0-9_.-]+", r).group(0).lower() for r in runtime}
-    assert not names & {"ray", "pytest", "pytest-timeout", "rosbags", "mutmut"}, names
+    assert not names & {"ray", "pytest", "pytest-timeout", "rosbags", "mutmut", "ruff", "mypy"}, names
     assert {"ros-jazzy-rclpy", "numpy", "pymunk", "mcap"} <= names
     env_sh = (root / "scripts" / "env.sh").read_text()
     assert 'EXTRAS="${LED_ROS_EXTRAS:-ros}"' in env_sh and 'echo "led_ros: installing led_ros[$EXTRAS]' in env_sh
     assert "LED_ROS_EXTRAS" not in (root / "scripts" / "train.sh").read_text()
     # test.sh asks for ros,test, plus whatever extras the caller's LED_ROS_EXTRAS names (dev).
-    line = next(l for l in (root / "scripts" / "test.sh").read_text().splitlines() if l.startswith("LED_ROS_EXTRAS="))
+    script = (root / "scripts" / "test.sh").read_text().splitlines()
+    line = next(text for text in script if text.startswith("LED_ROS_EXTRAS="))
     for given, wanted in (("", "ros,test"), ("dev", "ros,test,dev")):
         out = subprocess.run(["bash", "-c", f'LED_ROS_EXTRAS={given}; {line}; echo "$LED_ROS_EXTRAS"'],
                              capture_output=True, text=True, check=True).stdout.strip()

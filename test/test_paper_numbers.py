@@ -5,7 +5,8 @@ post-evaluation), not a module constant alone (issue 33)."""
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -41,8 +42,8 @@ ROWS: list[tuple[str, Callable[[], Any], Any]] = [
     ("evaluated during 25 trials, each lasting 75 s", lambda: (config("exploration").world.trials_per_evaluation,
                                                               config("exploration").world.trial_steps
                                                               * config("exploration").world.dt), (25, 75.0)),
-    ("the motor neurons ... normalized in the range [-10.4, 10.4] cm/s", lambda: config("exploration").world.max_wheel_speed,
-     0.104),
+    ("the motor neurons ... normalized in the range [-10.4, 10.4] cm/s",
+     lambda: config("exploration").world.max_wheel_speed, 0.104),
     ("six sensory neurons ..., six internal neurons, and two motor neurons: 48 weights and 8 biases",
      lambda: (make_task(config("exploration")).shape.n_inputs, make_task(config("exploration")).shape.n_hidden,
               make_task(config("exploration")).shape.n_params), (6, 6, 56)),
@@ -79,8 +80,8 @@ ROWS: list[tuple[str, Callable[[], Any], Any]] = [
     ("approximately 0.75 and 1.5 m from the blue cylinder", lambda: (config("positioning").world.red_distance,
                                                                      config("positioning").world.robot_distance),
      (0.75, 1.5)),
-    ("180 trials ... the distance between the robot and the blue cylinder was systematically varied in the range "
-     "[62.5, 300] cm", lambda: (len(post_trials()), round(float(post_trials().robot_blue_distance.min()), 9),
+    (("180 trials ... the distance between the robot and the blue cylinder was systematically varied in the range "
+      "[62.5, 300] cm"), lambda: (len(post_trials()), round(float(post_trials().robot_blue_distance.min()), 9),
                                round(float(post_trials().robot_blue_distance.max()), 9)), (180, 0.625, 3.0)),
     ("outperform both ... (Mann-Whitney test, df = 10, p<.01)", lambda: levels("exploration", "E&D beats E and D"),
      {0.01}),

@@ -20,18 +20,18 @@ import pytest
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
-import rclpy  # noqa: E402
-from rcl_interfaces.msg import ParameterType  # noqa: E402
-from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters  # noqa: E402
-from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
+import rclpy
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters
+from rclpy.parameter import Parameter, parameter_value_to_python
 
-from domains import domain_id  # noqa: E402
-from led_ros.nodes._ros import make_executor  # noqa: E402
-from led_ros.config import MAX_COUNT, MAX_SEED, RunConfig  # noqa: E402
-from led_ros.core.controller import Controller, save_controller  # noqa: E402
-from led_ros.core.network import NetworkShape  # noqa: E402
-from led_ros.errors import UsageError  # noqa: E402
-from led_ros.nodes import demonstrator, learner, policy, record, replay, sim  # noqa: E402
+from domains import domain_id
+from led_ros.config import MAX_COUNT, MAX_SEED, RunConfig
+from led_ros.core.controller import Controller, save_controller
+from led_ros.core.network import NetworkShape
+from led_ros.errors import UsageError
+from led_ros.nodes import demonstrator, learner, policy, record, replay, sim
+from led_ros.nodes._ros import make_executor
 
 SAMPLE = Path(__file__).resolve().parents[1] / "bags" / "sample_exploration_demonstrator"
 
@@ -99,7 +99,8 @@ def check_table(values: dict, descriptors: dict, table: dict[str, Any], read_onl
 
 
 def test_sim_dumps_every_parameter_with_its_ranges(context):
-    node = sim.SimNode(context=context, namespace="/params_sim", parameter_overrides=[Parameter("autostart", value=False)])
+    node = sim.SimNode(context=context, namespace="/params_sim",
+                       parameter_overrides=[Parameter("autostart", value=False)])
     try:
         values, descriptors = ask(context, node)
         table = {name: default for name, (default, _) in sim.PARAMETERS.items()} | {"autostart": False}
@@ -197,14 +198,16 @@ def test_record_dumps_its_options_read_only(context, tmp_path):
         Parameter("controller", value=controller_file(tmp)), Parameter("controler", value="x")]),
 ], ids=["sim", "demonstrator", "policy"])
 def test_an_undeclared_override_is_refused_in_one_line(context, tmp_path, make):
-    with pytest.raises(UsageError, match=r"unknown parameter '(trial_sead|drives|controler)'; the \w+ node's") as caught:
+    refusal = r"unknown parameter '(trial_sead|drives|controler)'; the \w+ node's"
+    with pytest.raises(UsageError, match=refusal) as caught:
         make(context, tmp_path)
     assert "\n" not in str(caught.value)
 
 
 def test_an_invalid_start_up_value_is_one_line(context):
     """As the learner does (issue 28): the sim does not run on with a task it cannot simulate."""
-    with pytest.raises(UsageError, match=r"invalid parameters: unknown task 'nope'; valid tasks: exploration") as caught:
+    refusal = r"invalid parameters: unknown task 'nope'; valid tasks: exploration"
+    with pytest.raises(UsageError, match=refusal) as caught:
         sim.SimNode(context=context, namespace="/bad", parameter_overrides=[Parameter("task", value="nope")])
     assert "\n" not in str(caught.value)
 

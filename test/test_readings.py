@@ -16,6 +16,7 @@ import math
 import numpy as np
 import pytest
 
+from conftest import GRADED_POSITIONING, tiny
 from led_ros.config import load_run_config
 from led_ros.core import conditions as conditions_module
 from led_ros.core.conditions import Demonstration, make_condition
@@ -25,8 +26,6 @@ from led_ros.core.training import train
 from led_ros.core.xnes import XNES, SpecialSample, XNESParams, utilities
 from led_ros.errors import UsageError
 from led_ros.tasks import make_task, tasks_wrapped
-
-from conftest import GRADED_POSITIONING, tiny
 
 LR = 0.2
 
@@ -155,7 +154,8 @@ def test_e_and_ds_learning_rate_is_its_own_not_ds(accumulation):
 @pytest.mark.parametrize("condition", ["d-offline", "d-online"])
 def test_ds_learning_rate_is_its_own_not_e_and_ds(condition):
     def trained(demonstration_rate: float, ed_rate: float) -> np.ndarray:
-        _, d = started(load_run_config(None, tiny(condition=condition, demonstration={"learning_rate": demonstration_rate},
+        _, d = started(load_run_config(None, tiny(condition=condition,
+                                                  demonstration={"learning_rate": demonstration_rate},
                                                   ed={"learning_rate": ed_rate})))
         d.iterate(1)
         return d.params

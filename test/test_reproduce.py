@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from led_ros.reproduce.campaign import Budget, Job, plan, run_campaign
-from led_ros.errors import UsageError
-from led_ros.reproduce.stats import mann_whitney
 from deadlines import deadline
 from domains import domain_id
+from led_ros.errors import UsageError
+from led_ros.reproduce.campaign import Budget, Job, plan, run_campaign
+from led_ros.reproduce.stats import mann_whitney
 
 TINY = Budget(replications=2, iterations=2, random_post_trials=10, selection_trials=3, initial_candidates=3)
 
@@ -48,7 +48,12 @@ class TestMannWhitney:
 
 
 def test_the_demonstrator_is_post_evaluated_on_a_set_of_its_own_per_replication(tmp_path):
-    from led_ros.reproduce.postevaluation import POST_SEED, cached_demonstrator, demonstrator_replications, post_evaluate
+    from led_ros.reproduce.postevaluation import (
+        POST_SEED,
+        cached_demonstrator,
+        demonstrator_replications,
+        post_evaluate,
+    )
 
     scores = demonstrator_replications("positioning", 3)
     assert len(set(scores)) == 3  # three different trial sets
@@ -152,8 +157,8 @@ def test_killed_campaign_resumes_and_skips_finished_runs(tmp_path):
             "b = Budget(replications=2, iterations=30, random_post_trials=10, selection_trials=3, "
             "initial_candidates=3); run_campaign([j for j in plan(b) if j.task == 'exploration'], b, "
             "Path(sys.argv[1]), workers=2, log=lambda l: print(l, flush=True))")
-    proc = subprocess.Popen([sys.executable, "-c", code, str(out)], env=cli_env(domain_id("reproduce-killed")), start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen([sys.executable, "-c", code, str(out)], env=cli_env(domain_id("reproduce-killed")),
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     until = time.monotonic() + deadline(300)
     while len(summaries(out)) < 2 and time.monotonic() < until and proc.poll() is None:
         time.sleep(0.2)

@@ -76,11 +76,11 @@ def sim_is_hot(procs: list[subprocess.Popen], label: str, timeout: float = 30.0)
 
 @pytest.fixture(scope="module")
 def controller(tmp_path_factory) -> Path:
+    import numpy as np
+
+    from led_ros.config import load_run_config
     from led_ros.core.controller import Controller, save_controller
     from led_ros.core.network import NetworkShape
-    from led_ros.config import load_run_config
-
-    import numpy as np
 
     config = load_run_config(None, {})
     shape = NetworkShape(6, config.hidden, 2)
@@ -166,7 +166,8 @@ SAMPLE_BAG = Path(__file__).resolve().parents[1] / "bags" / "sample_exploration_
 
 
 @pytest.mark.parametrize("name, args", [("sim", []), ("demonstrator", []),
-                                        ("replay", [str(SAMPLE_BAG), "--start-paused"])], ids=["sim", "demonstrator", "replay"])
+                                        ("replay", [str(SAMPLE_BAG), "--start-paused"])],
+                         ids=["sim", "demonstrator", "replay"])
 def test_a_node_that_exits_leaves_the_graph_at_once(tmp_path, name, args):
     """After a clean Ctrl-C the node is gone from `ros2 node list` within 2 s (issue 29: a node on the
     events executor, torn down without the executor's shutdown, stayed listed for 10 to 18 s)."""

@@ -12,15 +12,14 @@ import numpy as np
 import pytest
 import yaml
 
+from conftest import snapshot, tiny
+from domains import domain_id
 from led_ros.config import CONDITIONS, load_run_config
 from led_ros.core.conditions import SECTIONS_READ, results_fingerprint
 from led_ros.core.training import train
 from led_ros.errors import UsageError
 from led_ros.reproduce.campaign import QUICK, Job
 from led_ros.reproduce.study import chosen_default, load_study_spec, plan_study
-
-from conftest import snapshot, tiny
-from domains import domain_id
 
 SHIPPED = Path(__file__).resolve().parents[1] / "config" / "study.yaml"
 

@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 import yaml
 
+from deadlines import deadline
+from domains import domain_id
 from led_ros.cli import main
 from led_ros.config import CONDITIONS, load_run_config
 from led_ros.core.conditions import SELECTION_STREAM, TRAIN_STREAM, IterationRecord
@@ -27,8 +28,6 @@ from led_ros.core.training import GRAPH_RUN_FILE, RUN_FILES, check_run_dir, trai
 from led_ros.core.xnes import XNES, default_popsize
 from led_ros.errors import UsageError
 from led_ros.tasks import make_task
-from deadlines import deadline
-from domains import domain_id
 
 CONTROLLER_KEYS = {"params", "shape", "task", "condition", "seed", "selection_fitness", "config"}
 SUMMARY_KEYS = {"task", "condition", "seed", "iterations", "evaluation_steps", "demonstration_steps",
@@ -79,7 +78,8 @@ def test_run_directory(tmp_path, tiny_config, condition):
     summary = train(config, out, log=lines.append)
 
     # Every file led_ros writes there but a campaign's post.json, and no temporary left.
-    written = {name.split("/")[0] for name in RUN_FILES} - {"post.json", GRAPH_RUN_FILE}  # the campaign's, the learner's
+    # post.json is the campaign's, GRAPH_RUN_FILE the learner's.
+    written = {name.split("/")[0] for name in RUN_FILES} - {"post.json", GRAPH_RUN_FILE}
     assert sorted(p.name for p in out.iterdir()) == sorted(written)
     # config.yaml: the full resolved configuration.
     assert yaml.safe_load((out / "config.yaml").read_text()) == config.resolved()

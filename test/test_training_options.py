@@ -11,11 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import GRADED_POSITIONING, tiny
 from led_ros.config import CONDITIONS, load_run_config
 from led_ros.core.training import train
 from led_ros.tasks import paper_tasks
-
-from conftest import GRADED_POSITIONING, tiny
 
 QUIET = lambda _line: None  # noqa: E731
 PAPER_TASKS = paper_tasks()  # the learning conditions are pinned on the paper's tasks (avoidance: test_avoidance.py)

@@ -61,7 +61,8 @@ def test_a_command_refuses_a_directory_of_the_users_and_touches_nothing(tmp_path
             "study": ("study", study_spec(tmp_path), "--quick", "--out", out),
             "calibrate": ("calibrate", ROOT / "config" / "calibration.yaml", "--out", out),
             "train": ("train", "--config", tiny_yaml, "--out", out),
-            "evaluate --record": ("evaluate", "--controller", "demonstrator", "--trials", "1", "--record", out)}[command]
+            "evaluate --record": ("evaluate", "--controller", "demonstrator", "--trials", "1", "--record", out),
+            }[command]
     result = run_cli(*args)
     assert result.returncode == 2 and result.stderr.count("\n") == 1, result.stderr
     untouched(out, before)

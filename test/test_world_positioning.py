@@ -77,7 +77,8 @@ def test_offsets_are_normalised_to_the_unit_interval():
     # Farther than at the start: dP is clipped at 1 and the fitness is 0, whatever the heading.
     assert fit(0.0, -3.0, math.pi / 2) == 0.0
     # Facing away from blue: dO = 1.
-    assert pose_offsets(0.0, ty, -math.pi / 2, 0.0, -1.145, 0.0, 0.0, 0.0, 1.0, R, RR, False, 1.0)[1] == pytest.approx(1.0)
+    offsets = pose_offsets(0.0, ty, -math.pi / 2, 0.0, -1.145, 0.0, 0.0, 0.0, 1.0, R, RR, False, 1.0)
+    assert offsets[1] == pytest.approx(1.0)
     # Heading is compared modulo 2 pi.
     assert fit(0.0, ty, math.pi / 2 + 2 * math.pi) == pytest.approx(1.0)
     # A robot that never moves scores 0 under the default normalisation...
@@ -290,7 +291,10 @@ def inside(p, rect):
 def test_areas_follow_figure_4():
     red, robot = CFG.red_areas, CFG.robot_areas
     blue = np.array(CFG.blue_position)
-    centres = lambda a: (a[:, :2] + a[:, 2:]) / 2
+
+    def centres(a: np.ndarray) -> np.ndarray:
+        return (a[:, :2] + a[:, 2:]) / 2
+
     np.testing.assert_allclose(np.hypot(*(centres(red) - blue).T), 0.75)
     np.testing.assert_allclose(np.hypot(*(centres(robot) - blue).T), 1.5)
     # Blue on top, the red row in the middle, the robot row at the bottom; left to right.
@@ -357,7 +361,8 @@ def test_bad_configs_are_rejected():
                           ({"position_norm": "x"}, "position_norm"), ({"sensor_noise": 2.0}, "sensor_noise"),
                           ({"robot_distance": 4.5}, "robot areas"), ({"ir_group_size": 5}, "multiple"),
                           ({"demonstrator_vmax": 0.5}, "range"), ({"demonstrator_side": "left"}, "demonstrator_side"),
-                          ({"demonstrator_alpha_frame": "x"}, "alpha_frame"), ({"demonstrator_line": "ray"}, "demonstrator_line")):
+                          ({"demonstrator_alpha_frame": "x"}, "alpha_frame"),
+                          ({"demonstrator_line": "ray"}, "demonstrator_line")):
         with pytest.raises(ValueError, match=match):
             dataclasses.replace(CFG, **change).validate()
     CFG.validate()

@@ -17,9 +17,10 @@ number is the exploration fitness.  One panel per episode, at most ``max_panels`
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

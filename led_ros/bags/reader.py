@@ -25,9 +25,10 @@ from __future__ import annotations
 import importlib
 import io
 import struct
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
+from typing import Any
 
 import yaml
 from mcap.data_stream import ReadDataStream
@@ -204,8 +205,8 @@ def _scan(path: Path) -> _FileScan:
                         break
                     return _FileScan(path, header, schemas, channels, messages, metadata, None)
             except (McapError, struct.error, ValueError, EOFError, IndexError, UnicodeDecodeError) as exc:
-                reason = f"a damaged {Opcode(opcode).name.lower() if opcode in Opcode._value2member_map_ else 'unknown'}" \
-                         f" record ({exc})"
+                kind = Opcode(opcode).name.lower() if opcode in Opcode._value2member_map_ else "unknown"
+                reason = f"a damaged {kind} record ({exc})"
                 break
             offset += 9 + length
     if header is None:
@@ -258,10 +259,10 @@ class Bag:
         self.recoveries = [s.recovery for s in scans if s.recovery is not None]
         if self.metadata is None:
             for scan in scans:
-                for record in scan.metadata:
-                    if record.name == "rosbag2" and "serialized_metadata" in record.metadata:
+                for entry in scan.metadata:
+                    if entry.name == "rosbag2" and "serialized_metadata" in entry.metadata:
                         try:
-                            self.metadata = strict_yaml.load(record.metadata["serialized_metadata"])
+                            self.metadata = strict_yaml.load(entry.metadata["serialized_metadata"])
                         except yaml.YAMLError:
                             pass
         messages: list[BagMessage] = []
@@ -312,8 +313,8 @@ class Bag:
         """A few lines: files, duration, and per topic its type and message count."""
         start = self._messages[0].log_time if self._messages else 0
         end = self._messages[-1].log_time if self._messages else 0
-        lines = [f"{self.path}: {self.message_count} messages over {(end - start) / 1e9:.3f} s "
-                 f"({', '.join(f.name for f in self.files)})"]
+        lines = [(f"{self.path}: {self.message_count} messages over {(end - start) / 1e9:.3f} s "
+                  f"({', '.join(f.name for f in self.files)})")]
         lines += [f"  {t.name}  {t.type}  {t.count}" for t in self.topics.values()]
         return "\n".join(lines + self.recovery_lines())
 
@@ -392,9 +393,10 @@ class Bag:
         try:
             table = generate_dynamic(info.type, info.definition)
             decoder = table[info.type]
-        except Exception as exc:  # the vendored rosidl parser raises many kinds
+        except Exception as exc:  # noqa: BLE001 (the vendored rosidl parser raises many kinds)
+            why = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise BagError(f"{self.path}: unknown message type {info.type} on topic {topic}: its definition "
-                           f"cannot be parsed ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
+                           f"cannot be parsed ({why})") from None
         self._decoders[topic] = decoder
         return decoder
 
@@ -405,7 +407,7 @@ class Bag:
         for message in self.messages(topics):
             try:
                 yield message, decoders[message.topic](message.data)
-            except Exception as exc:
+            except Exception as exc:  # noqa: BLE001 (a decoder's error on bad bytes is of any kind)
                 raise BagError(f"{self.path}: a {self.topics[message.topic].type} message on {message.topic} "
                                f"at {message.log_time} ns cannot be decoded ({exc})") from None
 

@@ -23,9 +23,10 @@ scans, as ``msg_docs/recording.md`` documents.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -68,6 +69,8 @@ def _commands(inputs: np.ndarray, teaching: np.ndarray, params: np.ndarray | Non
         return np.array(teaching, dtype=float)
     if len(inputs) == 0:
         return np.zeros((0, 2))
+    if shape is None:
+        raise ValueError("a network needs its NetworkShape")
     out = forward(shape, params, inputs)
     return (2.0 * out - 1.0) * v_max
 
@@ -351,6 +354,6 @@ def demonstration_pairs(path: Path | str, task: str, world: Any, namespace: str 
         warnings += (f"{few} (learning from them: demonstration.allow_few_pairs)",)
     how = ("each observation paired with the teaching_input of its stamp" if pairing == "teaching_input"
            else "each observation paired with the next cmd_vel")
-    notes = (f"learning from {pairs} recorded (sensors, {pairing}) pairs of {observations} observations in "
-             f"{len(inputs)} episode{'s' if len(inputs) != 1 else ''} of {path} ({how})",)
+    notes = ((f"learning from {pairs} recorded (sensors, {pairing}) pairs of {observations} observations in "
+              f"{len(inputs)} episode{'s' if len(inputs) != 1 else ''} of {path} ({how})"),)
     return Demonstrations(str(path), inputs, targets, notes, warnings)

@@ -71,7 +71,7 @@ def _prefixes() -> list[Path]:
     return list(dict.fromkeys(paths))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def share_directory(package: str) -> Path:
     """``<prefix>/share/<package>`` of an installed interface package.
 
@@ -103,7 +103,7 @@ def _interface_file(full_name: str, suffix: str) -> Path:
     return path
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _msg_text(full_name: str) -> str:
     return _interface_file(full_name, ".msg").read_bytes().decode("utf-8")
 
@@ -119,7 +119,7 @@ def _dependencies(text: str, package: str) -> list[str]:
     return sorted(found)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def message_definition(type_name: str) -> str:
     """The ros2msg schema text of ``type_name`` (``pkg/msg/Type`` or ``pkg/Type``), as rosbag2 writes it."""
     root = normalize_type(type_name)
@@ -140,7 +140,7 @@ def message_definition(type_name: str) -> str:
     return text_of(root, 50)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def type_hash(type_name: str) -> str:
     """The RIHS01 type hash of ``type_name`` (``RIHS01_<64 hex>``), from rosidl's type description."""
     full = normalize_type(type_name)

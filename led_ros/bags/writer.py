@@ -38,10 +38,11 @@ from __future__ import annotations
 
 import glob
 import os
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Mapping, Sequence
+from typing import IO, Any, cast
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, IndexType
@@ -137,7 +138,7 @@ def _scalar(value: Any) -> str:
     text = str(value)
     if text == "":
         return '""'
-    plain = (text.strip() == text and not text[0] in "-?:,[]{}#&*!|>'\"%@`~"
+    plain = (text.strip() == text and text[0] not in "-?:,[]{}#&*!|>'\"%@`~"
              and ": " not in text and " #" not in text and "\n" not in text
              and text.lower() not in ("true", "false", "null", "yes", "no", "on", "off", "~"))
     if plain:
@@ -315,7 +316,8 @@ class BagWriter:
         except OSError as exc:
             raise UsageError(f"cannot write {self.path}: {exc.strerror}") from None
         try:
-            self._mcap = McapWriter(self._stream, chunk_size=chunk_size, compression=_COMPRESSION[compression],
+            stream = cast(IO[bytes], self._stream)  # a file as far as the MCAP writer is concerned
+            self._mcap = McapWriter(stream, chunk_size=chunk_size, compression=_COMPRESSION[compression],
                                     index_types=IndexType.ALL, repeat_channels=True, repeat_schemas=True,
                                     use_chunking=True, use_statistics=True, use_summary_offsets=True,
                                     enable_crcs=True)
@@ -328,7 +330,7 @@ class BagWriter:
         self._schemas: dict[str, int] = {}
         self._topics: dict[str, _Topic] = {}
         self._times = _Times()
-        self._serialize = None
+        self._serialize: Callable[[Any], bytes] | None = None
         self._intact = True  # see _mcap_call
         self.closed = False
 
@@ -470,7 +472,7 @@ class BagWriter:
         finally:
             self._stream.close()
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, *exc: Any) -> None:

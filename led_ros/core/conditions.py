@@ -29,7 +29,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import json
-from typing import NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -38,6 +38,9 @@ from led_ros.core.network import backprop_batch, mean_squared_error
 from led_ros.core.patterns import Driver, train_patterns
 from led_ros.core.xnes import XNES, SpecialSample, XNESParams, initial_individual
 from led_ros.tasks import Task
+
+if TYPE_CHECKING:
+    from led_ros.bags.rollouts import Demonstrations
 
 __all__ = ["Condition", "IterationRecord", "make_condition", "results_fingerprint", "TRAIN_STREAM",
            "SELECTION_STREAM"]
@@ -65,7 +68,7 @@ class IterationRecord(NamedTuple):
     demo_steps: int
 
 
-def recorded_demonstrations(config: RunConfig, task: Task):
+def recorded_demonstrations(config: RunConfig, task: Task) -> Demonstrations | None:
     """The recording's pairs (``led_ros.bags.rollouts.Demonstrations``), or None without one."""
     if not config.demonstration.recording:
         return None
@@ -87,14 +90,15 @@ class Condition(abc.ABC):
         self.notes: tuple[str, ...] = ()  # lines for the run's log (what a recording provided)
         self.warnings: tuple[str, ...] = ()  # lines no quiet log hides (a recording recovered)
 
-    def trials(self, iteration: int):
+    def trials(self, iteration: int) -> Any:
         return self.task.trials((self.config.seed, TRAIN_STREAM, iteration), self.task.trials_per_evaluation)
 
-    def evaluate(self, params: np.ndarray, trials) -> np.ndarray:
+    def evaluate(self, params: np.ndarray, trials: Any) -> np.ndarray:
         """Mean fitness (P,) of params (P, n) over the trials, counting the steps."""
         fitness, steps = self.task.engine.evaluate_with_steps(params, trials)
         self.eval_steps += int(steps.sum())
-        return fitness.mean(axis=1)
+        mean: np.ndarray = fitness.mean(axis=1)
+        return mean
 
     @abc.abstractmethod
     def start(self) -> None:
@@ -134,6 +138,12 @@ class Experience(Condition):
             self.params = dataclasses.replace(self.params, popsize=config.xnes.popsize)
         self.optimizer: XNES | None = None
 
+    def _started(self) -> XNES:
+        """The optimizer, which start(), start_from() or load_state_dict() makes."""
+        if self.optimizer is None:
+            raise RuntimeError(f"{type(self).__name__} has not started")
+        return self.optimizer
+
     def _rng(self) -> np.random.Generator:
         return np.random.default_rng(np.random.SeedSequence([self.config.seed, OPTIMIZER_STREAM]))
 
@@ -150,18 +160,19 @@ class Experience(Condition):
 
     def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
         trials = self.trials(iteration)
-        samples = self.optimizer.ask()
+        optimizer = self._started()
+        samples = optimizer.ask()
         fitness = self.evaluate(samples, trials)
-        self.optimizer.tell(fitness)
+        optimizer.tell(fitness)
         best = int(np.argmax(fitness))
         return self._record(iteration, fitness[best], fitness.mean()), samples[best]
 
     def final(self) -> np.ndarray:
-        return self.optimizer.mean.copy()
+        return self._started().mean.copy()
 
     def state_dict(self) -> dict[str, np.ndarray]:
         state = super().state_dict()
-        state.update({f"xnes/{k}": v for k, v in self.optimizer.state_dict().items()})
+        state.update({f"xnes/{k}": v for k, v in self._started().state_dict().items()})
         return state
 
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
@@ -179,7 +190,7 @@ class ExperienceAndDemonstration(Experience):
         if self.recorded is not None:
             self.notes, self.warnings = self.recorded.notes, self.recorded.warnings
 
-    def special_sample(self, trials) -> tuple[np.ndarray, float]:
+    def special_sample(self, trials: Any) -> tuple[np.ndarray, float]:
         """S_d for the current centre, and the mean squared teaching error of its backprop pass.
 
         ``trials``: those of the backprop pass (``backprop_trials``).
@@ -188,7 +199,7 @@ class ExperienceAndDemonstration(Experience):
         if self.recorded is not None:
             return self._recorded_special_sample()
         driver = Driver.DEMONSTRATOR if ed.demonstration == "offline" else Driver.NETWORK
-        ind = self.optimizer.mean
+        ind = self._started().mean
         engine = self.task.engine
         if ed.accumulation == "sequential":  # a copy of ind trained exactly as D trains
             result = engine.train_online(ind, trials, ed.learning_rate, driver)
@@ -210,7 +221,8 @@ class ExperienceAndDemonstration(Experience):
     def _recorded_special_sample(self) -> tuple[np.ndarray, float]:
         """S_d from the recording: each recorded episode plays a trial's part."""
         ed, shape, rec = self.config.ed, self.task.shape, self.recorded
-        ind = self.optimizer.mean
+        assert rec is not None  # special_sample calls this only with a recording
+        ind = self._started().mean
         self.demo_steps += rec.n
         if ed.accumulation == "sequential":
             return train_patterns(ind, rec.all_inputs, rec.all_targets, ed.learning_rate, shape)
@@ -223,7 +235,7 @@ class ExperienceAndDemonstration(Experience):
         w = _accumulate(ed.accumulation, changes, [len(x) for x in rec.inputs])
         return ind + w, mean_squared_error(shape, ind, rec.all_inputs, rec.all_targets)
 
-    def backprop_trials(self, iteration: int, evaluation=None):
+    def backprop_trials(self, iteration: int, evaluation: Any = None) -> Any:
         """The iteration's evaluation trials (``evaluation``, if the caller has them: building a
         set again costs more than a millisecond), or the first ``ed.trials`` of the same set."""
         n = self.config.ed.trials
@@ -235,10 +247,11 @@ class ExperienceAndDemonstration(Experience):
         trials = self.trials(iteration)
         special, mse = self.special_sample(self.backprop_trials(iteration, trials))
         n_random = self.params.popsize - (1 if self.config.ed.special == "replace" else 0)
-        samples = self.optimizer.ask(n_random)
+        optimizer = self._started()
+        samples = optimizer.ask(n_random)
         everyone = np.vstack([samples, special[None]])
         fitness = self.evaluate(everyone, trials)
-        self.optimizer.tell(fitness[:-1], special=SpecialSample(special, float(fitness[-1])))
+        optimizer.tell(fitness[:-1], special=SpecialSample(special, float(fitness[-1])))
         best = int(np.argmax(fitness))
         return self._record(iteration, fitness[best], fitness.mean(), fitness[-1], mse), everyone[best]
 
@@ -246,10 +259,11 @@ class ExperienceAndDemonstration(Experience):
 def _accumulate(accumulation: str, changes: list[np.ndarray], counts: list[int]) -> np.ndarray:
     """w from per-trial summed weight changes computed at ind, each over ``counts[t]`` patterns."""
     if accumulation == "trial-mean":
-        return sum(c / n for c, n in zip(changes, counts))
+        return np.asarray(sum(c / n for c, n in zip(changes, counts)))  # asarray: the sum itself, an array
     if accumulation == "sum":
-        return sum(changes)
-    return sum(changes) / sum(counts)  # "mean"
+        return np.asarray(sum(changes))
+    mean: np.ndarray = np.asarray(sum(changes)) / sum(counts)  # "mean"
+    return mean
 
 
 class Demonstration(Condition):

@@ -15,9 +15,10 @@ from __future__ import annotations
 import contextlib
 import os
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Callable
+from typing import Any, BinaryIO
 
 import numpy as np
 import yaml
@@ -37,7 +38,7 @@ class Controller:
     condition: str
     seed: int
     selection_fitness: float
-    config: dict
+    config: dict[str, Any]
 
 
 def temporary_path(path: Path) -> Path:
@@ -57,7 +58,8 @@ def atomic_savez(path: Path, arrays: dict[str, np.ndarray]) -> None:
     The data goes to a temporary file in the same directory, is flushed to disk, and then replaces
     ``path`` in one rename; a kill -9 at any moment leaves a readable file.
     """
-    _atomic_write(Path(path), lambda handle: np.savez(handle, **arrays))
+    # allow_pickle=False, as every loader of these files (np.load(..., allow_pickle=False)).
+    _atomic_write(Path(path), lambda handle: np.savez(handle, allow_pickle=False, **arrays))
 
 
 def _atomic_write(path: Path, write: Callable[[BinaryIO], object]) -> None:

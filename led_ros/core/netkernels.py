@@ -47,7 +47,10 @@ _EXP_2_1009 = float.fromhex("0x1p1009")
 def _exp_table() -> np.ndarray:
     """glibc's table: for k < 128, 2 ** (k / 128) = H (1 + T) with H its double and T the
     correction; entry 2k holds T's bits, 2k + 1 H's bits less k << 45 (``e_exp_data.c``)."""
-    bits = lambda d: struct.unpack("<Q", struct.pack("<d", d))[0]  # noqa: E731
+    def bits(d: float) -> int:
+        value: int = struct.unpack("<Q", struct.pack("<d", d))[0]
+        return value
+
     table = np.empty(256, dtype=np.uint64)
     with localcontext() as ctx:
         ctx.prec = 60

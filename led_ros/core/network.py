@@ -120,7 +120,7 @@ class NetworkShape:
             raise ValueError(
                 f"params has {params.shape[-1]} values, network {self} needs {self.n_params}"
             )
-        I, H, O = self.n_inputs, self.n_hidden, self.n_outputs
+        I, H, O = self.n_inputs, self.n_hidden, self.n_outputs  # noqa: E741 (the module docstring's I, H, O)
         lead = params.shape[:-1]
         b1_at = H * I
         W2_at = b1_at + H
@@ -138,7 +138,7 @@ class NetworkShape:
         W1 (..., H, I), b1 (..., H), W2 (..., O, H), b2 (..., O); all must share
         the same leading (batch) shape.
         """
-        I, H, O = self.n_inputs, self.n_hidden, self.n_outputs
+        I, H, O = self.n_inputs, self.n_hidden, self.n_outputs  # noqa: E741 (the module docstring's I, H, O)
         parts = {
             "W1": (np.asarray(W1, dtype=float), (H, I)),
             "b1": (np.asarray(b1, dtype=float), (H,)),
@@ -160,6 +160,7 @@ class NetworkShape:
                     f"{name} has batch shape {array.shape[: array.ndim - k]}, "
                     f"W1 has {lead}"
                 )
+        assert lead is not None  # parts is never empty
         flat = [array.reshape(*lead, -1) for array, _ in parts.values()]
         return np.concatenate(flat, axis=-1)
 
@@ -172,7 +173,8 @@ def logistic(x: ArrayLike) -> np.ndarray:
     """
     x = np.asarray(x, dtype=float)
     z = np.exp(-np.abs(x))
-    return np.where(x >= 0, 1.0 / (1.0 + z), z / (1.0 + z))
+    result: np.ndarray = np.where(x >= 0, 1.0 / (1.0 + z), z / (1.0 + z))
+    return result
 
 
 def logistic_float(z: float) -> float:
@@ -286,7 +288,8 @@ def backprop_batch(
     The caller applies it (E&D evaluates ``ind + w``); ``params`` is unchanged.
     """
     params, inputs, targets = _check_training(shape, params, inputs, targets)
-    return _check_lr(lr) * _gradient(shape, params, inputs, targets)
+    change: np.ndarray = _check_lr(lr) * _gradient(shape, params, inputs, targets)
+    return change
 
 
 def mean_squared_error(

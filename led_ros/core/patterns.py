@@ -41,7 +41,7 @@ class LearnResult(NamedTuple):
 
 
 @numba.njit(cache=True)
-def _train_patterns(params, inputs, targets, lr, n_hidden):
+def _train_patterns(params: np.ndarray, inputs: np.ndarray, targets: np.ndarray, lr: float, n_hidden: int) -> float:
     """Per-pattern backprop over recorded (N, I) inputs and (N, O) targets, in order; returns SSE."""
     hidden = np.empty(n_hidden)
     nonzero = np.empty(inputs.shape[1], dtype=np.int64)

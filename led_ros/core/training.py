@@ -49,8 +49,9 @@ import shutil
 import sys
 import time
 import zipfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Any
 
 import numpy as np
 import yaml
@@ -102,7 +103,7 @@ def _manifest_says(out: Path, fingerprint: str) -> bool | None:
         return None
     try:
         theirs = json.loads(manifest.read_text())
-        return theirs["format"] == MANIFEST_FORMAT and theirs["fingerprint"] == _digest(fingerprint)
+        return bool(theirs["format"] == MANIFEST_FORMAT and theirs["fingerprint"] == _digest(fingerprint))
     except (OSError, ValueError, KeyError, TypeError):
         raise UsageError(f"{manifest} is damaged; move it away, or pass {FORCE} to train into {out} afresh") from None
 
@@ -230,6 +231,11 @@ def check_run_dir(config: RunConfig, out: Path) -> None:
     _claim(Path(out), results_fingerprint(config), force=False)
 
 
+def _read_summary(path: Path) -> dict[str, Any]:
+    summary: dict[str, Any] = json.loads(path.read_text())
+    return summary
+
+
 def _warn_on_stderr(line: str) -> None:
     print(f"warning: {line}", file=sys.stderr)
 
@@ -237,7 +243,7 @@ def _warn_on_stderr(line: str) -> None:
 def train(config: RunConfig, out: Path, log: Callable[[str], None] = print,
           on_iteration: Callable[[IterationRecord, np.ndarray], None] | None = None, force: bool = False,
           on_create: Callable[[Path], None] | None = None, checkpoint_seconds: float = CHECKPOINT_SECONDS,
-          warn: Callable[[str], None] = _warn_on_stderr) -> dict:
+          warn: Callable[[str], None] = _warn_on_stderr) -> dict[str, Any]:
     """Run (or resume, or report) the training that ``config`` describes in directory ``out``.
 
     ``log`` receives the progress lines, ``warn`` the lines a quiet ``log`` must not hide (a
@@ -258,26 +264,28 @@ def train(config: RunConfig, out: Path, log: Callable[[str], None] = print,
 
 def _train(config: RunConfig, out: Path, log: Callable[[str], None],
            on_iteration: Callable[[IterationRecord, np.ndarray], None] | None, force: bool,
-           on_create: Callable[[Path], None] | None, checkpoint_seconds: float, warn: Callable[[str], None]) -> dict:
+           on_create: Callable[[Path], None] | None, checkpoint_seconds: float,
+           warn: Callable[[str], None]) -> dict[str, Any]:
     config.validate()
     out = Path(out)
     fingerprint = results_fingerprint(config)
     if not _claim(out, fingerprint, force) and (out / "summary.json").exists():
         log(f"{out}: run already complete")  # nothing written, so a finished run reads anywhere
-        return json.loads((out / "summary.json").read_text())
+        return _read_summary(out / "summary.json")
     task = make_task(config)
     condition = make_condition(config, task)  # a bad demonstration recording is refused here
     # After every refusal: the directory is created only for a run that may go there.
     _writable(out)
     with _run_lock(out) as lock:
         return _train_locked(config, out, fingerprint, task, condition, lock, log, on_iteration, force, on_create,
-                             checkpoint_seconds)
+                             checkpoint_seconds, warn)
 
 
 def _train_locked(config: RunConfig, out: Path, fingerprint: str, task: Task, condition: Condition,
                   lock: Callable[[], None], log: Callable[[str], None],
                   on_iteration: Callable[[IterationRecord, np.ndarray], None] | None, force: bool,
-                  on_create: Callable[[Path], None] | None, checkpoint_seconds: float) -> dict:
+                  on_create: Callable[[Path], None] | None, checkpoint_seconds: float,
+                  warn: Callable[[str], None]) -> dict[str, Any]:
     """The training, once ``out``'s lock is held; ``lock()`` writes this process's PID into it, as
     soon as the run is known to go ahead (a refused run changes nothing)."""
     if _claim(out, fingerprint, force):  # again, now that no other training can change the directory
@@ -288,7 +296,7 @@ def _train_locked(config: RunConfig, out: Path, fingerprint: str, task: Task, co
     summary_file = out / "summary.json"
     if summary_file.exists():
         log(f"{out}: run already complete")
-        return json.loads(summary_file.read_text())
+        return _read_summary(summary_file)
 
     n_params = task.shape.n_params
     label = f"[{config.task} {config.condition} seed {config.seed}]"
@@ -306,7 +314,8 @@ def _train_locked(config: RunConfig, out: Path, fingerprint: str, task: Task, co
             with np.load(checkpoint, allow_pickle=False) as data:
                 state = {k: data[k] for k in data.files}
             condition.load_state_dict(state)
-            rows = [IterationRecord(int(r[0]), *map(float, r[1:5]), int(r[5]), int(r[6])) for r in state["rows"]]
+            rows = [IterationRecord(int(r[0]), float(r[1]), float(r[2]), float(r[3]), float(r[4]), int(r[5]), int(r[6]))
+                    for r in state["rows"]]
             archive = state["archive"]
             elapsed = float(state["elapsed"])
         except (OSError, ValueError, KeyError, IndexError, EOFError, zipfile.BadZipFile) as exc:
@@ -403,7 +412,7 @@ def _train_locked(config: RunConfig, out: Path, fingerprint: str, task: Task, co
     return summary
 
 
-def _record_best(config: RunConfig, task, params: np.ndarray, out: Path, log: Callable[[str], None],
+def _record_best(config: RunConfig, task: Task, params: np.ndarray, out: Path, log: Callable[[str], None],
                  label: str) -> None:
     """Record the best controller's first RECORDED_TRIALS evaluation trials into ``out/bags/best``.
 
@@ -412,8 +421,8 @@ def _record_best(config: RunConfig, task, params: np.ndarray, out: Path, log: Ca
     --record DIR`` writes the same messages.  Nothing here changes the run's results.
     """
     try:
-        from led_ros.bags.rollouts import episodes_from_rollout, write_episodes
         from led_ros import messages  # noqa: F401 (the ROS 2 message packages)
+        from led_ros.bags.rollouts import episodes_from_rollout, write_episodes
     except ImportError as exc:  # the ROS 2 message packages are not installed
         log(f"{label} not recording bags/best: {exc}")
         return

@@ -19,6 +19,8 @@ robot's heading stays far below), ``atan2`` for any finite (y, x), ``asin`` for 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numba
 import numpy as np
 from llvmlite import ir as llvm_ir
@@ -33,33 +35,38 @@ _hex = float.fromhex
 
 
 # --- the kernels' building blocks (netkernels.exp uses them too) --------------------------------
-@intrinsic
-def fma(typingctx, a, b, c):  # noqa: ARG001 (numba's intrinsic signature)
-    """a * b + c rounded once (LLVM's fma: the instruction, or an exact library call)."""
-    def codegen(context, builder, signature, args):
-        double = llvm_ir.DoubleType()
-        fn = cgutils.get_or_insert_function(builder.module, llvm_ir.FunctionType(double, [double] * 3), "llvm.fma.f64")
-        return builder.call(fn, args)
+# mypy sees how the kernels call them; numba sees the intrinsics, typed by their typing context.
+if TYPE_CHECKING:
+    def fma(a: float, b: float, c: float) -> float: ...
+    def bits_of(x: float) -> np.uint64: ...
+    def from_bits(u: np.uint64) -> float: ...
+else:
+    @intrinsic
+    def fma(typingctx, a, b, c):  # numba's intrinsic signature: typingctx is unused
+        """a * b + c rounded once (LLVM's fma: the instruction, or an exact library call)."""
+        def codegen(context, builder, signature, args):
+            double = llvm_ir.DoubleType()
+            fma_type = llvm_ir.FunctionType(double, [double] * 3)
+            fn = cgutils.get_or_insert_function(builder.module, fma_type, "llvm.fma.f64")
+            return builder.call(fn, args)
 
-    return types.float64(types.float64, types.float64, types.float64), codegen
+        return types.float64(types.float64, types.float64, types.float64), codegen
 
+    @intrinsic
+    def bits_of(typingctx, x):
+        """The 64 bits of the double x, as an unsigned integer."""
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], llvm_ir.IntType(64))
 
-@intrinsic
-def bits_of(typingctx, x):  # noqa: ARG001
-    """The 64 bits of the double x, as an unsigned integer."""
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], llvm_ir.IntType(64))
+        return types.uint64(types.float64), codegen
 
-    return types.uint64(types.float64), codegen
+    @intrinsic
+    def from_bits(typingctx, u):
+        """The double whose 64 bits are u."""
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], llvm_ir.DoubleType())
 
-
-@intrinsic
-def from_bits(typingctx, u):  # noqa: ARG001
-    """The double whose 64 bits are u."""
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], llvm_ir.DoubleType())
-
-    return types.float64(types.uint64), codegen
+        return types.float64(types.uint64), codegen
 
 
 # --- cos and sin: reduction by pi/2, then k_cos / k_sin on [-pi/4, pi/4] ------------------------

@@ -97,7 +97,7 @@ class SpecialRank(str, Enum):
 _E = TypeVar("_E", bound=Enum)
 
 
-def _parse_enum(enum_cls: type[_E], value: str, what: str) -> _E:
+def _parse_enum(enum_cls: type[_E], value: _E | str, what: str) -> _E:
     try:
         return enum_cls(value)
     except ValueError:
@@ -132,7 +132,7 @@ def utilities(n: int, variant: Utility | str = Utility.PAPER) -> np.ndarray:
         raise ValueError(f"need at least one sample to compute utilities, got n={n}")
     k = np.arange(1, n + 1, dtype=np.float64)
     raw = np.maximum(0.0, math.log(n / 2.0 + 1.0) - np.log(k))
-    u = raw / raw.sum()
+    u: np.ndarray = raw / raw.sum()
     return u - 1.0 / n if variant is Utility.BASELINE else u
 
 
@@ -195,8 +195,9 @@ class XNESParams:
             rate = default_eta_cov(eta_cov, n_params, popsize)
         else:
             rate = float(eta_cov)
-        return cls(popsize=popsize, eta_ind=eta_ind, eta_cov=rate, special_rank=special_rank,
-                   utility=utility)
+        return cls(popsize=popsize, eta_ind=eta_ind, eta_cov=rate,
+                   special_rank=_parse_enum(SpecialRank, special_rank, "special_rank"),
+                   utility=_parse_enum(Utility, utility, "utility"))
 
 
 @dataclass(frozen=True)
@@ -330,7 +331,8 @@ class XNES:
         s = self._rng.standard_normal((int(n), self.n_params))
         self._state.pending_s = s
         # row k is ind + expm(covMat) @ s_k
-        return self._state.ind + s @ self._expm.T
+        samples: np.ndarray = self._state.ind + s @ self._expm.T
+        return samples
 
     def tell(self, fitnesses: np.ndarray, special: SpecialSample | None = None) -> TellResult:
         """Update from the (n,) fitnesses of the last :meth:`ask` (higher is better).

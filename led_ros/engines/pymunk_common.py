@@ -138,9 +138,11 @@ class NetworkPolicy:
 
 def make_policy(params: np.ndarray | None, shape: NetworkShape | None) -> NetworkPolicy | None:
     """The network ``params`` of ``shape`` as a policy; ``params`` None means the demonstrator (None)."""
-    if params is not None and shape is None:
+    if params is None:
+        return None
+    if shape is None:
         raise ValueError("a network needs its NetworkShape")
-    return None if params is None else NetworkPolicy(shape, params)
+    return NetworkPolicy(shape, params)
 
 
 def wheel_command(wheel_speeds: tuple[float, float] | np.ndarray, max_speed: float, motor_noise: float,
@@ -167,8 +169,8 @@ def wheel_command(wheel_speeds: tuple[float, float] | np.ndarray, max_speed: flo
 class Arena:
     """One trial's pymunk space: the static walls and cylinders and the kinematic robot."""
 
-    def __init__(self, arena_size: float, circles: Iterable[tuple[Sequence[float], float, int]],
-                 pose: Sequence[float], robot_radius: float) -> None:
+    def __init__(self, arena_size: float, circles: Iterable[tuple[Sequence[float] | np.ndarray, float, int]],
+                 pose: Sequence[float] | np.ndarray, robot_radius: float) -> None:
         """Walls around [0, arena_size]^2; circles: (centre (x, y), radius, collision category) of each
         cylinder, kept in order in ``self.circles``; pose: the robot's x, y, heading."""
         self.space = pymunk.Space()

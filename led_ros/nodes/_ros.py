@@ -45,11 +45,12 @@ import re
 import signal
 import sys
 import threading
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 __all__ = ["DOMAIN_IDS", "EXECUTORS", "ROS_PARAMETERS", "TEARDOWN_SECONDS", "StopRequest", "apply_loopback_default",
-           "check_domain_id", "declare_parameters", "describe_use_sim_time", "executor_kind", "finish", "init", "make_executor", "non_ros_args",
-           "run", "spin_until", "tear_down"]
+           "check_domain_id", "declare_parameters", "describe_use_sim_time", "executor_kind", "finish", "init",
+           "make_executor", "non_ros_args", "run", "spin_until", "tear_down"]
 
 ROS_PARAMETERS = ("use_sim_time", "start_type_description_service")  # every rclpy node's own
 
@@ -129,7 +130,8 @@ def declare_parameters(node: Any, parameters: Mapping[str, tuple[Any, str]], *, 
     Every one gets a typed default, so ``ros2 param dump`` shows them all (rclpy answers a
     get_parameters request that names an unset parameter with an empty list).  The descriptor says
     which are read-only and carries ``ranges`` {name: IntegerRange or FloatingPointRange}, which
-    rclpy then enforces on every set; rclpy's ``use_sim_time`` gets the description ``use_sim_time``.  An override for a name the node does not declare is refused
+    rclpy then enforces on every set; rclpy's ``use_sim_time`` gets the description
+    ``describe_use_sim_time`` gives it.  An override for a name the node does not declare is refused
     (``refuse_unknown``): rclpy would ignore it, so a misspelt ``-p trial_sead:=3`` would silently
     run the default.  A node that shares its process with others (the learner's sim) passes False,
     since a process's ``-p`` overrides reach every node in it.
@@ -141,8 +143,9 @@ def declare_parameters(node: Any, parameters: Mapping[str, tuple[Any, str]], *, 
     from led_ros.errors import UsageError, cut, shown
 
     read_only, ranges = set(read_only), ranges or {}
-    unknown = sorted(name for name in node._parameter_overrides if refuse_unknown
-                     and name not in parameters and name not in ROS_PARAMETERS and not name.startswith("qos_overrides."))
+    unknown = sorted(name for name in node._parameter_overrides
+                     if refuse_unknown and name not in parameters and name not in ROS_PARAMETERS
+                     and not name.startswith("qos_overrides."))
     problem = (f"unknown parameter {shown(unknown[0])}; the {node.get_name()} node's parameters: "
                f"{', '.join(parameters)}") if unknown else None
     if problem is None:
@@ -245,7 +248,8 @@ def _exit_later(seconds: float, status: int) -> Callable[[], None]:
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         # _exit(int) takes the timer's sigval, passed as its first argument: the status.
-        event = SigEvent(value=status, notify=2, function=ctypes.cast(libc._exit, ctypes.c_void_p).value)  # SIGEV_THREAD
+        exit_address = ctypes.cast(libc._exit, ctypes.c_void_p).value
+        event = SigEvent(value=status, notify=2, function=exit_address)  # notify=2: SIGEV_THREAD
         timer = ctypes.c_void_p()
         if libc.timer_create(1, ctypes.byref(event), ctypes.byref(timer)) != 0:  # CLOCK_MONOTONIC
             raise OSError(ctypes.get_errno(), "timer_create")

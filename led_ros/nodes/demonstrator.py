@@ -38,8 +38,8 @@ from sensor_msgs.msg import LaserScan
 from visualization_msgs.msg import Marker, MarkerArray
 
 from led_ros import messages as m
-from led_ros.nodes import qos
 from led_ros.errors import UsageError, shown
+from led_ros.nodes import qos
 from led_ros.nodes._ros import declare_parameters, run
 from led_ros.tasks import DEFAULT_TASK, TASK_NAMES, get_task
 

@@ -52,16 +52,17 @@ import json
 import math
 import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any, cast
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist, TwistStamped
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import LaserScan
-from diagnostic_msgs.msg import DiagnosticArray
 from std_srvs.srv import Trigger
 
 from led_ros import messages as m
@@ -72,8 +73,8 @@ from led_ros.nodes import qos
 from led_ros.tasks import DEFAULT_TASK, get_task
 from led_ros.worlds.drive import speed_to_target
 
-__all__ = ["EpisodeClient", "EpisodeResult", "GraphEngine", "Learning", "SimUnavailable", "graph_task", "graph_trial_seed",
-           "sim_trial"]
+__all__ = ["EpisodeClient", "EpisodeResult", "GraphEngine", "Learning", "SimUnavailable", "graph_task",
+           "graph_trial_seed", "sim_trial"]
 
 
 _MAX_TEACHING = 64  # teaching inputs kept for observations not yet answered
@@ -462,8 +463,8 @@ def graph_trial_seed(key: int | Sequence[int]) -> int:
     ``led-ros evaluate --seed`` and within a ROS int64 parameter.
     """
     if np.isscalar(key):
-        return int(key)
-    state = np.random.SeedSequence([int(v) for v in key]).generate_state(1, np.uint64)[0]
+        return int(cast(int, key))
+    state = np.random.SeedSequence([int(v) for v in cast(Sequence[int], key)]).generate_state(1, np.uint64)[0]
     return (1 << 62) | (int(state) >> 2)
 
 

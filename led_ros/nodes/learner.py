@@ -57,9 +57,10 @@ import sys
 import threading
 import time
 import traceback
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -70,10 +71,10 @@ from rclpy.parameter import Parameter
 from rclpy.validate_topic_name import validate_topic_name
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
+from led_ros import messages as m
 from led_ros.config import MAX_COUNT, MAX_SEED
 from led_ros.core.training import GRAPH_RUN_FILE
 from led_ros.errors import UsageError, shown
-from led_ros import messages as m
 from led_ros.nodes import qos
 from led_ros.nodes._ros import (
     apply_loopback_default,
@@ -114,24 +115,24 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "seed": (UNSET_NUMBER, "int: the run's seed, 0 to 2**63 - 1; -1 = the config file's, else 1"),
     "iterations": (UNSET_NUMBER, "int >= 1; -1 = the config file's, else 500"),
     "threads": (UNSET_NUMBER, "int >= 1: numba threads for evaluation; -1 = the config file's, else 1"),
-    "config": ("", "a shipped config by name (positioning) or a YAML file of RunConfig keys by path, as "
-                   "led-ros train --config (a relative path: the working directory's, else the package's)"),
+    "config": ("", ("a shipped config by name (positioning) or a YAML file of RunConfig keys by path, as "
+                    "led-ros train --config (a relative path: the working directory's, else the package's)")),
     "out": ("", "run directory (default runs/<task>-<condition>-seed<N>, with -graph for backend graph)"),
-    "use_external_sim": (False, "bool: use the sim already on the graph instead of starting sim and "
-                                "demonstrator in this process"),
+    "use_external_sim": (False, ("bool: use the sim already on the graph instead of starting sim and "
+                                 "demonstrator in this process")),
     "show_every": (10, "int >= 0: a visible episode of the best network every N iterations; 0 = none"),
-    "backend": ("fast", "fast (fitness and demonstration learning in the fast engine) or graph (every fitness "
-                        "and demonstration-learning episode through the sim)"),
-    "teacher": (m.TOPIC_TEACHING, "topic of the teaching inputs (geometry_msgs/TwistStamped) that backend graph "
-                                  "learns from; the built-in demonstrator node publishes teaching_input"),
-    "sim_timeout": (10.0, "s > 0 of wall time: the longest wait for the sim (a service answer, the next "
-                          "lockstep observation; at start-up, for its reset service, at least 10 s)"),
+    "backend": ("fast", ("fast (fitness and demonstration learning in the fast engine) or graph (every fitness "
+                         "and demonstration-learning episode through the sim)")),
+    "teacher": (m.TOPIC_TEACHING, ("topic of the teaching inputs (geometry_msgs/TwistStamped) that backend graph "
+                                   "learns from; the built-in demonstrator node publishes teaching_input")),
+    "sim_timeout": (10.0, ("s > 0 of wall time: the longest wait for the sim (a service answer, the next "
+                           "lockstep observation; at start-up, for its reset service, at least 10 s)")),
     "exit_when_done": (False, "bool: exit once the training is done; false keeps the graph up until Ctrl-C"),
-    "interrupt_status": (0, "int 0 to 255: the exit status when SIGINT or SIGTERM cuts the training short; 0, a "
-                            "ROS node's (ros2 launch reports no error), or 130, led-ros train's (scripts/train.sh "
-                            "sets it)"),
-    "force": (False, "bool: train into an out directory that is not this run's, replacing only the files led_ros "
-                     "writes there (as led-ros train --force)"),
+    "interrupt_status": (0, ("int 0 to 255: the exit status when SIGINT or SIGTERM cuts the training short; 0, a "
+                             "ROS node's (ros2 launch reports no error), or 130, led-ros train's (scripts/train.sh "
+                             "sets it)")),
+    "force": (False, ("bool: train into an out directory that is not this run's, replacing only the files led_ros "
+                      "writes there (as led-ros train --force)")),
 }
 
 
@@ -226,7 +227,7 @@ def progress_msg(record: Any) -> Float64MultiArray:
 def train_with_graph(config: Any, out: Path, *, backend: str, client: Any, log: Callable[[str], None],
                      warn: Callable[[str], None], on_iteration: Callable | None = None,
                      on_evaluate: Callable | None = None, force: bool = False,
-                     reporter: "Reporter | None" = None) -> dict:
+                     reporter: Reporter | None = None) -> dict:
     """``led_ros.core.training.train``, with the fitness evaluations on the graph if ``backend`` is graph.
 
     ``client``: a ``graph_episodes.EpisodeClient`` (used by backend graph only); ``on_evaluate``:
@@ -356,7 +357,8 @@ class Reporter:
                 per = self.iteration_episodes[0]
                 rest = per * (self.config.iterations - self.done) + self.selection_episodes()
                 left = self.config.iterations - self.done
-                self.log(f"expected: {duration_text(rest / rate)} more for the {left} iteration{'s' if left != 1 else ''}"
+                plural = "s" if left != 1 else ""
+                self.log(f"expected: {duration_text(rest / rate)} more for the {left} iteration{plural}"
                          f" left ({per} episodes each, as iteration {self.done}) and the choice of the controller, "
                          f"at the measured {rate:.2f} episodes/s")
         self.publish(self.status_msg())

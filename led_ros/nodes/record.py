@@ -51,8 +51,9 @@ import math
 import struct
 import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from led_ros import messages
 from led_ros.nodes._ros import apply_loopback_default, finish, init, non_ros_args, spin_until, tear_down
@@ -185,7 +186,7 @@ class RecorderNode:
         messages are ready at once, the executor takes them in subscription order)."""
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-        from led_ros.bags.reader import message_class
+        from led_ros.bags.reader import BagError, message_class
         from led_ros.bags.writer import qos_from_rclpy
 
         self._count_publishers()
@@ -204,7 +205,7 @@ class RecorderNode:
                 continue
             try:
                 cls = message_class(types[0])
-            except Exception as exc:  # BagError: the type is not installed
+            except BagError as exc:  # the type is not installed
                 self.log(f"not recording {topic}: {exc}")
                 self.subscriptions[topic] = None
                 continue
@@ -443,7 +444,7 @@ def _episode_steps(data: bytes) -> tuple[int, int, int] | None:
     try:
         msg = deserialize_message(data, DiagnosticArray)
         result = messages.result_from_msg(msg)
-    except Exception:  # another type on an episode/result topic, or a malformed result
+    except Exception:  # noqa: BLE001 (another type on an episode/result topic, or a malformed result)
         return None
     start, steps = messages.result_start_ns(result), result["steps"]
     end = messages.ns_from_time(msg.header.stamp)
@@ -537,11 +538,11 @@ def main(args: Sequence[str] | None = None) -> int:
     if options.chunk_size < 1 or options.flush_period < 0:
         print("record: error: --chunk-size must be >= 1 and --flush-period >= 0", file=sys.stderr)
         return finish(2, args)
-    from led_ros.bags.writer import BagWriter
-    from led_ros.errors import UsageError
-
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+
+    from led_ros.bags.writer import BagWriter
+    from led_ros.errors import UsageError
 
     stop = init(argv)
     node = rclpy.create_node("record")

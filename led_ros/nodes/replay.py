@@ -18,10 +18,10 @@ log times are (divided by ``--rate``).
   ``~/resume``, ``~/toggle_paused`` and ``~/play_next`` (one message, while paused) work at any
   time.  ``--loop`` starts again from the first message after the last.  ``--delay S`` waits S
   seconds first (for subscribers to be discovered).
-* **Parameters.**  The node has the standard parameter services: ``rate`` (double > 0), ``loop`` and
-  ``paused`` and ``exit_when_done`` (bool) are the player's state, and setting them (``ros2 param set /replay rate 2.0``)
-  changes it at once, the timing going on from the current message; the services above keep
-  ``paused`` up to date.  ``bag`` and ``topics`` are read-only: what is replayed.  They may be
+* **Parameters.**  The node has the standard parameter services: ``rate`` (double > 0), ``loop``,
+  ``paused`` and ``exit_when_done`` (bool) are the player's state, and setting them
+  (``ros2 param set /replay rate 2.0``) changes it at once, the timing going on from the current
+  message; the services above keep ``paused`` up to date.  ``bag`` and ``topics`` are read-only: what is replayed.  They may be
   given as parameters instead of ``BAG`` and ``--topics`` (``-p bag:=BAG``, a launch file's
   ``parameters``); given both ways, they must agree.
 * **Subscribers.**  Each subscriber matched to a topic is logged (``/ir: 1 subscriber matched``): a
@@ -43,8 +43,9 @@ import argparse
 import sys
 import threading
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from led_ros.nodes._ros import (
     apply_loopback_default,

@@ -52,11 +52,11 @@ from sensor_msgs.msg import LaserScan
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from led_ros.config import MAX_COUNT, MAX_SEED
 from led_ros import messages as m
+from led_ros.config import MAX_COUNT, MAX_SEED
+from led_ros.errors import UsageError
 from led_ros.nodes import qos
 from led_ros.nodes._ros import declare_parameters, run
-from led_ros.errors import UsageError
 from led_ros.tasks import DEFAULT_TASK, TASK_NAMES, get_task
 
 __all__ = ["SimNode", "SimSettings", "check_parameter", "main", "settings_from_parameters"]
@@ -211,8 +211,8 @@ class SimNode(Node):
         settings = self._settings
         resend = (f"; meanwhile it resends the waiting observation every {settings.resend_period:g} s with its "
                   f"original stamp" if settings.resend_period > 0 else "")
-        return (f"lockstep mode: the sim waits for commands, one {settings.world.dt * 1000:g} ms step per cmd_vel (a controller answering "
-                f"each {m.TOPIC_IR}), and starts an episode on the {m.SERVICE_RESET} service"
+        return (f"lockstep mode: the sim waits for commands, one {settings.world.dt * 1000:g} ms step per cmd_vel "
+                f"(a controller answering each {m.TOPIC_IR}), and starts an episode on the {m.SERVICE_RESET} service"
                 f"{' (one is started now)' if settings.autostart else ''}{resend}. "
                 f"For a 20 Hz wall clock (teleop), run with -p mode:=realtime")
 

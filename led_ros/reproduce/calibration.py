@@ -26,9 +26,10 @@ from __future__ import annotations
 
 import itertools
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -102,7 +103,8 @@ def load_calibration_spec(path: Path) -> CalibrationSpec:
     for key, kind, default in (("target", float, None), ("target_rounding", float, 0.0), ("trials", int, 500),
                                ("seed", int, None), ("bootstrap", int, 2000)):
         value = data.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or (kind is int and not isinstance(value, int)):
+        wrong_kind = not isinstance(value, (int, float)) or (kind is int and not isinstance(value, int))
+        if isinstance(value, bool) or wrong_kind:
             raise UsageError(f"calibration {key} must be a{'n integer' if kind is int else ' number'}, "
                              f"got {shown(value)}")
         if value < 0 or (kind is int and value < 1 and key != "seed"):
@@ -147,7 +149,8 @@ def _choices(spec: CalibrationSpec) -> list[tuple[int, ...]]:
 
 def world_of(spec: CalibrationSpec, choice: tuple[int, ...]) -> Any:
     """The task's shipped world with the chosen reading of every dimension."""
-    overrides = {f"world.{key}": value for d, i in zip(spec.dimensions, choice) for key, value in d.readings[i].overrides}
+    overrides = {f"world.{key}": value
+                 for d, i in zip(spec.dimensions, choice) for key, value in d.readings[i].overrides}
     try:
         return load_run_config(config_file(spec.task), {"task": spec.task, **overrides}).world
     except UsageError as exc:
@@ -186,7 +189,8 @@ def score_combinations(spec: CalibrationSpec, log: Callable[[str], None] = print
 
 def ties(spec: CalibrationSpec, combination: Combination) -> bool:
     """Whether the combination's interval meets the paper's value as printed (its rounding interval)."""
-    return combination.low <= spec.target + spec.target_rounding and combination.high >= spec.target - spec.target_rounding
+    return (combination.low <= spec.target + spec.target_rounding
+            and combination.high >= spec.target - spec.target_rounding)
 
 
 def choose(spec: CalibrationSpec, scored: list[Combination]) -> tuple[Combination, str]:
@@ -213,11 +217,11 @@ def write_calibration(spec: CalibrationSpec, scored: list[Combination], root: Pa
     names = [d.name for d in spec.dimensions]
     overrides = {key: value for d, i in zip(spec.dimensions, best.choice) for key, value in d.readings[i].overrides}
     lines = [f"# Calibration of the {spec.task} task", "",
-             f"The demonstrator of each of {len(scored)} combinations of the task's unstated details, scored on "
-             f"{spec.trials} random trials (set {spec.seed}), against the paper's {spec.target} "
-             f"(the rule: led_ros/reproduce/calibration.py).", "",
-             f"**Chosen:** {', '.join(f'{n}: {label}' for n, label in zip(names, _labels(spec, best.choice)))}: "
-             f"{best.mean:.3f} [{best.low:.3f}, {best.high:.3f}]. {reason[0].upper() + reason[1:]}.", "",
+             (f"The demonstrator of each of {len(scored)} combinations of the task's unstated details, scored on "
+              f"{spec.trials} random trials (set {spec.seed}), against the paper's {spec.target} "
+              f"(the rule: led_ros/reproduce/calibration.py)."), "",
+             (f"**Chosen:** {', '.join(f'{n}: {label}' for n, label in zip(names, _labels(spec, best.choice)))}: "
+              f"{best.mean:.3f} [{best.low:.3f}, {best.high:.3f}]. {reason[0].upper() + reason[1:]}."), "",
              "World values: " + ", ".join(f"`{k}: {v}`" for k, v in overrides.items()) + ".", "",
              "## The 20 combinations closest to the paper", "",
              "| " + " | ".join(names) + " | departures | mean | 95 % interval | ties |",

@@ -3,8 +3,8 @@
 Each job is one ``led-ros train`` run in ``<out>/runs/<task>-<condition>-seed<N>``, configured from
 the task's shipped ``config/<task>.yaml``, or from the defaults where a task ships none.  A
 finished run (it has ``summary.json``) is skipped; an interrupted one resumes from its checkpoint
-(``led_ros.core.training``), so the campaign can be killed at any moment and started again.  Post-evaluation results are cached next to each run in
-``post.json``.
+(``led_ros.core.training``), so the campaign can be killed at any moment and started again.
+Post-evaluation results are cached next to each run in ``post.json``.
 
 Stopping.  The first Ctrl-C (SIGINT, to the process group as a terminal sends it) or SIGTERM stops
 the campaign within a few seconds: queued runs are cancelled, running ones stop after their current
@@ -20,12 +20,13 @@ import os
 import signal
 import threading
 import time
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed, wait
 from dataclasses import dataclass
 from multiprocessing import get_context, parent_process
 from multiprocessing.connection import wait as wait_for_ready
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 from led_ros.config import PAPER_CONDITIONS, RunConfig, load_run_config, shipped_config
 from led_ros.core.controller import atomic_write_text

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
 
 from led_ros.reproduce.campaign import FULL, QUICK, claim_campaign_dir, plan, record_invocation, run_campaign
 from led_ros.reproduce.postevaluation import cached_demonstrator

@@ -10,12 +10,12 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")  # files only: no display is needed or wanted
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Circle, Rectangle  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Circle, Rectangle
 
-from led_ros.config import CONDITIONS  # noqa: E402
-from led_ros.tasks import get_task  # noqa: E402
+from led_ros.config import CONDITIONS
+from led_ros.tasks import get_task
 
 __all__ = ["action_difference_bars", "boxplots", "labelled_boxplots", "learning_curves", "trajectories"]
 

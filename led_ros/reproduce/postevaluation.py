@@ -14,8 +14,9 @@ are, it is then a sample whose spread is that of the trials.  Trial sets never m
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

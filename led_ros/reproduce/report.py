@@ -23,12 +23,14 @@ How each comparison is made:
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
-from led_ros.config import PAPER_CONDITIONS as CONDITIONS, RunConfig, from_dict
+from led_ros.config import PAPER_CONDITIONS as CONDITIONS
+from led_ros.config import RunConfig, from_dict
 from led_ros.core.controller import load_controller
 from led_ros.reproduce import figures
 from led_ros.reproduce.campaign import Job
@@ -216,7 +218,8 @@ def _task_section(task: str, results: list[dict[str, Any]], values: dict[str, di
 
 
 def _figure_names(tasks: Sequence[str]) -> list[str]:
-    return [f"{kind}_{task}" for task in tasks for kind in ("boxplot", "learning", "trajectories")] + ["action_difference"]
+    kinds = ("boxplot", "learning", "trajectories")
+    return [f"{kind}_{task}" for task in tasks for kind in kinds] + ["action_difference"]
 
 
 def report_outputs(tasks: Sequence[str]) -> list[str]:
@@ -230,14 +233,15 @@ def _interval(values: list[float]) -> str:
 
 def _claims_section(found: list[dict[str, Any]]) -> list[str]:
     lines = ["## Claims of the paper", "",
-             "Each claim decided by its tests (below): **reproduces**, **refuted** (the paper's direction is excluded), "
-             "or **undecided**, with the replications per condition that would decide it.", "",
+             ("Each claim decided by its tests (below): **reproduces**, **refuted** (the paper's direction is "
+              "excluded), or **undecided**, with the replications per condition that would decide it."), "",
              "| claim | level | verdict | replications to decide |", "|---|---|---|---|"]
     for c in found:
         level = "the paper's" if c["paper_level"] else "ours (the paper tests nothing here)"
         needed = "–" if c["verdict"] != "undecided" else (str(c["needed"]) if c["needed"] else "more than 1000")
         lines.append(f"| {c['claim']} | {level} | **{c['verdict']}** | {needed} |")
-    lines += ["", "| test | n (A, B) | U | p | level | A12 [95 % CI] | first half / second half | verdict | to decide |",
+    lines += ["",
+              "| test | n (A, B) | U | p | level | A12 [95 % CI] | first half / second half | verdict | to decide |",
               "|---|---|---|---|---|---|---|---|---|"]
     for c in found:
         for t in c["tests"]:
@@ -251,8 +255,8 @@ def _claims_section(found: list[dict[str, Any]]) -> list[str]:
 
 def _failures_section(tasks: list[str], failed: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
     lines = ["## Failures", "",
-             "A replication fails when its best robot's post-evaluated score is below the task's threshold "
-             "(TaskReport.failure_threshold): exploration 50 cells; positioning half the demonstrator's score.", "",
+             ("A replication fails when its best robot's post-evaluated score is below the task's threshold "
+              "(TaskReport.failure_threshold): exploration 50 cells; positioning half the demonstrator's score."), "",
              "| task | threshold | condition | failed | rate [Wilson 95 %] |", "|---|---|---|---|---|"]
     for task in tasks:
         for c in CONDITIONS:
@@ -298,22 +302,22 @@ def write_report(results: list[dict[str, Any]], demonstrators: dict[str, dict[st
     lines = [f"# {title}{' (quick budget)' if quick else ''}", "",
              *([f"Beyond the paper: {', '.join(beyond)}, the paper's question asked of a task it does not have.", ""]
                if beyond else []),
-             f"{len(results)} training runs: {grid}"
-             f"{' at a reduced budget (--quick)' if quick else ' at the paper budgets'}.",
+             (f"{len(results)} training runs: {grid}"
+              f"{' at a reduced budget (--quick)' if quick else ' at the paper budgets'}."),
              f"The runs took {run_seconds / 60:.1f} min of process time and simulated {steps:.3g} robot-steps. "
              f"Wall time, per invocation of the campaign (a run finished earlier is reused): "
              + "; ".join(f"`{i['command']}` {i['wall_seconds'] / 60:.1f} min ({i['trained']} runs trained)"
                          for i in invocations) + ".", "",
-             "Post-evaluation: the best robot of each replication, on trials held out from training. "
-             "Values are best / mean / median over replications.", ""]
+             ("Post-evaluation: the best robot of each replication, on trials held out from training. "
+              "Values are best / mean / median over replications."), ""]
     if paper_claims:
         lines += _claims_section(paper_claims)
     lines += _failures_section(tasks, failed)
     for task in tasks:
         lines += _task_section(task, results, values[task], demonstrators[task])
     lines += ["## Mann-Whitney U between every pair of conditions", "",
-              "A12: the probability that a run of A beats one of B. The demonstrator's sample is its score on a "
-              "post-evaluation set of its own per replication.", "",
+              ("A12: the probability that a run of A beats one of B. The demonstrator's sample is its score on a "
+               "post-evaluation set of its own per replication."), "",
               "| task | measure | A | B | U (A) | p | A12 |", "|---|---|---|---|---|---|---|"]
     for task in tasks:
         for measure, by_condition in (("performance", post[task]), ("action difference", actdiff[task])):

@@ -37,9 +37,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -283,19 +284,20 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
                 + r["summary"]["selection_steps"] for r in results)
     run_seconds = sum(r["summary"]["wall_seconds"] for r in results)
     lines = [f"# Study of the paper's open choices{' (quick budget)' if quick else ''}", "",
-             f"{len(spec.readings)} readings, {len(study_plan.jobs)} distinct training runs"
-             f"{' at a reduced budget (--quick)' if quick else ' at the paper budgets'}. "
-             f"This invocation took {wall_seconds / 60:.1f} min of wall time (runs finished earlier are reused); "
-             f"the runs took {run_seconds / 60:.1f} min of process time "
-             f"and simulated {steps:.3g} robot-steps.", "", "## Readings", "", "| reading | overrides | tasks | conditions | replications |",
+             (f"{len(spec.readings)} readings, {len(study_plan.jobs)} distinct training runs"
+              f"{' at a reduced budget (--quick)' if quick else ' at the paper budgets'}. "
+              f"This invocation took {wall_seconds / 60:.1f} min of wall time (runs finished earlier are reused); "
+              f"the runs took {run_seconds / 60:.1f} min of process time "
+              f"and simulated {steps:.3g} robot-steps."), "", "## Readings", "",
+             "| reading | overrides | tasks | conditions | replications |",
              "|---|---|---|---|---|"]
     for r in spec.readings:
         overrides = ", ".join(f"`{k}: {v}`" for k, v in r.overrides) or "none (the shipped configs)"
         n = len(next(iter(study_plan.members.get((r.label, t, c)) for t in r.tasks for c in r.conditions)))
         lines.append(f"| {r.label} | {overrides} | {', '.join(r.tasks)} | {', '.join(r.conditions)} | {n} |")
     lines += ["", "## The paper's claims under each reading", "",
-              "Each claim decided as REPORT.md decides it (reproduces, refuted or undecided; Mann-Whitney U, "
-              "two-sided, and A12, the probability that a run of A beats one of B).", "",
+              ("Each claim decided as REPORT.md decides it (reproduces, refuted or undecided; Mann-Whitney U, "
+               "two-sided, and A12, the probability that a run of A beats one of B)."), "",
               "| reading | claim | verdict | tests |", "|---|---|---|---|"]
     for r in spec.readings:
         found = per_reading[r.label]
@@ -305,9 +307,9 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
         lines.append(f"| {r.label} | **reproduced** | **{sum(c['reproduces'] for c in found)} of {len(found)}** | |")
     decision = chosen_default(spec, per_reading)
     if decision is not None:
-        lines += ["", f"**The default by the spec's rule** (`choose_default`, fixed before the readings' runs; "
-                  "docs/choices.md says what was known when): "
-                  f"**{decision[0]}**: {decision[1]}."]
+        lines += ["", (f"**The default by the spec's rule** (`choose_default`, fixed before the readings' runs; "
+                       "docs/choices.md says what was known when): "
+                       f"**{decision[0]}**: {decision[1]}.")]
     for task in TASKS:
         report = get_task(task).report
         digits = report.digits
@@ -334,7 +336,8 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
             turns = (_mean(_values(study_plan, by_job, r.label, task, "ed", "lateralisation"), 1)
                      if report.lateralisation else "–")
             lines.append(f"| {r.label} | " + " | ".join(cells)
-                         + f" | {demo['mean']:.{digits}f} / {demo['random_500']:.{digits}f} | {turns} | {' | '.join(tests)} |")
+                         + f" | {demo['mean']:.{digits}f} / {demo['random_500']:.{digits}f} | {turns} | "
+                         + f"{' | '.join(tests)} |")
         if report.lateralisation:
             lines += ["", "E turns (lateralisation) per reading: " + ", ".join(
                 f"{r.label} {_mean(_values(study_plan, by_job, r.label, task, 'e', 'lateralisation'), 1)}"

@@ -13,8 +13,9 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import importlib
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from led_ros.core.network import NetworkShape
 from led_ros.tasks.definition import TaskDefinition

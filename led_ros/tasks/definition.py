@@ -11,8 +11,9 @@ imports only the task's world.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 __all__ = ["ClaimTest", "TaskDefinition", "TaskReport", "load"]
 
@@ -54,7 +55,8 @@ class ClaimTest:
 class TaskReport:
     """What the reports and figures show of a task.
 
-    ``title``: its section of REPORT.md.  ``fitness_label``: the axis label of its fitness; ``digits``: the decimals it is printed with.
+    ``title``: its section of REPORT.md.  ``fitness_label``: the axis label of its fitness; ``digits``:
+    the decimals it is printed with.
     ``cylinders``: (colour, world attribute of its radius) for cylinder 0, 1, ...; the last entry
     repeats for the rest.  ``zoom_on_scene``: trajectory panels zoom on the robot's path and the
     cylinders instead of showing the whole arena.  ``same_trial_for_all``: the typical-trial

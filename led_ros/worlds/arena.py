@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, cast
 
 import numpy as np
 
@@ -119,7 +120,7 @@ def make_trials(config: KheperaArenaConfig, seed: int | Sequence[int], n: int, f
     """
     if n < 1:
         raise ValueError(f"number of trials must be >= 1, got {n}")
-    key = [int(seed)] if np.isscalar(seed) else [int(v) for v in seed]
+    key = [int(cast(int, seed))] if np.isscalar(seed) else [int(v) for v in cast(Sequence[int], seed)]
     size, rc, rr = config.arena_size, config.cylinder_radius, config.robot_radius
     cylinders = np.zeros((n, config.n_cylinders, 2))
     start = np.zeros((n, 3))

@@ -13,6 +13,7 @@ import math
 
 import numba
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["ray_distances"]
 
@@ -43,8 +44,8 @@ def _ray_distances(x: float, y: float, directions: np.ndarray, arena_size: float
         out[k] = best
 
 
-def ray_distances(x: float, y: float, directions: np.ndarray, arena_size: float, centres: np.ndarray,
-                  radii: np.ndarray) -> np.ndarray:
+def ray_distances(x: float, y: float, directions: ArrayLike, arena_size: float, centres: ArrayLike,
+                  radii: ArrayLike) -> np.ndarray:
     """(D,) distance from (x, y) along each direction (rad, world frame) to the first wall or cylinder.
 
     ``centres`` (C, 2) and ``radii`` (C,) are the cylinders; one the point lies inside is ignored.

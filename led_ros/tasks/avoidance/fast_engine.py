@@ -82,7 +82,8 @@ def _run_lanes(w, tp, params, n_hidden, cyl, start, keys, first, count, fitness)
                       _lanes_end)
 
 
-def _evaluate_lanes(w, tp, params, n_hidden, cyl, start, keys, fitness, block):  # pragma: no mutate block (compiled by a call below: mutmut must not wrap it)
+# compiled by a call below: mutmut must not wrap it
+def _evaluate_lanes(w, tp, params, n_hidden, cyl, start, keys, fitness, block):  # pragma: no mutate block
     khepera.evaluate_lanes(w, tp, params, n_hidden, cyl, start, keys, fitness, block, _run_lanes)
 
 

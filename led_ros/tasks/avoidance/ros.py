@@ -3,7 +3,7 @@ and the demonstrator node runs the Braitenberg avoider."""
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

@@ -596,7 +596,8 @@ def _move_lane(st: np.ndarray, wt: np.ndarray, key: np.ndarray, episode: np.ndar
     episode[dst] = episode[src]
 
 
-def _evaluate_lanes(w, params, n_hidden, cyl, start, keys, fitness, steps):  # pragma: no mutate block (compiled by a call below: mutmut must not wrap it)
+# compiled by a call below: mutmut must not wrap it
+def _evaluate_lanes(w, params, n_hidden, cyl, start, keys, fitness, steps):  # pragma: no mutate block
     """Fill fitness and steps (P, T) with every network episode, in blocks of ``BLOCK`` lanes."""
     n_episodes = fitness.shape[0] * start.shape[0]
     for blk in numba.prange((n_episodes + BLOCK - 1) // BLOCK):

@@ -208,7 +208,7 @@ class PymunkPositioningEngine(PymunkEngine):
     def demonstrator_action(self) -> np.ndarray:
         """(2,) the wheel speeds (m/s) the demonstrator would apply from the exact current state."""
         x, y, th = self._running().pose()
-        cfg, (red, blue) = self.config, self._cylinders
+        red, blue = self._cylinders
         left, right = demonstrator_speeds(x, y, th, red[0], red[1], blue[0], blue[1], self._demonstrator)
         return np.array([left, right])
 

@@ -7,7 +7,7 @@ each colour.  The arena draws red (cylinder 0) and blue (cylinder 1) in their co
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from builtin_interfaces.msg import Time

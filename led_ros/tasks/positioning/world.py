@@ -110,7 +110,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numba
 import numpy as np
@@ -164,7 +164,10 @@ _IR_SCALE = 2.5
 def marxbot_ir_model() -> IRModel:
     """The exploration IR model with every distance knot scaled by 2.5 (walls reach 10 cm)."""
     base = IRModel()
-    scale = lambda knots: tuple((d * _IR_SCALE, s) for d, s in knots)
+
+    def scale(knots: tuple[tuple[float, float], ...]) -> tuple[tuple[float, float], ...]:
+        return tuple((d * _IR_SCALE, s) for d, s in knots)
+
     return IRModel(wall_knots_mm=scale(base.wall_knots_mm), cylinder_knots_mm=scale(base.cylinder_knots_mm),
                    wall_exponent=base.wall_exponent, cylinder_exponent=base.cylinder_exponent,
                    table_step_mm=base.table_step_mm)
@@ -327,7 +330,8 @@ class PositioningConfig:
         lo, hi = self.blue_radius, self.arena_size - self.blue_radius
         if not (lo <= bx <= hi and lo <= by <= hi):
             raise ValueError("blue must lie inside the arena")
-        for name, areas, r in (("red", self.red_areas, self.red_radius), ("robot", self.robot_areas, self.robot_radius)):
+        for name, areas, r in (("red", self.red_areas, self.red_radius),
+                               ("robot", self.robot_areas, self.robot_radius)):
             if areas[:, :2].min() < r or areas[:, 2:].max() > self.arena_size - r:
                 raise ValueError(f"the {name} areas must lie inside the arena")
         first, last, count = self.post_distances
@@ -376,7 +380,7 @@ class Trials:
 
 
 def _key(seed: int | Sequence[int]) -> list[int]:
-    return [int(seed)] if np.isscalar(seed) else [int(v) for v in seed]
+    return [int(cast(int, seed))] if np.isscalar(seed) else [int(v) for v in cast(Sequence[int], seed)]
 
 
 def _in_rect(rng: np.random.Generator, rect: np.ndarray) -> np.ndarray:
