@@ -46,6 +46,7 @@ reason).
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import platform
@@ -161,9 +162,11 @@ def _fast_figures(task: str, populations: dict[str, np.ndarray], seconds: float)
     figures = {}
     for name, population in populations.items():
         fast.evaluate(population, trials)  # compile, or load the cache
-        runs = [_rate(lambda population=population: int(fast.evaluate_with_steps(population, trials)[1].sum()),
-                      seconds / REPEATS)
-                for _ in range(REPEATS)]
+
+        def work(population: np.ndarray = population) -> int:
+            return int(fast.evaluate_with_steps(population, trials)[1].sum())
+
+        runs = [_rate(work, seconds / REPEATS) for _ in range(REPEATS)]
         figures[name] = _summary([rate for rate, _ in runs])
         figures[name]["generation_seconds"] = float(np.median([per_call for _, per_call in runs]))
     return figures
@@ -255,12 +258,13 @@ def _graph_figures(seconds: float) -> dict:
         try:
             figures["across_processes_steps_per_s"] = episode_rate(EpisodeClient(node, executor=executor))
         except (SimUnavailable, RuntimeError) as exc:
+            error = str(exc)
             status = proc.poll()
             if status is not None:
                 log.seek(0)
                 tail = log.read().decode(errors="replace").strip().splitlines()[-1:]
-                exc = f"{exc} (the sim exited with status {status}{': ' + tail[0] if tail else ''})"
-            figures["across_processes_error"] = str(exc)
+                error = f"{exc} (the sim exited with status {status}{': ' + tail[0] if tail else ''})"
+            figures["across_processes_error"] = error
         finally:
             executor.shutdown()
             node.destroy_node()
@@ -365,7 +369,7 @@ def run_bench(seconds: float = 2.0) -> dict:
     per_task = {task: _task_figures(task, seconds) for task in TASK_NAMES}
     e_runs = {task: paper_e_run_steps(task) for task in TASK_NAMES}
     cpu = cpu_model()
-    report = {
+    report: dict[str, Any] = {
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
         "cpu": cpu,
         "vector_gathers": vector_gathers(),
@@ -477,25 +481,27 @@ class _Worker:
         self.proc = subprocess.Popen([sys.executable, "-c", _WORKER, str(tree), str(data)], cwd=cwd,
                                      env=worker_environment(tree),
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        assert self.proc.stdin is not None and self.proc.stdout is not None  # both are pipes
+        self._stdin, self._stdout = self.proc.stdin, self.proc.stdout
 
     def wait_ready(self) -> list[str]:
         """The tasks the tree has, once the worker has compiled their engines."""
-        words = self.proc.stdout.readline().split()
+        words = self._stdout.readline().split()
         if not words or words[0] != "ready":
             raise RuntimeError(f"the bench worker exited with status {self.proc.wait()}")
         return words[1:]
 
     def ask(self, task: str, name: str, seconds: float) -> float | list[float | None]:
         """One timing: a fast-engine rate (task, population), or the graph's two rates ("graph", "-")."""
-        self.proc.stdin.write(f"{task} {name} {seconds}\n")
-        self.proc.stdin.flush()
-        line = self.proc.stdout.readline()
+        self._stdin.write(f"{task} {name} {seconds}\n")
+        self._stdin.flush()
+        line = self._stdout.readline()
         if not line:
             raise RuntimeError(f"the bench worker exited with status {self.proc.wait()}")
         return json.loads(line)
 
     def close(self) -> None:
-        self.proc.stdin.close()
+        self._stdin.close()
         self.proc.wait()
 
 
@@ -534,8 +540,8 @@ def compare_bench(rev: str, seconds: float = 2.0, repeats: int = REPEATS, tree: 
         subprocess.run(["git", "-C", str(here), "worktree", "add", "--detach", str(base), sha],
                        check=True, capture_output=True)
         data = tmp / "populations.npz"
-        np.savez(data, **{f"{task}/{name}": pop for task in TASK_NAMES
-                          for name, pop in fast_populations(task).items()})
+        np.savez(data, allow_pickle=False, **{f"{task}/{name}": pop for task in TASK_NAMES
+                                              for name, pop in fast_populations(task).items()})
         workers = [_Worker(base, data, tmp), _Worker(here, data, tmp)]
         known = [set(worker.wait_ready()) for worker in workers]
         tasks = [task for task in TASK_NAMES if all(task in k for k in known)]  # tasks both trees have
@@ -551,8 +557,8 @@ def compare_bench(rev: str, seconds: float = 2.0, repeats: int = REPEATS, tree: 
 
         for task in tasks:
             for name in ("n01", "trained"):
-                rates = _interleaved(workers, repeats,
-                                     lambda w, task=task, name=name: w.ask(task, name, seconds / repeats))
+                rates = _interleaved(workers, repeats, functools.partial(_Worker.ask, task=task, name=name,
+                                                                         seconds=seconds / repeats))
                 add(f"{task}/{name}", f"{task}, fast engine, {'N(0, 1)' if name == 'n01' else 'trained'}",
                     rates, 1e6, "M robot-steps/s", 2)
         if all("graph" in k for k in known):

@@ -79,7 +79,9 @@ def evaluate_controller(task: str | None, controller: str, trials: int | None, s
 
         check_target(record, force)
     if protocol == "systematic":
-        trial_set = spec.post_trials(world, seed) if trials is None else spec.post_trials(world, seed, trials)
+        post_trials = spec.post_trials
+        assert post_trials is not None  # refused above
+        trial_set = post_trials(world, seed) if trials is None else post_trials(world, seed, trials)
     else:
         trial_set = spec.make_trials(world, seed, 100 if trials is None else trials)
     recorded = None
@@ -108,7 +110,7 @@ def evaluate_controller(task: str | None, controller: str, trials: int | None, s
               "trials": len(trial_set), "summary": summarize(values),
               "action_difference": action_difference(speeds, teaching, world.max_wheel_speed),
               "per_trial": [float(v) for v in values]}
-    if recorded is not None:
+    if recorded is not None and record is not None:  # recorded only for a record target
         from led_ros.bags.rollouts import write_episodes
 
         result["recording"] = str(write_episodes(record, task, world, recorded, trial_seed=seed, protocol=protocol,

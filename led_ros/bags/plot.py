@@ -51,8 +51,12 @@ def _yaw(q: Any) -> float:
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
-def _arena(markers: Any) -> tuple[list[np.ndarray], list]:
-    walls, cylinders = [], []
+Cylinder = tuple[float, float, float, tuple[float, float, float]]  # centre x, y, radius, colour
+
+
+def _arena(markers: Any) -> tuple[list[np.ndarray], list[Cylinder]]:
+    walls: list[np.ndarray] = []
+    cylinders: list[Cylinder] = []
     for marker in markers.markers:
         if marker.action == _DELETEALL:
             walls, cylinders = [], []
@@ -147,7 +151,8 @@ def _draw(ax: Any, episode: PlotEpisode, index: int) -> None:
         points.append(np.array([[cx - r, cy - r], [cx + r, cy + r]]))
     if len(xy) > 1:
         segments = np.stack([xy[:-1], xy[1:]], axis=1)
-        lines = LineCollection(segments, cmap="viridis", lw=1.4, zorder=4)
+        # An (N, 2, 2) array, as matplotlib's documentation allows; its stubs ask for a sequence.
+        lines = LineCollection(segments, cmap="viridis", lw=1.4, zorder=4)  # type: ignore[arg-type]
         lines.set_array(np.linspace(0.0, 1.0, len(segments)))
         ax.add_collection(lines)
     x, y, th = episode.poses[0]

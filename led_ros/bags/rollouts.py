@@ -150,6 +150,12 @@ def _topic_types(scans: Sequence[str]) -> dict[str, tuple[str, Any]]:
 
 # --- Writing --------------------------------------------------------------------------------
 
+def _pair(speeds: np.ndarray) -> tuple[float, float]:
+    """A (2,) row of wheel speeds as the two numbers wheels_to_twist takes."""
+    left, right = speeds
+    return left, right
+
+
 def write_episodes(target: Path | str, task: str, world: Any, episodes: Sequence[EpisodeRecord], *,
                    trial_seed: int, protocol: str = "random", namespace: str = "/", teaching: bool = True,
                    start_ns: int = 0, force: bool = False) -> Path:
@@ -186,13 +192,14 @@ def write_episodes(target: Path | str, task: str, world: Any, episodes: Sequence
                                                 ranges=beams)
                         bag.write(names[name], scans[name], t)
                 bag.write(names[m.TOPIC_CLOCK], m.clock_msg(t), t)
-                twist = (0.0, 0.0) if k == 0 else m.wheels_to_twist(*episode.speeds[k - 1], axle)
+                twist = (0.0, 0.0) if k == 0 else m.wheels_to_twist(*_pair(episode.speeds[k - 1]), axle)
                 odom = m.odometry(episode.poses[k], twist[0], twist[1], stamp, out=odom)
                 bag.write(names[m.TOPIC_ODOM], odom, t)
                 if k < n:
-                    bag.write(names[m.TOPIC_CMD_VEL], m.twist_msg(*m.wheels_to_twist(*episode.commands[k], axle)), t)
+                    command = m.twist_msg(*m.wheels_to_twist(*_pair(episode.commands[k]), axle))
+                    bag.write(names[m.TOPIC_CMD_VEL], command, t)
                     if teaching:
-                        v, w = m.wheels_to_twist(*episode.teaching[k], axle)
+                        v, w = m.wheels_to_twist(*_pair(episode.teaching[k]), axle)
                         bag.write(names[m.TOPIC_TEACHING], m.twist_stamped(v, w, stamp), t)
             end = start + n * dt
             result = m.result_fields(task=task, trial_seed=trial_seed, trial=episode.trial, fitness=episode.fitness,

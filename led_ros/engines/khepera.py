@@ -538,8 +538,9 @@ class KheperaFastEngine:
         )
         self._task = self.task_params(config)
 
-    def task_params(self, config: KheperaArenaConfig) -> tuple:
-        """The task's numbers as its hooks read them (a NamedTuple of arrays and scalars)."""
+    def task_params(self, config: Any) -> tuple:
+        """The task's numbers as its hooks read them (a NamedTuple of arrays and scalars); ``config``
+        is the task's own world configuration, a KheperaArenaConfig."""
         raise NotImplementedError
 
     @property
@@ -557,7 +558,8 @@ class KheperaFastEngine:
         fitness = np.empty((params.shape[0], len(trials)))
         kernel = self.kernels.evaluate_serial
         if self.threads > 1:
-            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+            # numba.config sets NUMBA_NUM_THREADS from the environment at import, through globals().
+            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
             kernel = self.kernels.evaluate_parallel
         kernel(self._world, self._task, params, self.shape.n_hidden, trials.cylinders, trials.start,
                trials.noise_key, fitness, BLOCK)

@@ -48,6 +48,7 @@ sets, which are keyed by tuples such as (seed, purpose, iteration), onto sim set
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import threading
@@ -183,19 +184,20 @@ class EpisodeClient:
         self._episode: _Episode | None = None
         self._early: list[tuple[str, LaserScan]] = []  # scans that came before the reset response
         self._sim_parameters: dict[str, Any] | None = None  # what the sim was last seen to run
-        self._group = {"callback_group": callback_group}
+        self._group = callback_group
         self._cmd_pub = node.create_publisher(Twist, m.TOPIC_CMD_VEL, qos.STREAM,
-                                              event_callbacks=qos.fast_publisher_events(), **self._group)
+                                              event_callbacks=qos.fast_publisher_events(), callback_group=self._group)
         self._cmd_msg = Twist()  # rewritten for every command (``messages.twist_msg``)
         self._scan_subs: dict[str, Any] = {}
         self._subscribe_scans([m.TOPIC_IR])
         self._result_sub = node.create_subscription(DiagnosticArray, m.TOPIC_RESULT, self._result_callback, qos.STREAM,
-                                                    **self._group)
+                                                    callback_group=self._group)
         self._teacher_sub = node.create_subscription(TwistStamped, teacher, self._teaching_callback, qos.STREAM,
-                                                     event_callbacks=qos.fast_subscription_events(), **self._group)
-        self._reset = node.create_client(Trigger, m.SERVICE_RESET, **self._group)
+                                                     event_callbacks=qos.fast_subscription_events(),
+                                                     callback_group=self._group)
+        self._reset = node.create_client(Trigger, m.SERVICE_RESET, callback_group=self._group)
         self._set_parameters = node.create_client(SetParametersAtomically, f"{sim_node}/set_parameters_atomically",
-                                                  **self._group)
+                                                  callback_group=self._group)
 
     @property
     def teacher_topic(self) -> str:
@@ -206,17 +208,15 @@ class EpisodeClient:
         for topic in topics:
             if topic not in self._scan_subs:
                 self._scan_subs[topic] = self.node.create_subscription(
-                    LaserScan, topic, lambda msg, topic=topic: self._scan_callback(topic, msg), qos.STREAM,
-                    event_callbacks=qos.fast_subscription_events(), **self._group)
+                    LaserScan, topic, functools.partial(self._scan_callback, topic), qos.STREAM,
+                    event_callbacks=qos.fast_subscription_events(), callback_group=self._group)
 
     def destroy(self) -> None:
-        for entity, destroy in ((self._cmd_pub, self.node.destroy_publisher),
-                                *((sub, self.node.destroy_subscription) for sub in self._scan_subs.values()),
-                                (self._result_sub, self.node.destroy_subscription),
-                                (self._teacher_sub, self.node.destroy_subscription),
-                                (self._reset, self.node.destroy_client),
-                                (self._set_parameters, self.node.destroy_client)):
-            destroy(entity)
+        self.node.destroy_publisher(self._cmd_pub)
+        for sub in (*self._scan_subs.values(), self._result_sub, self._teacher_sub):
+            self.node.destroy_subscription(sub)
+        for client in (self._reset, self._set_parameters):
+            self.node.destroy_client(client)
 
     # --- waiting ----------------------------------------------------------------------------------
 
@@ -278,6 +278,7 @@ class EpisodeClient:
 
     def _take_scan(self, episode: _Episode, topic: str, msg: LaserScan) -> None:
         stamp = m.ns_from_time(msg.header.stamp)
+        assert episode.start_ns is not None  # scans are taken once the reset response has set it
         if stamp < episode.start_ns or stamp <= episode.answered or episode.result is not None:
             return  # another episode's, or a resend of one already answered
         try:
@@ -316,6 +317,7 @@ class EpisodeClient:
             teaching = episode.teaching.pop(stamp, None)
             if teaching is None:
                 return  # the next action must wait for this pattern
+            assert learning is not None  # an answered observation waits for teaching only when learning
             learning.learn(inputs, teaching, episode.vmax)
             if learning.online:
                 episode.policy.params = learning.params  # the next action runs the updated network
@@ -446,6 +448,7 @@ class EpisodeClient:
         finally:
             self._episode = None
         result = episode.result
+        assert result is not None  # a done episode has its result
         if result["reason"] not in ("truncated", "terminated"):
             raise RuntimeError(f"the episode was {result['reason']} by another caller after {result['steps']} steps")
         return EpisodeResult(float(result["fitness"]), int(result["steps"]), result["reason"], int(trial_seed),

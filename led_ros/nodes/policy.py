@@ -13,6 +13,7 @@ line and the process exits with status 2.  Each observation stamp is answered on
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any
 
@@ -94,7 +95,7 @@ class PolicyNode(Node):
         for topic in self._observations.topics:
             if topic not in self._subscribed:
                 self._subscribed.add(topic)
-                self.create_subscription(LaserScan, topic, lambda msg, topic=topic: self.scan_callback(topic, msg),
+                self.create_subscription(LaserScan, topic, functools.partial(self.scan_callback, topic),
                                          qos.STREAM, event_callbacks=qos.fast_subscription_events())
 
     def parameters_callback(self, params: list[Parameter]) -> SetParametersResult:

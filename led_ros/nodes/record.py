@@ -53,7 +53,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from led_ros import messages
 from led_ros.nodes._ros import apply_loopback_default, finish, init, non_ros_args, spin_until, tear_down
@@ -87,7 +87,7 @@ UNSTAMPED_WAIT_NS = 200_000_000  # wall time after its arrival that an unstamped
 QUEUE_DEPTH = 100_000
 
 
-def stamp_offset(msg_class: type) -> tuple[int, bool] | None:
+def stamp_offset(msg_class: Any) -> tuple[int, bool] | None:
     """Where a message's sim time sits in its CDR bytes: (offset, in a sequence?) or None.
 
     Offset 4 (after the encapsulation header) for a message starting with a ``std_msgs/Header`` or
@@ -453,7 +453,7 @@ def _episode_steps(data: bytes) -> tuple[int, int, int] | None:
 
 def _parser() -> argparse.ArgumentParser:
     class Parser(argparse.ArgumentParser):
-        def error(self, message: str) -> None:  # one line, exit 2
+        def error(self, message: str) -> NoReturn:  # one line, exit 2
             self.exit(2, f"record: error: {message}\n")
 
     parser = Parser(prog="record", description=__doc__.split("\n\n")[0],

@@ -45,7 +45,7 @@ import threading
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from led_ros.nodes._ros import (
     apply_loopback_default,
@@ -75,7 +75,7 @@ PARAMETERS = {  # name: description; the defaults are the flags' (see Player.dec
 
 def _parser() -> argparse.ArgumentParser:
     class Parser(argparse.ArgumentParser):
-        def error(self, message: str) -> None:
+        def error(self, message: str) -> NoReturn:
             self.exit(2, f"replay: error: {message}\n")
 
     parser = Parser(prog="replay", description=__doc__.split("\n\n")[0],
@@ -136,6 +136,7 @@ class Player:
         self._lock = threading.Condition()
         self.paused = paused
         self._step = 0  # messages to publish at once while paused (play_next)
+        self._last_clock: int | None = None  # the log time of the last /clock published (_run resets it)
         self._retime = False  # the rate changed: the timing goes on from the current message
         self.index = 0
         self.finished = threading.Event()

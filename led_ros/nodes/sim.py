@@ -36,6 +36,7 @@ import dataclasses
 import json
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -156,11 +157,12 @@ class SimNode(Node):
         self.add_post_set_parameters_callback(self.parameters_set_callback)
 
         stream = qos.STREAM
-        fast = {"event_callbacks": qos.fast_publisher_events()}
+        fast = qos.fast_publisher_events()
         # One publisher per scan topic; ir at once, the others (camera/*) once a task needs them.
-        self._scan_pubs: dict[str, Any] = {m.TOPIC_IR: self.create_publisher(LaserScan, m.TOPIC_IR, stream, **fast)}
-        self._odom_pub = self.create_publisher(Odometry, m.TOPIC_ODOM, stream, **fast)
-        self._clock_pub = self.create_publisher(ClockMsg, m.TOPIC_CLOCK, qos.CLOCK, **fast)
+        self._scan_pubs: dict[str, Any] = {
+            m.TOPIC_IR: self.create_publisher(LaserScan, m.TOPIC_IR, stream, event_callbacks=fast)}
+        self._odom_pub = self.create_publisher(Odometry, m.TOPIC_ODOM, stream, event_callbacks=fast)
+        self._clock_pub = self.create_publisher(ClockMsg, m.TOPIC_CLOCK, qos.CLOCK, event_callbacks=fast)
         self._markers_pub = self.create_publisher(MarkerArray, m.TOPIC_MARKERS, qos.LATCHED)
         self._result_pub = self.create_publisher(DiagnosticArray, m.TOPIC_RESULT, stream)
         self.create_subscription(Twist, m.TOPIC_CMD_VEL, self.cmd_vel_callback, stream,
@@ -218,7 +220,7 @@ class SimNode(Node):
 
     # --- parameters ---------------------------------------------------------------------------
 
-    def _parameter_values(self, changes: list[Parameter] = ()) -> dict[str, Any]:
+    def _parameter_values(self, changes: Sequence[Parameter] = ()) -> dict[str, Any]:
         values = {name: self.get_parameter(name).value for name in PARAMETERS}
         values.update({p.name: p.value for p in changes if p.name in PARAMETERS})
         return values
@@ -315,17 +317,23 @@ class SimNode(Node):
                                f"({settings.trial_seed},), {settings.world.trial_steps} steps, {settings.mode}")
         return True, json.dumps(state)
 
+    def _episode_settings(self) -> SimSettings:
+        """The settings the current (or last) episode started with."""
+        if self._episode is None:
+            raise RuntimeError("no episode has started")
+        return self._episode
+
     def finish_episode(self, reason: str) -> None:
         """End the running episode with ``reason`` and publish its result."""
         self._running = False
         result = self.result(reason)
         self._result = m.result_json(result)
-        self._next_start_ns = self._stamp_ns + m.dt_ns(self._episode.world.dt)
+        self._next_start_ns = self._stamp_ns + m.dt_ns(self._episode_settings().world.dt)
         self._result_pub.publish(m.result_msg(result, self._stamp_ns))
         self.get_logger().info(f"episode {reason}: {self._result}")
 
     def result(self, reason: str) -> dict:
-        ep = self._episode
+        ep = self._episode_settings()
         return m.result_fields(task=ep.task, trial_seed=ep.trial_seed, trial=ep.trial_index,
                                fitness=self._engine.fitness, steps=self._engine.steps, reason=reason,
                                start_ns=self._start_ns)
@@ -334,8 +342,9 @@ class SimNode(Node):
         """One step of the running episode with wheel speeds (m/s), then the new observations."""
         outcome = self._engine.step(wheels)
         applied = outcome.info["wheel_speeds"]
-        self._twist = m.wheels_to_twist(applied[0], applied[1], self._episode.world.axle)
-        self._stamp_ns = self._start_ns + outcome.info["step"] * m.dt_ns(self._episode.world.dt)
+        world = self._episode_settings().world
+        self._twist = m.wheels_to_twist(applied[0], applied[1], world.axle)
+        self._stamp_ns = self._start_ns + outcome.info["step"] * m.dt_ns(world.dt)
         over = outcome.terminated or outcome.truncated
         self.publish_observation(sensors=not over)
         if over:
@@ -352,6 +361,7 @@ class SimNode(Node):
         """
         stamp = m.time_from_ns(self._stamp_ns)
         if sensors:
+            assert self._layout is not None  # set with the episode's settings
             observation = self._engine.observation
             ranges = self._layout.ranges(observation, self._engine.pose, self._engine.cylinders)
             for (topic, layout, columns), beams in zip(self._layout.scans, ranges):
@@ -380,7 +390,7 @@ class SimNode(Node):
         if not self._running:
             self.get_logger().debug("cmd_vel ignored: no episode running")
             return
-        world = self._episode.world
+        world = self._episode_settings().world
         wheels = m.twist_to_wheels(v, w, world.axle, world.max_wheel_speed)
         if self._mode == "lockstep":
             self.advance(wheels)
@@ -390,7 +400,7 @@ class SimNode(Node):
     def realtime_callback(self) -> None:
         if self._running and self._mode == "realtime":
             # As diff_drive_controller's cmd_vel_timeout: a robot whose commands stopped stops.
-            if time.monotonic() - self._command_time > self._episode.cmd_vel_timeout:
+            if time.monotonic() - self._command_time > self._episode_settings().cmd_vel_timeout:
                 self._command = (0.0, 0.0)
             self.advance(self._command)
 

@@ -99,12 +99,12 @@ def load_calibration_spec(path: Path) -> CalibrationSpec:
     task = data.get("task")
     if task not in TASKS:
         raise UsageError(f"calibration task must be one of {', '.join(TASKS)}, got {shown(task)}")
-    numbers = {}
+    numbers: dict[str, Any] = {}  # a float or an int, as each key's kind
     for key, kind, default in (("target", float, None), ("target_rounding", float, 0.0), ("trials", int, 500),
                                ("seed", int, None), ("bootstrap", int, 2000)):
         value = data.get(key, default)
-        wrong_kind = not isinstance(value, (int, float)) or (kind is int and not isinstance(value, int))
-        if isinstance(value, bool) or wrong_kind:
+        if (isinstance(value, bool) or not isinstance(value, (int, float))
+                or (kind is int and not isinstance(value, int))):
             raise UsageError(f"calibration {key} must be a{'n integer' if kind is int else ' number'}, "
                              f"got {shown(value)}")
         if value < 0 or (kind is int and value < 1 and key != "seed"):

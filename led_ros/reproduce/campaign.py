@@ -151,7 +151,9 @@ def _end_with_campaign(campaign_pid: int) -> None:
 def _exit_with_parent() -> None:
     """End this process as soon as its multiprocessing parent ends, whose sentinel (a pipe or a
     handle) becomes ready then; os.getppid() would not do, as Windows keeps a dead parent's pid."""
-    wait_for_ready([parent_process().sentinel])
+    parent = parent_process()
+    assert parent is not None  # this runs in the campaign's pool workers only
+    wait_for_ready([parent.sentinel])
     os._exit(1)
 
 
@@ -325,7 +327,7 @@ def _run_ray(jobs: list[Job], budget: Budget, root: Path, workers: int, address:
     except ImportError:
         raise UsageError("--executor ray needs Ray: pip install 'led_ros[ray]'") from None
     ray.init(address=address, ignore_reinit_error=True, log_to_driver=False,
-             **({} if address else {"num_cpus": workers}))
+             num_cpus=None if address else workers)  # None: ray.init's default, the cluster's own
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, raise_interrupt)  # ray.init installs a SIGTERM handler of its own
     remote = ray.remote(run_job)

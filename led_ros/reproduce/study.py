@@ -148,7 +148,7 @@ def chosen_default(spec: StudySpec, per_reading: dict[str, list[dict] | None]) -
     def score(claims: list[dict]) -> tuple[int, int]:
         return sum(c["reproduces"] for c in claims), sum(t["holds"] for c in claims for t in c["tests"])
 
-    candidates = [(label, score(per_reading[label])) for label in spec.choose_default if per_reading.get(label)]
+    candidates = [(label, score(claims)) for label in spec.choose_default if (claims := per_reading.get(label))]
     if not candidates:
         return None
     label, (n_claims, n_tests) = max(candidates, key=lambda c: c[1])  # the first maximum: the most literal
@@ -293,7 +293,7 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
              "|---|---|---|---|---|"]
     for r in spec.readings:
         overrides = ", ".join(f"`{k}: {v}`" for k, v in r.overrides) or "none (the shipped configs)"
-        n = len(next(iter(study_plan.members.get((r.label, t, c)) for t in r.tasks for c in r.conditions)))
+        n = len(next(iter(study_plan.members[(r.label, t, c)] for t in r.tasks for c in r.conditions)))
         lines.append(f"| {r.label} | {overrides} | {', '.join(r.tasks)} | {', '.join(r.conditions)} | {n} |")
     lines += ["", "## The paper's claims under each reading", "",
               ("Each claim decided as REPORT.md decides it (reproduces, refuted or undecided; Mann-Whitney U, "
@@ -352,8 +352,8 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
                                                if (spec.readings[0].label, task) in demonstrators else None,
                                                fig_dir / f"study_{task}.png")
             lines.append(f"![study_{task}](figures/{figure.name})")
-    report = root / "STUDY.md"
-    report.write_text("\n".join(lines) + "\n")
+    study_md = root / "STUDY.md"
+    study_md.write_text("\n".join(lines) + "\n")
     summary = {
         "chosen_default": None if decision is None else decision[0],
         "readings": [{"label": r.label, "overrides": dict(r.overrides), "tasks": r.tasks, "conditions": r.conditions,
@@ -365,7 +365,7 @@ def write_study_report(spec: StudySpec, study_plan: StudyPlan, by_job: dict[Job,
         "wall_seconds": wall_seconds,
     }
     (root / "study.json").write_text(json.dumps(summary, indent=1))
-    return report
+    return study_md
 
 
 def _without_lists(post: dict[str, Any]) -> dict[str, Any]:

@@ -736,7 +736,8 @@ class FastPositioningEngine:
         steps = np.empty((params.shape[0], len(trials)), dtype=np.int64)
         kernel = _evaluate_lanes_serial
         if self.threads > 1:
-            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+            # numba.config sets NUMBA_NUM_THREADS from the environment at import, through globals().
+            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
             kernel = _evaluate_lanes_parallel
         kernel(self._world, params, self.shape.n_hidden, *self._arrays(trials), fitness, steps)
         return fitness, steps

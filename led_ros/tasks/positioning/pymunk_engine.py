@@ -300,6 +300,7 @@ class PymunkPositioningEngine(PymunkEngine):
         cuts: list[float] = []  # interval endpoints, relative bearings wrapped to [-pi, pi)
         mask = WALL_CATEGORY
         for shape in arena.circles:
+            assert shape.body is not None  # every circle is attached to the arena's static body
             cx, cy = shape.body.local_to_world(shape.offset)
             r = shape.radius
             ex, ey = cx - x, cy - y
@@ -319,7 +320,7 @@ class PymunkPositioningEngine(PymunkEngine):
             if hi <= lo:
                 continue
             seen = arena.first_hit(x, y, th + 0.5 * (lo + hi), self._ray_length, mask)
-            colour = arena.circle_index.get(seen)  # None: a wall or nothing
+            colour = None if seen is None else arena.circle_index.get(seen)  # None: a wall or nothing
             if colour is not None:
                 add_interval(out, first + colour * n, lo / width + shift, hi / width + shift, n)
         np.minimum(out[first:first + 2 * n], 1.0, out=out[first:first + 2 * n])
