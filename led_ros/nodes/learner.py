@@ -594,6 +594,7 @@ class _Training:
     def _on_iteration(self, record: Any, best_params: np.ndarray) -> None:
         self.finished = record.iteration
         self.node.publish_progress(record)
+        assert self.reporter is not None  # set before the training that calls this starts
         self.reporter.iteration_done(record)
         if self.best is None or record.best > self.best[1]:
             self.best = (record.iteration, float(record.best), np.array(best_params, dtype=np.float64))

@@ -21,9 +21,9 @@ log times are (divided by ``--rate``).
 * **Parameters.**  The node has the standard parameter services: ``rate`` (double > 0), ``loop``,
   ``paused`` and ``exit_when_done`` (bool) are the player's state, and setting them
   (``ros2 param set /replay rate 2.0``) changes it at once, the timing going on from the current
-  message; the services above keep ``paused`` up to date.  ``bag`` and ``topics`` are read-only: what is replayed.  They may be
-  given as parameters instead of ``BAG`` and ``--topics`` (``-p bag:=BAG``, a launch file's
-  ``parameters``); given both ways, they must agree.
+  message; the services above keep ``paused`` up to date.  ``bag`` and ``topics`` are read-only:
+  what is replayed.  They may be given as parameters instead of ``BAG`` and ``--topics``
+  (``-p bag:=BAG``, a launch file's ``parameters``); given both ways, they must agree.
 * **Subscribers.**  Each subscriber matched to a topic is logged (``/ir: 1 subscriber matched``): a
   message played before that is not delivered to it.
 * **Exit.**  After the last message (without ``--loop``) the node keeps its publishers for 0.3 s (and

@@ -211,6 +211,7 @@ class SimNode(Node):
     def lockstep_note(self) -> str:
         """The start-up line of a lockstep sim: why nothing moves yet, and how to get realtime."""
         settings = self._settings
+        assert settings is not None  # logged only for valid start-up settings
         resend = (f"; meanwhile it resends the waiting observation every {settings.resend_period:g} s with its "
                   f"original stamp" if settings.resend_period > 0 else "")
         return (f"lockstep mode: the sim waits for commands, one {settings.world.dt * 1000:g} ms step per cmd_vel "
