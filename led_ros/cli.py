@@ -298,14 +298,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as exc:
         print(f"led-ros: error: {exc}", file=sys.stderr)
         return 2
-    except BaseException as exc:
+    except OSError as exc:  # mid-run (a full disk): what was written before is whole (atomic writes)
+        print(f"led-ros: error: {os_error_line(exc)}", file=sys.stderr)
+        return 1
+    except BaseException as exc:  # after OSError, which it would swallow as not an interrupt
         if not _interrupted(exc):
             raise
         print("led-ros: interrupted", file=sys.stderr)
         return 130
-    except OSError as exc:  # mid-run (a full disk): what was written before is whole (atomic writes)
-        print(f"led-ros: error: {os_error_line(exc)}", file=sys.stderr)
-        return 1
 
 
 def _interrupted(exc: BaseException) -> bool:

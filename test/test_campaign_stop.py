@@ -5,6 +5,7 @@ SIGKILL, it leaves no process behind either, and resumes."""
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import signal
 import subprocess
@@ -18,6 +19,7 @@ import yaml
 from conftest import descendants, tiny
 from deadlines import deadline
 from domains import domain_id
+from led_ros.reproduce.campaign import CAMPAIGN_FORMAT, CAMPAIGN_MARKER
 
 pytestmark = pytest.mark.slow
 
@@ -107,6 +109,9 @@ def test_a_runs_bad_input_stops_the_campaign_at_once_and_names_the_run(tmp_path)
     out = tmp_path / "campaign"
     theirs = out / "runs" / "exploration-ed-seed1"
     theirs.mkdir(parents=True)
+    # A campaign's directory (its marker, listing nothing yet) in which a run's place holds a user's
+    # directory: without the marker the whole --out is refused first, as not a campaign's.
+    (out / CAMPAIGN_MARKER).write_text(json.dumps({"format": CAMPAIGN_FORMAT, "files": []}) + "\n")
     (theirs / "config.yaml").write_text(yaml.safe_dump({**tiny(condition="ed"), "task": "exploration", "seed": 1}))
     started = time.monotonic()
     process = start_campaign(out, "--quick", "--jobs", "2")
