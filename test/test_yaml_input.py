@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from deadlines import deadline
 from led_ros import strict_yaml
 from led_ros.bags.reader import BagError, open_bag
 from led_ros.config import MAX_YAML_BYTES, RunConfig, from_dict, load_run_config
@@ -75,7 +76,7 @@ def test_an_alias_bomb_that_reaches_a_message_is_cut_at_once():
     start = time.perf_counter()
     with pytest.raises(UsageError, match=r"iterations must be an integer, got \[\[\[\[") as info:
         from_dict(RunConfig, {"iterations": alias_bomb()})
-    assert time.perf_counter() - start < 1.0
+    assert time.perf_counter() - start < deadline(1.0)
     assert len(str(info.value)) < LONGEST_LINE
 
 
@@ -123,7 +124,7 @@ def test_every_spec_reader_refuses_what_the_strict_loader_refuses(write_yaml, re
     start = time.perf_counter()
     with pytest.raises(UsageError) as info:
         READERS[reader](write_yaml("refused.yaml", text))
-    assert time.perf_counter() - start < 1.0
+    assert time.perf_counter() - start < deadline(1.0)
     message = str(info.value)
     assert message.startswith(f"{reader} ") and "is not valid YAML: " in message and words in message, message
     assert "\n" not in message and len(message) < LONGEST_LINE
@@ -136,7 +137,7 @@ def test_a_file_over_a_mebibyte_is_refused_unread(write_yaml, reader):
     start = time.perf_counter()
     with pytest.raises(UsageError, match=rf"^{reader} .*big.yaml is larger than 1 MiB: not a led_ros YAML file$"):
         READERS[reader](path)
-    assert time.perf_counter() - start < 0.5
+    assert time.perf_counter() - start < deadline(0.5)
 
 
 def test_anchors_alone_merge_keys_and_repeated_values_load():
@@ -170,7 +171,7 @@ def test_a_bags_metadata_with_an_alias_bomb_is_ignored_at_once(tmp_path):
     start = time.perf_counter()
     with pytest.raises(BagError, match="holds no MCAP file"):
         open_bag(bag)
-    assert time.perf_counter() - start < 1.0
+    assert time.perf_counter() - start < deadline(1.0)
 
 
 def test_no_module_reads_yaml_but_through_the_strict_loader():
