@@ -198,3 +198,17 @@ def test_cut_short_warning_example(tmp_path):
                           env=graph_processes.node_env(DOMAIN_ID), capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert re.fullmatch(pattern, done.stderr.strip().splitlines()[0]), (pattern, done.stderr)
+
+
+def test_every_relative_link_of_the_docs_resolves():
+    """README.md, docs/ and msg_docs/ link each other and the code by relative paths; a moved or
+    renamed file must not leave a link pointing nowhere (anchors are not checked)."""
+    root = Path(__file__).resolve().parents[1]
+    pages = [root / "README.md", *sorted((root / "docs").rglob("*.md")), *sorted((root / "msg_docs").glob("*.md"))]
+    broken = []
+    for page in pages:
+        for target in re.findall(r"\]\(([^)\s]+)\)", page.read_text()):
+            path = target.split("#")[0]
+            if path and not re.match(r"[a-z]+:", path) and not (page.parent / path).exists():
+                broken.append(f"{page.relative_to(root)}: {target}")
+    assert len(pages) > 5 and not broken, broken

@@ -114,7 +114,8 @@ def test_the_main_job_installs_the_runtime_only():
 
 def test_every_runtime_dependency_has_a_rosdep_key_or_a_pip_line():
     """The ROS-native path installs every install_requires: by its rosdep key in package.xml, or by
-    the README's pip line (pymunk and threadpoolctl have no key in rosdistro's rosdep/python.yaml)."""
+    the ROS-native path's pip line in docs/ros.md (pymunk and threadpoolctl have no key in rosdistro's
+    rosdep/python.yaml)."""
     import importlib.metadata
     import xml.etree.ElementTree as ET
 
@@ -123,7 +124,7 @@ def test_every_runtime_dependency_has_a_rosdep_key_or_a_pip_line():
     rosdep = {"numpy": "python3-numpy", "numba": "python3-numba", "pyyaml": "python3-yaml", "scipy": "python3-scipy",
               "matplotlib": "python3-matplotlib", "mcap-ros2-support": "mcap-ros2-support",
               "mcap": "mcap-ros2-support"}  # mcap comes with mcap-ros2-support
-    readme = (root / "README.md").read_text()
+    readme = (root / "docs" / "ros.md").read_text()
     pip_line = {name for line in re.findall(r"^pip install (.+)$", readme, re.M) for name in line.split()}
     required = [r for r in importlib.metadata.metadata("led_ros").get_all("Requires-Dist") if "extra ==" not in r]
     for requirement in required:
