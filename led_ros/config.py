@@ -114,7 +114,7 @@ class EDConfig:
     # update per trial, as Algorithm 2's loop reads); "sum" adds every pattern's change; "mean"
     # averages over all patterns; "sequential" trains a copy of ind pattern by pattern, as D
     # trains, and S_d is the copy; "sequential-batch" applies each trial's mean change to the copy
-    # before the next trial.  The default is the study's choice (docs/results/study/STUDY.md).
+    # before the next trial.  The default is the study's choice (docs/choices.md).
     accumulation: str = "sequential"
     # Learning rate of that backprop pass.  The paper gives 0.2 for D; the scale of w in E&D is
     # exactly what it leaves open (see docs/choices.md for what this value does to the results).

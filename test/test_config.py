@@ -58,7 +58,7 @@ def test_choices_are_the_spec_ones():
 
 def test_defaults_of_the_readings_follow_the_study():
     """The readings of issue 9 exist; ed.accumulation's default is the study's choice (sequential,
-    docs/results/study/STUDY.md), in RunConfig and in both shipped configs; the rest stay literal."""
+    docs/choices.md), in RunConfig and in both shipped configs; the rest stay literal."""
     config = load_run_config(None, {})
     assert config.ed.accumulation == "sequential"
     assert {load_run_config(task, {}).ed.accumulation for task in paper_tasks()} == {"sequential"}
