@@ -93,6 +93,7 @@ __all__ = ["LearnerNode", "LearnerSettings", "PROGRESS_FIELDS", "Reporter", "mai
 
 BACKENDS = ("fast", "graph")
 TOPIC_PROGRESS = "training/progress"
+PROGRESS_HISTORY = 1000  # iterations each training/<field> keeps for late subscribers
 PROGRESS_FIELDS = ("iteration", "best", "mean", "special", "demo_mse", "eval_steps", "demo_steps")
 PROGRESS_LABEL = " ".join(PROGRESS_FIELDS)  # the layout's one dimension names its elements
 
@@ -488,8 +489,10 @@ class LearnerNode(Node):
         values.update({name: None for name, marker in unset.items() if values[name] == marker})
         self.settings = settings_from_values(values)
         # One topic per value first: rqt_plot, PlotJuggler and Foxglove name a series by its topic
-        # and field (/training/best/data), never by a MultiArrayDimension label.
-        self.value_pubs = {name: self.create_publisher(Float64, progress_topic(name), qos.LATCHED)
+        # and field (/training/best/data), never by a MultiArrayDimension label.  Each keeps its
+        # history, so a plotter started late still draws the whole curve.
+        history = qos.profile(m.TopicQos(reliable=True, transient_local=True, depth=PROGRESS_HISTORY))
+        self.value_pubs = {name: self.create_publisher(Float64, progress_topic(name), history)
                            for name in PROGRESS_FIELDS}
         self.progress_pub = self.create_publisher(Float64MultiArray, TOPIC_PROGRESS, qos.LATCHED)
         self.status_pub = self.create_publisher(DiagnosticArray, TOPIC_STATUS, qos.LATCHED)
