@@ -2,9 +2,10 @@
 
 The trees are two commits of a small git repository holding a stand-in ``led_ros`` with the parts
 the bench's worker uses (RunConfig, NetworkShape, the task registry, a fast engine, the graph
-figures).  Its engine reports exactly RATE robot-steps per second of wall time, whatever the
-machine's load (to the bench loop's own time between calls), and its graph figures are constants; the
-newer commit is twice as fast in the engine and three times in the graph.  So the ratios are known
+figures).  Its engine runs on a clock of its own: the worker's ``time.perf_counter`` advances only
+by CALL_SECONDS in each engine call, which reports RATE robot-steps per second of that clock, so no
+load on the machine enters the figures; its graph figures are constants.  The newer commit is twice
+as fast in the engine and three times in the graph.  So the ratios are known
 exactly, and the test checks their direction, the interleaving and the git plumbing, not a speed.
 """
 
@@ -38,14 +39,15 @@ STAND_IN = {
         import time
         import numpy as np
 
-        RATE = {rate}  # robot-steps per second of wall time
+        RATE = {rate}  # robot-steps per second of the stand-in's clock
+        CALL_SECONDS = 0.002
+        clock = [0.0]
+        time.perf_counter = lambda: clock[0]  # the worker times the engine by this clock
 
         class Engine:
             def evaluate_with_steps(self, population, trials):
-                start = time.perf_counter()
-                time.sleep(0.002)
-                steps = RATE * (time.perf_counter() - start)  # the steps of the call's wall time
-                return np.zeros(len(population)), np.array([steps])
+                clock[0] += CALL_SECONDS
+                return np.zeros(len(population)), np.array([RATE * CALL_SECONDS])
 
         class Spec:
             def fast_engine(self, world, shape, threads):
@@ -109,10 +111,10 @@ def test_compare_gives_each_figure_as_this_tree_over_the_revision(repo, tmp_path
     for population in ("n01", "trained"):
         figure = report["figures"][f"exploration/{population}"]
         assert len(figure["base"]["repeats"]) == len(figure["this"]["repeats"]) == 3
-        assert figure["base"]["median"] == pytest.approx(1e6, rel=0.05)
-        assert figure["this"]["median"] == pytest.approx(2e6, rel=0.05)
-        assert figure["ratio"]["min"] == pytest.approx(2.0, rel=0.05)
-        assert figure["ratio"]["max"] == pytest.approx(2.0, rel=0.05)
+        assert figure["base"]["median"] == pytest.approx(1e6, rel=1e-9)
+        assert figure["this"]["median"] == pytest.approx(2e6, rel=1e-9)
+        assert figure["ratio"]["min"] == pytest.approx(2.0, rel=1e-9)
+        assert figure["ratio"]["max"] == pytest.approx(2.0, rel=1e-9)
     for key, old in (("one_process", 1000.0), ("across_processes", 500.0)):
         figure = report["figures"][f"graph/{key}"]
         assert figure["base"]["repeats"] == [old] * 3 and figure["this"]["repeats"] == [3 * old] * 3
