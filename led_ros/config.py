@@ -20,6 +20,7 @@ from typing import Any, Union, cast
 import yaml
 
 from led_ros import strict_yaml
+from led_ros.core.optimizer import OPTIMIZER_NAMES
 from led_ros.errors import UsageError, cut, shown, shown_key
 from led_ros.tasks import DEFAULT_TASK, TASK_NAMES, get_task
 
@@ -148,6 +149,10 @@ class RunConfig:
     iterations: int = 500
     hidden: int = 6
     threads: int = 1  # numba threads for evaluation; results do not depend on it
+    # The search of e, ed and d-then-e: a name of led_ros.core.optimizer.REGISTRY, whose options are
+    # the section of that name.  xNES starts, as Algorithm 1, from the best of xnes.initial_candidates
+    # random vectors whatever the optimizer.
+    optimizer: str = "xnes"
     # The task's world; None means its defaults (filled in by __post_init__).
     world: Any = None  # the task's world configuration, an instance of world_config_class(task)
     xnes: XNESConfig = field(default_factory=XNESConfig)
@@ -168,6 +173,7 @@ class RunConfig:
         if not isinstance(self.world, world_config_class(self.task)):
             raise UsageError(f"the world section does not describe the {self.task} task")
         _choice("condition", self.condition, CONDITIONS)
+        _choice("optimizer", self.optimizer, OPTIMIZER_NAMES)
         _choice("ed.demonstration", self.ed.demonstration, ("offline", "online"))
         _choice("demonstration.pairing", self.demonstration.pairing, PAIRINGS)
         _choice("ed.special", self.ed.special, ("extra", "replace"))

@@ -23,7 +23,7 @@ from led_ros.core.conditions import Demonstration, make_condition
 from led_ros.core.network import backprop_batch, backprop_online, mean_squared_error
 from led_ros.core.patterns import Driver
 from led_ros.core.training import train
-from led_ros.core.xnes import XNES, SpecialSample, XNESParams, utilities
+from led_ros.core.xnes import XNES, XNESParams, utilities
 from led_ros.errors import UsageError
 from led_ros.tasks import make_task, tasks_wrapped
 
@@ -279,20 +279,23 @@ def test_special_sample_reaches_tell_ranked_second(monkeypatch, accumulation, sp
     _, ed = started(config)
     told = []
     real_tell = XNES.tell
+    real_inject = XNES.inject
+    injected = []
 
-    def tell(self, fitnesses, special=None):
-        result = real_tell(self, fitnesses, special=special)
-        told.append((np.array(fitnesses), special, result))
+    def tell(self, fitnesses):
+        result = real_tell(self, fitnesses)
+        told.append((np.array(fitnesses), result))
         return result
 
     monkeypatch.setattr(XNES, "tell", tell)
+    monkeypatch.setattr(XNES, "inject", lambda self, x: injected.append(np.array(x)) or real_inject(self, x))
     expected_special, _ = ed.special_sample(ed.backprop_trials(1))
     ed.iterate(1)
-    (fitnesses, special_sample, result), = told
-    assert isinstance(special_sample, SpecialSample)
-    np.testing.assert_array_equal(special_sample.x, expected_special)
-    n = len(fitnesses)
-    assert n == ed.params.popsize - (special == "replace")
+    (fitnesses, result), = told
+    (special_sample,) = injected
+    np.testing.assert_array_equal(special_sample, expected_special)
+    n = len(fitnesses) - 1  # the asked samples; the injected S_d is told last
+    assert n == ed.optimizer.popsize - (special == "replace")
     assert result.order[1] == n  # the special sample's index, at rank 2
     assert result.utilities[n] == pytest.approx(utilities(n + 1)[1])
     assert result.s_special is not None
@@ -309,13 +312,12 @@ def test_special_sample_is_told_and_recorded_with_its_own_fitness(monkeypatch, s
     own = float(task.engine.evaluate(special[None], ed.trials(1)).mean())
     told = []
     real_tell = XNES.tell
-    monkeypatch.setattr(XNES, "tell", lambda self, f, special=None: told.append((f, special)) or real_tell(
-        self, f, special=special))
+    monkeypatch.setattr(XNES, "tell", lambda self, f: told.append(np.array(f)) or real_tell(self, f))
     record, _ = ed.iterate(1)
-    (fitnesses, sample), = told
-    assert record.special == own == sample.fitness
-    assert record.special not in fitnesses  # a random sample's fitness is not taken for S_d's
-    assert record.best == max(own, max(fitnesses))
+    (fitnesses,) = told
+    assert record.special == own == fitnesses[-1]  # the injected row is told last
+    assert record.special not in fitnesses[:-1]  # a random sample's fitness is not taken for S_d's
+    assert record.best == max(fitnesses)
 
 
 def test_fitness_is_the_mean_over_trials():
@@ -487,6 +489,13 @@ def test_recording_reaches_the_conditions(monkeypatch, tmp_path):
 
 # --- xNES settings reach the optimizer -----------------------------------------------------------
 
+def started_search(config):
+    """The optimizer of a condition that searches, started at the origin."""
+    condition = make_condition(config, make_task(config))
+    condition.start_from(np.zeros(condition.task.shape.n_params))
+    return condition.optimizer
+
+
 @pytest.mark.parametrize("condition", ["e", "ed", "d-then-e"])
 def test_xnes_settings_reach_the_optimizer(condition):
     from led_ros.core.xnes import default_eta_cov
@@ -494,11 +503,11 @@ def test_xnes_settings_reach_the_optimizer(condition):
     config = load_run_config(None, tiny(condition=condition, xnes={"initial_candidates": 8, "eta_cov": "paper",
                                                                    "eta_ind": 0.7, "popsize": 9,
                                                                    "utility": "baseline"}))
-    params = make_condition(config, make_task(config)).params
+    params = started_search(config).params
     assert (params.popsize, params.eta_ind, params.utility.value) == (9, 0.7, "baseline")
     assert params.eta_cov == default_eta_cov("paper", 56, 16) == 0.125
     shipped = load_run_config(None, tiny(condition=condition, xnes={"initial_candidates": 8}))
-    params = make_condition(shipped, make_task(shipped)).params
+    params = started_search(shipped).params
     assert params.popsize == 16 and params.eta_cov == pytest.approx(0.5 / 56)  # authors-code: 0.5 min(1/4, 1/p)
 
 
@@ -511,15 +520,13 @@ def test_an_iterations_best_is_its_fittest_sample(monkeypatch, condition):
     _, cond = started(config)
     told = []
     real_tell = XNES.tell
-    monkeypatch.setattr(XNES, "tell", lambda self, f, special=None: told.append((np.array(f), special)) or real_tell(
-        self, f, special=special))
+    monkeypatch.setattr(XNES, "tell", lambda self, f: told.append(np.array(f)) or real_tell(self, f))
     samples_seen = []
     real_ask = XNES.ask
     monkeypatch.setattr(XNES, "ask", lambda self, n=None: samples_seen.append(real_ask(self, n)) or samples_seen[-1])
     for iteration in (1, 2):
         record, best = cond.iterate(iteration)
-        fitnesses, special = told[-1]
-        everyone = np.vstack([samples_seen[-1]] + ([special.x[None]] if special is not None else []))
-        values = np.append(fitnesses, special.fitness) if special is not None else fitnesses
+        values, everyone = told[-1], samples_seen[-1]  # S_d (ed) is the last row of both
+        assert len(values) == len(everyone) == 20 + (condition == "ed")  # positioning: lambda 20
         assert record.best == values.max() and record.mean == pytest.approx(values.mean())
         np.testing.assert_array_equal(best, everyone[int(np.argmax(values))])

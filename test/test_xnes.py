@@ -13,7 +13,6 @@ from led_ros.core.xnes import (
     XNES,
     EtaCov,
     SpecialRank,
-    SpecialSample,
     TellResult,
     XNESParams,
     default_eta_cov,
@@ -46,8 +45,8 @@ class IsotropicXNES(XNES):
     covMat += eta_cov * (tr(G)/p) I: step-size adaptation without shape.
     """
 
-    def tell(self, fitnesses: np.ndarray, special: SpecialSample | None = None) -> TellResult:
-        result = super().tell(fitnesses, special)
+    def tell(self, fitnesses: np.ndarray) -> TellResult:
+        result = super().tell(fitnesses)
         c = self._state.cov
         self._state.cov = (np.trace(c) / c.shape[0]) * np.eye(c.shape[0])
         self._refresh_expm()
@@ -169,10 +168,12 @@ def test_update_algebra_by_hand() -> None:
 
     # generation 2: covMat != 0, two random samples plus a special one
     a1 = scipy.linalg.expm(cov1)
-    z = opt.ask(2)
-    np.testing.assert_allclose(z, ind1 + s2 @ a1.T, atol=1e-13)
     x_d = np.array([0.5, 0.5])
-    res = opt.tell([5.0, 2.0], special=SpecialSample(x_d, fitness=10.0))
+    opt.inject(x_d)
+    z = opt.ask(2)
+    np.testing.assert_allclose(z[:2], ind1 + s2 @ a1.T, atol=1e-13)
+    np.testing.assert_array_equal(z[2], x_d)  # the injected sample is the last row
+    res = opt.tell([5.0, 2.0, 10.0])
     s_d = np.linalg.solve(a1, x_d - ind1)
     # lambda_total = 3; S_d always second: ranking sample 0, S_d, sample 1
     c, d = math.log(2.5) / math.log(3.125), math.log(1.25) / math.log(3.125)
@@ -211,8 +212,9 @@ def test_special_variation_vector_is_exact() -> None:
     opt = warmed_up("always-second")
     ind, cov = opt.mean, opt.cov
     x = np.random.default_rng(7).standard_normal(opt.n_params)
+    opt.inject(x)
     z = opt.ask()
-    res = opt.tell(-sphere(z), special=SpecialSample(x, fitness=0.0))
+    res = opt.tell(np.append(-sphere(z[:-1]), 0.0))
     expected = scipy.linalg.expm(-cov) @ (x - ind)
     np.testing.assert_allclose(res.s_special, expected, rtol=0, atol=1e-12)
     # consistency with the sampling equation z = ind + expm(covMat) s
@@ -223,17 +225,17 @@ def test_special_variation_vector_is_exact() -> None:
 @pytest.mark.parametrize("n_random", [1, 4, 9])  # "replace" asks lambda-1, "extra" asks lambda
 def test_always_second(fitness: float, n_random: int) -> None:
     opt = warmed_up("always-second")
+    opt.inject(np.zeros(opt.n_params))
     z = opt.ask(n_random)
-    x = np.zeros(opt.n_params)
     f = np.linspace(0.0, 1.0, n_random)
-    res = opt.tell(f, special=SpecialSample(x, fitness))
+    res = opt.tell(np.append(f, fitness))
     u = utilities(n_random + 1)  # lambda_total counts the special sample
     assert res.order.shape == (n_random + 1,)
     assert res.order[1] == n_random
     assert res.utilities[n_random] == u[1]
     np.testing.assert_array_equal(np.sort(res.utilities), np.sort(u))
     assert res.best_fitness == max(fitness, f.max())
-    assert z.shape == (n_random, opt.n_params)
+    assert z.shape == (n_random + 1, opt.n_params)
 
 
 @pytest.mark.parametrize(
@@ -243,9 +245,9 @@ def test_always_second(fitness: float, n_random: int) -> None:
 def test_second_unless_first(fitness: float, rank: int) -> None:
     opt = warmed_up("second-unless-first")
     n = opt.params.popsize
+    opt.inject(np.zeros(opt.n_params))
     opt.ask()
-    special = SpecialSample(np.zeros(opt.n_params), fitness)
-    res = opt.tell(np.linspace(0.0, 1.0, n), special=special)
+    res = opt.tell(np.append(np.linspace(0.0, 1.0, n), fitness))
     assert res.order[rank] == n
     assert res.utilities[n] == utilities(n + 1)[rank]
 
@@ -357,20 +359,25 @@ def test_state_dict_round_trip_is_bit_identical(tmp_path: Path, save_pending: bo
     rng = np.random.default_rng(42)
     x0, _, _ = initial_individual(lambda x: -sphere(x), p, rng)
     original = run(XNES(x0, params, rng), sphere, 5)
-    special = SpecialSample(np.full(p, 0.1), fitness=-0.06)
+    special = np.full(p, 0.1)
 
     def continue_run(opt: XNES, pending: np.ndarray | None) -> list[np.ndarray]:
         out = []
         for g in range(5):
+            if g > 0 or pending is None:
+                opt.inject(special)
             z = pending if (g == 0 and pending is not None) else opt.ask(params.popsize - 1)
-            opt.tell(-sphere(z), special=special)
+            opt.tell(-sphere(z))
             out += [z, opt.mean, opt.cov]
         return out
 
+    if save_pending:  # an injected sample and the asked ones, saved before their tell
+        original.inject(special)
     pending = original.ask(params.popsize - 1) if save_pending else None
     np.savez(tmp_path / "ckpt.npz", **original.state_dict())
     with np.load(tmp_path / "ckpt.npz", allow_pickle=False) as d:
-        restored = XNES.from_state_dict(d, params)
+        restored = XNES(np.zeros(p), params, np.random.default_rng(0))
+        restored.load_state_dict(d)
     assert restored.generation == original.generation == 5
     np.testing.assert_array_equal(restored.expm_cov, original.expm_cov)
 
@@ -380,7 +387,7 @@ def test_state_dict_round_trip_is_bit_identical(tmp_path: Path, save_pending: bo
 
 def test_state_dict_holds_only_plain_arrays() -> None:
     d = warmed_up("always-second").state_dict()
-    assert set(d) == {"ind", "cov", "generation", "pending_s", "rng_state"}
+    assert set(d) == {"ind", "cov", "generation", "pending_s", "injected", "rng_state"}
     assert all(isinstance(v, np.ndarray) and v.dtype != object for v in d.values())
     assert d["rng_state"].shape == () and d["rng_state"].dtype.kind == "U"
 
@@ -434,12 +441,10 @@ def test_tell_rejects_bad_fitnesses_and_keeps_pending() -> None:
         opt.tell([0.0, np.nan, 1.0])
     with pytest.raises(ValueError, match="non-finite"):
         opt.tell([0.0, 1.0, -np.inf])
-    with pytest.raises(ValueError, match=r"special.x: expected shape \(3,\)"):
-        opt.tell(np.zeros(3), special=SpecialSample(np.zeros(2), 0.0))
-    with pytest.raises(ValueError, match="special.x contains non-finite"):
-        opt.tell(np.zeros(3), special=SpecialSample(np.array([0.0, np.inf, 0.0]), 0.0))
-    with pytest.raises(ValueError, match="special.fitness is non-finite"):
-        opt.tell(np.zeros(3), special=SpecialSample(np.zeros(3), np.nan))
+    with pytest.raises(ValueError, match=r"inject\(x\): expected shape \(3,\)"):
+        opt.inject(np.zeros(2))
+    with pytest.raises(ValueError, match="x contains non-finite"):
+        opt.inject(np.array([0.0, np.inf, 0.0]))
     assert opt.generation == 0
     opt.tell(np.zeros(3))  # rejected tells left the pending samples intact
     assert opt.generation == 1
@@ -476,16 +481,27 @@ def test_initial_individual_rejects_bad_evaluate() -> None:
         initial_individual(lambda x: np.full(len(x), np.nan), 3, np.random.default_rng(0))
 
 
-def test_from_state_dict_rejects_bad_checkpoint() -> None:
+def test_load_state_dict_rejects_bad_checkpoint() -> None:
     opt = make_opt()
     d = opt.state_dict()
-    params = opt.params
     with pytest.raises(ValueError, match="missing keys"):
-        XNES.from_state_dict({k: v for k, v in d.items() if k != "rng_state"}, params)
+        make_opt().load_state_dict({k: v for k, v in d.items() if k != "rng_state"})
     with pytest.raises(ValueError, match="inconsistent"):
-        XNES.from_state_dict({**d, "cov": np.zeros((2, 2))}, params)
+        make_opt().load_state_dict({**d, "cov": np.zeros((2, 2))})
     with pytest.raises(ValueError, match="pending_s"):
-        XNES.from_state_dict({**d, "pending_s": np.zeros((1, 2))}, params)
+        make_opt().load_state_dict({**d, "pending_s": np.zeros((1, 2))})
+    with pytest.raises(ValueError, match="injected"):
+        make_opt().load_state_dict({**d, "injected": np.zeros((2, 3))})
+
+
+def test_a_checkpoint_from_before_injection_loads() -> None:
+    """Checkpoints written before ``inject`` existed have no ``injected`` key: nothing was injected."""
+    opt = make_opt()
+    opt.ask()
+    old = {k: v for k, v in opt.state_dict().items() if k != "injected"}
+    restored = make_opt()
+    restored.load_state_dict(old)
+    np.testing.assert_array_equal(restored.ask(), opt.ask())
 
 
 def test_a_restored_optimizer_knows_whether_an_ask_is_pending() -> None:
@@ -494,13 +510,14 @@ def test_a_restored_optimizer_knows_whether_an_ask_is_pending() -> None:
     p = 4
     params = XNESParams.default(p)
     opt = XNES(np.zeros(p), params, np.random.default_rng(3))
-    restored = XNES.from_state_dict(opt.state_dict(), params)
+    restored = XNES(np.zeros(p), params, np.random.default_rng(0))
+    restored.load_state_dict(opt.state_dict())
     with pytest.raises(RuntimeError, match=r"tell\(\) needs a preceding ask\(\)"):
         restored.tell(np.zeros(params.popsize))
+    opt.inject(np.full(p, 0.5))
     opt.ask(1)
-    restored = XNES.from_state_dict(opt.state_dict(), params)
-    special = SpecialSample(np.full(p, 0.5), fitness=1.0)
-    opt.tell(np.array([2.0]), special=special)
-    restored.tell(np.array([2.0]), special=special)
+    restored.load_state_dict(opt.state_dict())
+    opt.tell(np.array([2.0, 1.0]))
+    restored.tell(np.array([2.0, 1.0]))
     np.testing.assert_array_equal(restored.mean, opt.mean)
     np.testing.assert_array_equal(restored.cov, opt.cov)

@@ -1,6 +1,7 @@
 """The four learning conditions of Pagliuca & Nolfi (2015), over the same task interface.
 
-* ``e``: learning by experience, xNES on the task's fitness (Algorithm 1).
+* ``e``: learning by experience, xNES on the task's fitness (Algorithm 1), or any optimizer of
+  ``led_ros.core.optimizer.REGISTRY`` that ``optimizer`` names.
 * ``d-offline``: backprop on the (sensors, action) pairs the demonstrator experiences while it drives.
 * ``d-online``: the learner drives; at every step the demonstrator, virtually placed at the
   learner's pose, gives the teaching input.
@@ -27,7 +28,6 @@ steps of backprop.
 from __future__ import annotations
 
 import abc
-import dataclasses
 import json
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -35,8 +35,9 @@ import numpy as np
 
 from led_ros.config import RunConfig
 from led_ros.core.network import backprop_batch, mean_squared_error
+from led_ros.core.optimizer import OPTIMIZER_NAMES, Optimizer, SpecialRank, get_optimizer
 from led_ros.core.patterns import Driver, train_patterns
-from led_ros.core.xnes import XNES, SpecialSample, XNESParams, initial_individual
+from led_ros.core.xnes import initial_individual
 from led_ros.tasks import Task
 
 if TYPE_CHECKING:
@@ -126,37 +127,38 @@ class Condition(abc.ABC):
 
 
 class Experience(Condition):
-    """E: xNES on fitness, started from the best of 100 random vectors."""
+    """E: the optimizer on fitness (xNES by default), started from the best of 100 random vectors."""
+
+    extra_rows = 0  # rows each generation holds beyond the optimizer's popsize (E&D's "extra" S_d)
 
     def __init__(self, config: RunConfig, task: Task) -> None:
         super().__init__(config, task)
-        self.params = XNESParams.default(
-            task.shape.n_params, eta_cov=config.xnes.eta_cov, special_rank=config.ed.special_rank,
-            eta_ind=config.xnes.eta_ind, utility=config.xnes.utility,
-        )
-        if config.xnes.popsize:
-            self.params = dataclasses.replace(self.params, popsize=config.xnes.popsize)
-        self.optimizer: XNES | None = None
+        self.make_optimizer = get_optimizer(config.optimizer)
+        self.optimizer: Optimizer | None = None
 
-    def _started(self) -> XNES:
+    def _started(self) -> Optimizer:
         """The optimizer, which start(), start_from() or load_state_dict() makes."""
         if self.optimizer is None:
             raise RuntimeError(f"{type(self).__name__} has not started")
         return self.optimizer
 
-    def _rng(self) -> np.random.Generator:
-        return np.random.default_rng(np.random.SeedSequence([self.config.seed, OPTIMIZER_STREAM]))
+    def _made(self, x0: np.ndarray, rng: np.random.Generator | None = None) -> Optimizer:
+        """The configured optimizer at ``x0``, drawing from ``rng`` (default: the optimizer's stream)."""
+        if rng is None:
+            rng = np.random.default_rng(np.random.SeedSequence([self.config.seed, OPTIMIZER_STREAM]))
+        return self.make_optimizer(x0, self.config, rng, SpecialRank(self.config.ed.special_rank), self.extra_rows)
 
     def start(self) -> None:
-        rng = self._rng()
+        # The random candidates and then the search draw from one generator, as Algorithm 1's.
+        rng = np.random.default_rng(np.random.SeedSequence([self.config.seed, OPTIMIZER_STREAM]))
         initial = self.task.trials((self.config.seed, INITIAL_STREAM), self.task.trials_per_evaluation)
         x0, _, _ = initial_individual(lambda x: self.evaluate(x, initial), self.task.shape.n_params, rng,
                                       self.config.xnes.initial_candidates)
-        self.optimizer = XNES(x0, self.params, rng)
+        self.optimizer = self._made(x0, rng)
 
     def start_from(self, x0: np.ndarray) -> None:
-        """Start xNES at ``x0`` instead of the best of the random candidates (d-then-e)."""
-        self.optimizer = XNES(x0, self.params, self._rng())  # XNES takes its own float64 copy
+        """Start the search at ``x0`` instead of the best of the random candidates (d-then-e)."""
+        self.optimizer = self._made(x0)
 
     def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
         trials = self.trials(iteration)
@@ -172,13 +174,16 @@ class Experience(Condition):
 
     def state_dict(self) -> dict[str, np.ndarray]:
         state = super().state_dict()
-        state.update({f"xnes/{k}": v for k, v in self._started().state_dict().items()})
+        prefix = f"{self.config.optimizer}/"
+        state.update({prefix + k: v for k, v in self._started().state_dict().items()})
         return state
 
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
         super().load_state_dict(state)
-        xnes = {k[len("xnes/"):]: v for k, v in state.items() if k.startswith("xnes/")}
-        self.optimizer = XNES.from_state_dict(xnes, self.params)
+        prefix = f"{self.config.optimizer}/"
+        optimizer = self._made(np.zeros(self.task.shape.n_params))
+        optimizer.load_state_dict({k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)})
+        self.optimizer = optimizer
 
 
 class ExperienceAndDemonstration(Experience):
@@ -186,6 +191,8 @@ class ExperienceAndDemonstration(Experience):
 
     def __init__(self, config: RunConfig, task: Task) -> None:
         super().__init__(config, task)
+        # S_d beside popsize random samples ("extra"), or in the place of one ("replace")
+        self.extra_rows = 1 if config.ed.special == "extra" else 0
         self.recorded = recorded_demonstrations(config, task)
         if self.recorded is not None:
             self.notes, self.warnings = self.recorded.notes, self.recorded.warnings
@@ -246,12 +253,11 @@ class ExperienceAndDemonstration(Experience):
     def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
         trials = self.trials(iteration)
         special, mse = self.special_sample(self.backprop_trials(iteration, trials))
-        n_random = self.params.popsize - (1 if self.config.ed.special == "replace" else 0)
         optimizer = self._started()
-        samples = optimizer.ask(n_random)
-        everyone = np.vstack([samples, special[None]])
+        optimizer.inject(special)  # the last row of the next ask, ranked by ed.special_rank
+        everyone = optimizer.ask(optimizer.popsize - (1 - self.extra_rows))
         fitness = self.evaluate(everyone, trials)
-        optimizer.tell(fitness[:-1], special=SpecialSample(special, float(fitness[-1])))
+        optimizer.tell(fitness)
         best = int(np.argmax(fitness))
         return self._record(iteration, fitness[best], fitness.mean(), fitness[-1], mse), everyone[best]
 
@@ -370,24 +376,30 @@ def make_condition(config: RunConfig, task: Task) -> Condition:
     return Demonstration(config, task, driver)
 
 
-# The optional sections of a RunConfig each condition reads; the others cannot change its results.
-SECTIONS_READ = {"e": ("xnes",), "ed": ("xnes", "demonstration", "ed"), "d-offline": ("demonstration",),
-                 "d-online": ("demonstration",), "d-then-e": ("xnes", "demonstration", "d_then_e")}
-_OPTIONAL_SECTIONS = ("xnes", "demonstration", "ed", "d_then_e")
+# The optional parts of a RunConfig each condition reads; the others cannot change its results.
+# "search" is the optimizer's name and the section of the optimizer it names.
+SECTIONS_READ = {"e": ("search", "xnes"), "ed": ("search", "xnes", "demonstration", "ed"),
+                 "d-offline": ("demonstration",), "d-online": ("demonstration",),
+                 "d-then-e": ("search", "demonstration", "d_then_e")}
+_OPTIONAL = ("optimizer", *OPTIMIZER_NAMES, "demonstration", "ed", "d_then_e")
 
 
 def results_fingerprint(config: RunConfig) -> str:
     """The run configuration as canonical JSON, without what cannot change the run's results.
 
     ``threads`` is left out (results do not depend on it, so a run may resume with other threads),
-    as are ``demonstration.allow_few_pairs`` and the sections the condition never reads, whatever
-    they say or default to.  Two configurations with the same results fingerprint train the same
+    as are ``demonstration.allow_few_pairs`` and the parts the condition never reads, whatever
+    they say or default to (D reads no optimizer; E's start reads ``xnes.initial_candidates``
+    whatever the optimizer).  Two configurations with the same results fingerprint train the same
     run (a study runs it once).
     """
     resolved = config.resolved()
     resolved.pop("threads")
     resolved["demonstration"].pop("allow_few_pairs")  # it lets a run start, never changes one
-    for section in _OPTIONAL_SECTIONS:
-        if section not in SECTIONS_READ[config.condition]:
-            resolved.pop(section)
+    read = set(SECTIONS_READ[config.condition])
+    if "search" in read:
+        read |= {"optimizer", config.optimizer}
+    for part in _OPTIONAL:
+        if part not in read:
+            resolved.pop(part)
     return json.dumps(resolved, sort_keys=True)

@@ -20,8 +20,9 @@ the learning-by-experience-and-demonstration (E&D) conditions were run with:
 * the utilities come in two named variants, see :class:`Utility`: equation 4
   as printed, or with the canonical ``-1/lambda`` offset as a sensitivity reading.
 
-E&D adds one backprop-trained sample per generation; :meth:`XNES.tell` takes it
-as a :class:`SpecialSample` and ranks it according to :class:`SpecialRank`.
+E&D adds one backprop-trained sample per generation: :meth:`XNES.inject` takes it,
+and :meth:`XNES.tell` ranks it according to :class:`SpecialRank` (the protocol of
+``led_ros.core.optimizer``, which this class implements as ``"xnes"``).
 
 Fitness is maximised everywhere. Hyperparameters (:class:`XNESParams`) are kept
 apart from the evolving state (:class:`XNESState`), as in pycma and evosax, and
@@ -31,19 +32,25 @@ bit-identically.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import Enum
-from typing import NamedTuple, TypeVar
+from typing import TYPE_CHECKING, NamedTuple, TypeVar
 
 import numpy as np
 
+from led_ros.core.optimizer import SpecialRank, ranking
+
+if TYPE_CHECKING:
+    from led_ros.config import RunConfig
+
 __all__ = [
+    "OPTIMIZER",
     "EtaCov",
     "SpecialRank",
-    "SpecialSample",
     "TellResult",
     "Utility",
     "XNES",
@@ -80,18 +87,6 @@ class Utility(str, Enum):
 
     PAPER = "paper"
     BASELINE = "baseline"
-
-
-class SpecialRank(str, Enum):
-    """How the special (demonstration-trained) sample is ranked.
-
-    ALWAYS_SECOND: rank 2 regardless of its fitness (the paper's wording).
-    SECOND_UNLESS_FIRST: rank 1 if its fitness is strictly greater than that
-        of every random sample, rank 2 otherwise.
-    """
-
-    ALWAYS_SECOND = "always-second"
-    SECOND_UNLESS_FIRST = "second-unless-first"
 
 
 _E = TypeVar("_E", bound=Enum)
@@ -200,27 +195,15 @@ class XNESParams:
                    utility=_parse_enum(Utility, utility, "utility"))
 
 
-@dataclass(frozen=True)
-class SpecialSample:
-    """A sample not drawn by :meth:`XNES.ask` (E&D's backprop-trained ``S_d``).
-
-    x: parameter vector, shape (p,).
-    fitness: its fitness (higher is better).
-    """
-
-    x: np.ndarray
-    fitness: float
-
-
 class TellResult(NamedTuple):
     """What one :meth:`XNES.tell` did.
 
-    Sample indices ``0..n-1`` are the rows of the last :meth:`XNES.ask`;
-    index ``n`` is the special sample, when one was given.
+    Sample indices ``0..n-1`` are the asked rows of the last :meth:`XNES.ask`;
+    index ``n`` is the injected sample, when one was given.
 
     order: (n_total,) int, sample indices best first (``order[0]`` has rank 1).
     utilities: (n_total,) float, utility each sample received, by sample index.
-    s_special: (p,) variation vector of the special sample, or None.
+    s_special: (p,) variation vector of the injected sample, or None.
     best_fitness: highest fitness among all ranked samples.
     """
 
@@ -239,12 +222,15 @@ class XNESState:
     generation: number of completed :meth:`XNES.tell` calls.
     pending_s: (n, p) standard-normal draws of the last :meth:`XNES.ask`
         not yet told, or None.
+    injected: (p,) the sample :meth:`XNES.inject` gave for the next ask and
+        tell, or None.
     """
 
     ind: np.ndarray
     cov: np.ndarray
     generation: int = 0
     pending_s: np.ndarray | None = None
+    injected: np.ndarray | None = None
 
 
 def _as_finite_fitnesses(fitnesses: object, n: int, what: str) -> np.ndarray:
@@ -263,10 +249,11 @@ class XNES:
     """Ask/tell xNES (Pagliuca & Nolfi 2015, Algorithm 1); maximises fitness.
 
     One generation is ``z = opt.ask()`` (or ``opt.ask(n)``), evaluating the
-    (n, p) rows of ``z``, then ``opt.tell(f)`` with the (n,) fitnesses and,
-    optionally, one :class:`SpecialSample`. For E&D's "replace" protocol the
-    caller asks for ``popsize - 1`` samples; for "extra" it asks ``popsize``.
-    Asking again before telling discards the previous, untold samples.
+    rows of ``z``, then ``opt.tell(f)`` with their fitnesses. E&D first calls
+    ``opt.inject(x)`` with its special sample, which ``ask`` then returns as
+    its last row. For E&D's "replace" protocol the caller asks for
+    ``popsize - 1`` samples; for "extra" it asks ``popsize``. Asking again
+    before telling discards the previous, untold samples.
     """
 
     def __init__(self, x0: np.ndarray, params: XNESParams, rng: np.random.Generator) -> None:
@@ -287,12 +274,28 @@ class XNES:
         self._state = XNESState(ind=ind, cov=np.zeros((p, p)))
         self._refresh_expm()
 
+    @classmethod
+    def from_config(cls, x0: np.ndarray, config: RunConfig, rng: np.random.Generator, rank: SpecialRank,
+                    extra_rows: int) -> XNES:
+        """The optimizer of ``config``'s ``xnes`` section (``led_ros.core.optimizer.OptimizerClass``):
+        xNES draws each generation afresh, so ``extra_rows`` changes nothing."""
+        options = config.xnes
+        params = XNESParams.default(x0.size, eta_cov=options.eta_cov, special_rank=rank, eta_ind=options.eta_ind,
+                                    utility=options.utility)
+        if options.popsize:
+            params = dataclasses.replace(params, popsize=options.popsize)
+        return cls(x0, params, rng)
+
     def _refresh_expm(self) -> None:
         self._expm, self._expm_inv = expm_symmetric(self._state.cov)
 
     @property
     def params(self) -> XNESParams:
         return self._params
+
+    @property
+    def popsize(self) -> int:
+        return self._params.popsize
 
     @property
     def n_params(self) -> int:
@@ -322,8 +325,19 @@ class XNES:
     def generation(self) -> int:
         return self._state.generation
 
+    def inject(self, x: np.ndarray) -> None:
+        """Give a sample made outside xNES: the next :meth:`ask` returns it as its
+        last row, and the next :meth:`tell` ranks it by ``params.special_rank``."""
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != (self.n_params,):
+            raise ValueError(f"inject(x): expected shape ({self.n_params},), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError("inject(x): x contains non-finite values")
+        self._state.injected = x.copy()
+
     def ask(self, n: int | None = None) -> np.ndarray:
-        """Draw ``n`` samples (default ``params.popsize``); returns shape (n, p)."""
+        """Draw ``n`` samples (default ``params.popsize``), then the injected one:
+        shape (n, p), or (n + 1, p) after :meth:`inject`."""
         if n is None:
             n = self._params.popsize
         if isinstance(n, bool) or int(n) != n or n < 1:
@@ -332,44 +346,31 @@ class XNES:
         self._state.pending_s = s
         # row k is ind + expm(covMat) @ s_k
         samples: np.ndarray = self._state.ind + s @ self._expm.T
+        if self._state.injected is not None:
+            samples = np.vstack([samples, self._state.injected])
         return samples
 
-    def tell(self, fitnesses: np.ndarray, special: SpecialSample | None = None) -> TellResult:
-        """Update from the (n,) fitnesses of the last :meth:`ask` (higher is better).
-
-        ``special``, if given, is ranked by ``params.special_rank`` and the
-        utilities are computed for ``n + 1`` samples.
+    def tell(self, fitnesses: np.ndarray) -> TellResult:
+        """Update from the fitnesses (higher is better) of every row of the last
+        :meth:`ask`; an injected row is ranked by ``params.special_rank`` and the
+        utilities are computed for all ``n + 1`` samples.
         """
         st = self._state
         if st.pending_s is None:
             raise RuntimeError("tell() needs a preceding ask(); each ask() can be told only once")
         s = st.pending_s
         n, p = s.shape
-        f = _as_finite_fitnesses(fitnesses, n, "tell(fitnesses)")
-        # stable sort on -f: among equal fitnesses the earlier sample ranks higher
-        order = np.argsort(-f, kind="stable")
-        best_fitness = float(f[order[0]])
-
+        injected = st.injected
+        f = _as_finite_fitnesses(fitnesses, n + (injected is not None), "tell(fitnesses)")
         s_special: np.ndarray | None = None
-        if special is not None:
-            x = np.asarray(special.x, dtype=np.float64)
-            if x.shape != (p,):
-                raise ValueError(f"special.x: expected shape ({p},), got {x.shape}")
-            if not np.all(np.isfinite(x)):
-                raise ValueError("special.x contains non-finite values")
-            fd = float(special.fitness)
-            if not math.isfinite(fd):
-                raise ValueError(f"special.fitness is non-finite: {fd}")
+        if injected is None:
+            order = ranking(f, None, self._params.special_rank)
+        else:
+            order = ranking(f[:n], float(f[n]), self._params.special_rank)
             # the s for which ind + expm(covMat) @ s == x
-            s_special = self._expm_inv @ (x - st.ind)
-            first = (
-                self._params.special_rank is SpecialRank.SECOND_UNLESS_FIRST
-                and fd > best_fitness
-            )
-            # n == 1 and always-second: the lone random sample keeps rank 1
-            order = np.insert(order, 0 if first else 1, n)
+            s_special = self._expm_inv @ (injected - st.ind)
             s = np.vstack([s, s_special])
-            best_fitness = max(best_fitness, fd)
+        best_fitness = float(f.max())
 
         u = utilities(order.size, self._params.utility)
         s_ranked = s[order]
@@ -382,6 +383,7 @@ class XNES:
         st.cov = st.cov + self._params.eta_cov * grad_cov
         st.generation += 1
         st.pending_s = None
+        st.injected = None
         self._refresh_expm()
 
         u_by_sample = np.empty_like(u)
@@ -394,25 +396,26 @@ class XNES:
         """Checkpoint as plain arrays, loadable with ``np.load(allow_pickle=False)``.
 
         Keys: ``ind`` (p,), ``cov`` (p, p), ``generation`` () int64,
-        ``pending_s`` (n, p) with n=0 when nothing is pending, and
-        ``rng_state`` () unicode holding the JSON of the PCG64 state.
+        ``pending_s`` (n, p) with n=0 when nothing is pending, ``injected``
+        (k, p) with k=0 when nothing is injected, and ``rng_state`` () unicode
+        holding the JSON of the PCG64 state.
         """
         st = self._state
         pending = st.pending_s if st.pending_s is not None else np.empty((0, self.n_params))
+        injected = st.injected[None] if st.injected is not None else np.empty((0, self.n_params))
         return {
             "ind": st.ind.copy(),
             "cov": st.cov.copy(),
             "generation": np.array(st.generation, dtype=np.int64),
             "pending_s": pending.copy(),
+            "injected": injected.copy(),
             "rng_state": np.array(json.dumps(self._rng.bit_generator.state)),
         }
 
-    @classmethod
-    def from_state_dict(cls, d: Mapping[str, np.ndarray], params: XNESParams) -> XNES:
-        """Rebuild an optimizer from :meth:`state_dict` output (or an ``np.load`` of it).
-
-        Continuing the restored optimizer produces bit-identical samples and
-        updates to continuing the original.
+    def load_state_dict(self, d: Mapping[str, np.ndarray]) -> None:
+        """Continue from :meth:`state_dict` output (or an ``np.load`` of it): the
+        samples and updates that follow are bit-identical to continuing the
+        original. A checkpoint written before ``injected`` existed has none.
         """
         missing = {"ind", "cov", "generation", "pending_s", "rng_state"} - set(d.keys())
         if missing:
@@ -421,21 +424,22 @@ class XNES:
         p = ind.size
         cov = np.asarray(d["cov"], dtype=np.float64)
         pending = np.asarray(d["pending_s"], dtype=np.float64)
+        injected = np.asarray(d.get("injected", np.empty((0, p))), dtype=np.float64)
         if ind.ndim != 1 or cov.shape != (p, p):
             raise ValueError(f"state dict: ind {ind.shape} and cov {cov.shape} are inconsistent")
         if pending.ndim != 2 or pending.shape[1] != p:
             raise ValueError(f"state dict: pending_s has shape {pending.shape}, expected (n, {p})")
-        rng = np.random.Generator(np.random.PCG64())
-        rng.bit_generator.state = json.loads(str(np.asarray(d["rng_state"]).item()))
-        opt = cls(ind, params, rng)
-        opt._state = XNESState(
+        if injected.ndim != 2 or injected.shape[0] > 1 or injected.shape[1] != p:
+            raise ValueError(f"state dict: injected has shape {injected.shape}, expected (0 or 1, {p})")
+        self._rng.bit_generator.state = json.loads(str(np.asarray(d["rng_state"]).item()))
+        self._state = XNESState(
             ind=ind.copy(),
             cov=cov.copy(),
             generation=int(np.asarray(d["generation"]).item()),
             pending_s=pending.copy() if pending.shape[0] > 0 else None,
+            injected=injected[0].copy() if injected.shape[0] else None,
         )
-        opt._refresh_expm()
-        return opt
+        self._refresh_expm()
 
 
 def initial_individual(
@@ -458,3 +462,6 @@ def initial_individual(
     f = _as_finite_fitnesses(evaluate(candidates), n_candidates, "initial_individual evaluate()")
     best = int(np.argmax(f))
     return candidates[best].copy(), float(f[best]), n_candidates
+
+
+OPTIMIZER = XNES.from_config
