@@ -28,7 +28,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- rosdep's key for it installs with pip, and brings mcap along. -->
   <exec_depend>mcap-ros2-support</exec_depend>
-  <!-- pymunk and threadpoolctl have no rosdep keys (rosdistro rosdep/python.yaml): pip install
+  <!-- pymunk, threadpoolctl and cma (pycma) have no rosdep keys (rosdistro rosdep/python.yaml): pip install
        them (see README). -->
 
   <test_depend>ament_index_python</test_depend>

@@ -69,6 +69,7 @@ setup(
         "threadpoolctl>=3.1",
         "scipy>=1.11",  # Mann-Whitney tests of led-ros reproduce
         "matplotlib>=3.7",  # its figures
+        "cma>=4.0",  # pycma: CMA-ES, the optimizer "cma" (led_ros.core.cma)
         # MCAP recordings (led_ros.bags): writing, and decoding without ROS.
         "mcap>=1.6",
         "mcap-ros2-support>=0.6",

@@ -31,6 +31,7 @@ __all__ = [
     "MAX_YAML_BYTES",
     "TASKS",
     "world_config_class",
+    "CMAConfig",
     "DThenEConfig",
     "DemonstrationConfig",
     "EDConfig",
@@ -76,6 +77,14 @@ class XNESConfig:
     initial_candidates: int = 100  # the start point is the best of this many N(0, 1) vectors
     # Equation 4 as printed ("paper"), or minus 1/lambda ("baseline": Glasmachers et al. 2010, pybrain).
     utility: str = "paper"
+
+
+@dataclass(frozen=True)
+class CMAConfig:
+    """CMA-ES from pycma (``optimizer: cma``), at pycma's documented defaults but for sigma0."""
+
+    sigma0: float = 1.0  # pycma has no default: 1 samples N(x0, I) first, as xNES does
+    popsize: int = 0  # 0: pycma's 4 + floor(3 ln p)
 
 
 @dataclass(frozen=True)
@@ -156,6 +165,7 @@ class RunConfig:
     # The task's world; None means its defaults (filled in by __post_init__).
     world: Any = None  # the task's world configuration, an instance of world_config_class(task)
     xnes: XNESConfig = field(default_factory=XNESConfig)
+    cma: CMAConfig = field(default_factory=CMAConfig)
     demonstration: DemonstrationConfig = field(default_factory=DemonstrationConfig)
     ed: EDConfig = field(default_factory=EDConfig)
     d_then_e: DThenEConfig = field(default_factory=DThenEConfig)
@@ -202,8 +212,10 @@ class RunConfig:
                 raise UsageError(f"{name} must be a positive integer, got {shown(value)}")
             if value > MAX_COUNT:
                 raise UsageError(f"{name} must be a positive integer up to 2**31 - 1, got {shown(value)}")
-        if self.xnes.popsize < 0 or self.xnes.popsize == 1:
-            raise UsageError(f"xnes.popsize must be 0 (automatic) or >= 2, got {shown(self.xnes.popsize)}")
+        for section in ("xnes", "cma"):
+            popsize = getattr(self, section).popsize
+            if popsize < 0 or popsize == 1:
+                raise UsageError(f"{section}.popsize must be 0 (automatic) or >= 2, got {shown(popsize)}")
         if self.demonstration.recording:
             online_ed = self.condition == "ed" and self.ed.demonstration != "offline"
             if self.condition not in ("d-offline", "ed") or online_ed:
@@ -213,7 +225,7 @@ class RunConfig:
         elif self.demonstration.allow_few_pairs:
             raise UsageError("demonstration.allow_few_pairs (--allow-few-pairs) applies only with "
                              "demonstration.recording (--demonstrations)")
-        rates: tuple[tuple[str, float], ...] = (("xnes.eta_ind", self.xnes.eta_ind),
+        rates: tuple[tuple[str, float], ...] = (("xnes.eta_ind", self.xnes.eta_ind), ("cma.sigma0", self.cma.sigma0),
                                                 ("demonstration.learning_rate", self.demonstration.learning_rate),
                                                 ("ed.learning_rate", self.ed.learning_rate))
         for name, rate in rates:

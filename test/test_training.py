@@ -68,6 +68,10 @@ def tiny_run_config(tiny_config: Path, condition: str, seed: int = 1, **override
     return load_run_config(tiny_config, {"condition": condition, "seed": seed, **overrides})
 
 
+# Every condition with the default optimizer, and those that search with the second one (pycma).
+SEARCHES = [(condition, "xnes") for condition in CONDITIONS] + [("e", "cma"), ("ed", "cma"), ("d-then-e", "cma")]
+
+
 # --- what a run writes ----------------------------------------------------------------------
 
 @pytest.mark.parametrize("condition", CONDITIONS)
@@ -185,18 +189,18 @@ def test_best_controller_is_the_held_out_winner(trained_run):
 
 # --- determinism ----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("condition", CONDITIONS)
-def test_same_seed_same_results_other_seed_differs(tmp_path, tiny_config, condition):
+@pytest.mark.parametrize("condition, optimizer", SEARCHES)
+def test_same_seed_same_results_other_seed_differs(tmp_path, tiny_config, condition, optimizer):
     quiet = lambda _line: None  # noqa: E731
-    train(tiny_run_config(tiny_config, condition, seed=5), tmp_path / "a", log=quiet)
-    train(tiny_run_config(tiny_config, condition, seed=5), tmp_path / "b", log=quiet)
+    train(tiny_run_config(tiny_config, condition, seed=5, optimizer=optimizer), tmp_path / "a", log=quiet)
+    train(tiny_run_config(tiny_config, condition, seed=5, optimizer=optimizer), tmp_path / "b", log=quiet)
     assert_same_run(tmp_path / "a", tmp_path / "b")
     ckpt_a, ckpt_b = load_npz(tmp_path / "a" / "checkpoint.npz"), load_npz(tmp_path / "b" / "checkpoint.npz")
     assert ckpt_a.keys() == ckpt_b.keys()
     for key in set(ckpt_a) - {"elapsed"}:
         np.testing.assert_array_equal(ckpt_a[key], ckpt_b[key], err_msg=key)
 
-    train(tiny_run_config(tiny_config, condition, seed=6), tmp_path / "c", log=quiet)
+    train(tiny_run_config(tiny_config, condition, seed=6, optimizer=optimizer), tmp_path / "c", log=quiet)
     assert (tmp_path / "c" / "progress.csv").read_bytes() != (tmp_path / "a" / "progress.csv").read_bytes()
     assert not np.array_equal(load_npz(tmp_path / "c" / "best.npz")["params"],
                               load_npz(tmp_path / "a" / "best.npz")["params"])
@@ -235,9 +239,9 @@ def interrupt_after(k: int):
     return log
 
 
-@pytest.mark.parametrize("condition", CONDITIONS)
-def test_interrupted_run_resumes_bit_identical(tmp_path, tiny_config, condition):
-    config = tiny_run_config(tiny_config, condition, iterations=5)
+@pytest.mark.parametrize("condition, optimizer", SEARCHES)
+def test_interrupted_run_resumes_bit_identical(tmp_path, tiny_config, condition, optimizer):
+    config = tiny_run_config(tiny_config, condition, iterations=5, optimizer=optimizer)
     quiet = lambda _line: None  # noqa: E731
     train(config, tmp_path / "whole", log=quiet)
 

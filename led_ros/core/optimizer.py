@@ -31,6 +31,7 @@ __all__ = ["OPTIMIZER_NAMES", "REGISTRY", "Optimizer", "OptimizerClass", "Specia
 # name: the module whose OPTIMIZER implements it.  A new optimizer is a module and one line here.
 REGISTRY: dict[str, str] = {
     "xnes": "led_ros.core.xnes",
+    "cma": "led_ros.core.cma",
 }
 OPTIMIZER_NAMES = tuple(REGISTRY)
 

@@ -28,3 +28,6 @@ readings:
     set: {world.sensor_noise: 0.05, world.motor_noise: 0.05}
     tasks: [positioning]
     conditions: [e, ed]
+  - label: cma                # CMA-ES from pycma as the search of E and E&D, the rest as the defaults
+    set: {optimizer: cma, ed.accumulation: sequential}
+    conditions: [e, ed]
