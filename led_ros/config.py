@@ -21,6 +21,7 @@ import yaml
 
 from led_ros import strict_yaml
 from led_ros.core.optimizer import OPTIMIZER_NAMES
+from led_ros.core.registry import CONDITION_NAMES, PAPER_CONDITIONS, condition_spec
 from led_ros.errors import UsageError, cut, shown, shown_key
 from led_ros.tasks import DEFAULT_TASK, TASK_NAMES, get_task
 
@@ -54,9 +55,9 @@ def world_config_class(task: str) -> Any:
     """The world configuration class of ``task``: the ``world`` section of a config is read with it."""
     return get_task(task).world
 
-# The paper's conditions, and d-then-e: the sequential baseline its introduction argues against.
-PAPER_CONDITIONS = ("e", "d-offline", "d-online", "ed")
-CONDITIONS = PAPER_CONDITIONS + ("d-then-e",)
+# The registry's (led_ros.core.registry): the paper's conditions, and d-then-e, the sequential
+# baseline its introduction argues against.
+CONDITIONS = CONDITION_NAMES
 ETA_COV_VARIANTS = ("paper", "authors-code")
 UTILITIES = ("paper", "baseline")
 # Seeds key numpy SeedSequences and are stored in int64 trial arrays.
@@ -193,8 +194,10 @@ class RunConfig:
         _choice("d_then_e.demonstration", self.d_then_e.demonstration, ("offline", "online"))
         if not 0.0 < self.d_then_e.split < 1.0:
             raise UsageError(f"d_then_e.split must be in (0, 1), got {shown(self.d_then_e.split)}")
-        if self.condition == "d-then-e" and self.iterations < 2:
-            raise UsageError(f"condition d-then-e needs iterations >= 2, got {shown(self.iterations)}")
+        spec = condition_spec(self.condition)
+        if self.iterations < spec.min_iterations:
+            raise UsageError(f"condition {self.condition} needs iterations >= {spec.min_iterations}, "
+                             f"got {shown(self.iterations)}")
         if self.ed.trials < 0:
             raise UsageError("ed.trials must be 0 (the task's trials per evaluation) or positive, "
                              f"got {shown(self.ed.trials)}")
@@ -217,11 +220,13 @@ class RunConfig:
             if popsize < 0 or popsize == 1:
                 raise UsageError(f"{section}.popsize must be 0 (automatic) or >= 2, got {shown(popsize)}")
         if self.demonstration.recording:
-            online_ed = self.condition == "ed" and self.ed.demonstration != "offline"
-            if self.condition not in ("d-offline", "ed") or online_ed:
-                raise UsageError("demonstration.recording (--demonstrations) applies to d-offline and to ed with "
-                                 f"ed.demonstration offline, not to condition {self.condition}"
-                                 + (" with ed.demonstration online" if self.condition == "ed" else ""))
+            # a recording is what the demonstrator did; E&D's S_d driven online has no use for it
+            online_ed = "ed" in spec.reads and self.ed.demonstration != "offline"
+            if not spec.learns_from_recording or online_ed:
+                takers = " and ".join(n for n in CONDITION_NAMES if condition_spec(n).learns_from_recording)
+                raise UsageError(f"demonstration.recording (--demonstrations) applies to {takers} (E&D with "
+                                 f"ed.demonstration offline), not to condition {self.condition}"
+                                 + (" with ed.demonstration online" if online_ed else ""))
         elif self.demonstration.allow_few_pairs:
             raise UsageError("demonstration.allow_few_pairs (--allow-few-pairs) applies only with "
                              "demonstration.recording (--demonstrations)")

@@ -37,6 +37,7 @@ from led_ros.config import RunConfig
 from led_ros.core.network import backprop_batch, mean_squared_error
 from led_ros.core.optimizer import OPTIMIZER_NAMES, Optimizer, SpecialRank, get_optimizer
 from led_ros.core.patterns import Driver, train_patterns
+from led_ros.core.registry import CONDITIONS, condition_spec
 from led_ros.core.xnes import initial_individual
 from led_ros.tasks import Task
 
@@ -279,9 +280,9 @@ class Demonstration(Condition):
     learning it is evaluated on the same trials, for the learning curve and for choosing the best.
     """
 
-    def __init__(self, config: RunConfig, task: Task, driver: Driver) -> None:
+    def __init__(self, config: RunConfig, task: Task, online: bool) -> None:
         super().__init__(config, task)
-        self.driver = driver
+        self.driver = Driver.NETWORK if online else Driver.DEMONSTRATOR
         self.params = np.empty(0)
         self.recorded = recorded_demonstrations(config, task)
         if self.recorded is not None:
@@ -330,8 +331,7 @@ class DemonstrationThenExperience(Experience):
 
     def __init__(self, config: RunConfig, task: Task) -> None:
         super().__init__(config, task)
-        driver = Driver.DEMONSTRATOR if config.d_then_e.demonstration == "offline" else Driver.NETWORK
-        self.phase_d = Demonstration(config, task, driver)
+        self.phase_d = Demonstration(config, task, online=config.d_then_e.demonstration == "online")
         self.d_iterations = min(config.iterations - 1, max(1, round(config.d_then_e.split * config.iterations)))
 
     def start(self) -> None:
@@ -365,38 +365,30 @@ class DemonstrationThenExperience(Experience):
 
 
 def make_condition(config: RunConfig, task: Task) -> Condition:
-    """The condition a run configuration names."""
-    if config.condition == "e":
-        return Experience(config, task)
-    if config.condition == "ed":
-        return ExperienceAndDemonstration(config, task)
-    if config.condition == "d-then-e":
-        return DemonstrationThenExperience(config, task)
-    driver = Driver.DEMONSTRATOR if config.condition == "d-offline" else Driver.NETWORK
-    return Demonstration(config, task, driver)
+    """The condition a run configuration names (``led_ros.core.registry``)."""
+    condition: Condition = condition_spec(config.condition).make(config, task)
+    return condition
 
 
-# The optional parts of a RunConfig each condition reads; the others cannot change its results.
-# "search" is the optimizer's name and the section of the optimizer it names.
-SECTIONS_READ = {"e": ("search", "xnes"), "ed": ("search", "xnes", "demonstration", "ed"),
-                 "d-offline": ("demonstration",), "d-online": ("demonstration",),
-                 "d-then-e": ("search", "demonstration", "d_then_e")}
-_OPTIONAL = ("optimizer", *OPTIMIZER_NAMES, "demonstration", "ed", "d_then_e")
+# What some condition does not read: the optimizer, every optimizer's section, and the sections
+# the conditions read (the others, such as the task's and the seed, are every condition's).
+_OPTIONAL = ("optimizer", *OPTIMIZER_NAMES,
+             *sorted({part for spec in CONDITIONS.values() for part in spec.reads} - {"search", *OPTIMIZER_NAMES}))
 
 
 def results_fingerprint(config: RunConfig) -> str:
     """The run configuration as canonical JSON, without what cannot change the run's results.
 
     ``threads`` is left out (results do not depend on it, so a run may resume with other threads),
-    as are ``demonstration.allow_few_pairs`` and the parts the condition never reads, whatever
-    they say or default to (D reads no optimizer; E's start reads ``xnes.initial_candidates``
-    whatever the optimizer).  Two configurations with the same results fingerprint train the same
-    run (a study runs it once).
+    as are ``demonstration.allow_few_pairs`` and the parts the condition never reads
+    (``ConditionSpec.reads``), whatever they say or default to (D reads no optimizer; E's start
+    reads ``xnes.initial_candidates`` whatever the optimizer).  Two configurations with the same
+    results fingerprint train the same run (a study runs it once).
     """
     resolved = config.resolved()
     resolved.pop("threads")
     resolved["demonstration"].pop("allow_few_pairs")  # it lets a run start, never changes one
-    read = set(SECTIONS_READ[config.condition])
+    read = set(condition_spec(config.condition).reads)
     if "search" in read:
         read |= {"optimizer", config.optimizer}
     for part in _OPTIONAL:

@@ -73,6 +73,7 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
 from led_ros import messages as m
 from led_ros.config import MAX_COUNT, MAX_SEED
+from led_ros.core.registry import condition_spec
 from led_ros.core.training import GRAPH_RUN_FILE
 from led_ros.errors import UsageError, shown
 from led_ros.nodes import qos
@@ -261,7 +262,6 @@ def train_with_graph(config: Any, out: Path, *, backend: str, client: Any, log: 
 
 TOPIC_STATUS = "training/status"
 REPORT_SECONDS = 15.0  # s of wall time between two reports of the same phase of graph episodes
-INITIAL_CONDITIONS = ("e", "ed")  # the conditions that start from the best of the random candidates
 
 
 def kernels_cached(task: str) -> bool:
@@ -328,8 +328,8 @@ class Reporter:
 
     def evaluating(self, networks: int, trials: int) -> None:
         c = self.config
-        if (self.done == 0 and not self.resumed and c.condition in INITIAL_CONDITIONS and self.announced == 0
-                and networks == c.xnes.initial_candidates):
+        if (self.done == 0 and not self.resumed and self.announced == 0 and networks == c.xnes.initial_candidates
+                and condition_spec(c.condition).starts_from_candidates):
             self._begin("initial", f"choosing the initial individual: the best of {networks} random candidates "
                                    f"on {trials} trials", networks * trials)
         elif self.done >= c.iterations:

@@ -15,14 +15,14 @@ import numpy as np
 from matplotlib.patches import Circle, Rectangle
 
 from led_ros.config import CONDITIONS
+from led_ros.core.registry import CONDITIONS as CONDITION_SPECS
 from led_ros.tasks import get_task
 
 __all__ = ["action_difference_bars", "boxplots", "labelled_boxplots", "learning_curves", "trajectories"]
 
-LABELS = {"e": "E", "d-offline": "D offline", "d-online": "D online", "ed": "E&D", "d-then-e": "D then E",
-          "demonstrator": "demonstrator"}
-COLOURS = {"e": "tab:orange", "d-offline": "tab:green", "d-online": "tab:olive", "ed": "tab:blue",
-           "d-then-e": "tab:purple", "demonstrator": "tab:gray"}
+# Each condition's, from the registry, and the demonstrator's, which the figures draw beside them.
+LABELS = {name: spec.label for name, spec in CONDITION_SPECS.items()} | {"demonstrator": "demonstrator"}
+COLOURS = {name: spec.colour for name, spec in CONDITION_SPECS.items()} | {"demonstrator": "tab:gray"}
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
