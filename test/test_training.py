@@ -642,3 +642,21 @@ def test_a_damaged_marker_is_refused_and_force_trains_afresh(tmp_path, tiny_conf
     assert snapshot(out) == before
     summary = train(config, out, log=lambda _line: None, force=True)
     assert summary["iterations"] == 3 and json.loads(marker.read_text())["format"]
+
+
+def test_a_diverging_search_ends_its_run_early_and_the_run_is_whole(tmp_path, tiny_config):
+    """xNES at eta_cov 50 overflows its covariance exponential after one iteration: the run ends
+    there, as a result (its best robot chosen from the iteration before), not as an error that stops
+    a campaign, and says so in its log and summary."""
+    config = tiny_run_config(tiny_config, "e", iterations=6, xnes={"eta_cov": 50.0})
+    lines: list[str] = []
+    with np.errstate(over="ignore", invalid="ignore"):
+        summary = train(config, tmp_path / "run", log=lines.append)
+    assert summary["diverged_after"] == 1 and summary["iterations"] == 6
+    assert any("the search diverged at iteration 2" in line for line in lines)
+    assert len(read_progress(tmp_path / "run")) == 1
+    best = load_npz(tmp_path / "run" / "best.npz")
+    assert np.all(np.isfinite(best["params"]))
+    assert load_summary(tmp_path / "run") == summary
+    assert "diverged_after" not in train(tiny_run_config(tiny_config, "e", iterations=6), tmp_path / "calm",
+                                         log=lambda _line: None)

@@ -35,7 +35,7 @@ import numpy as np
 
 from led_ros.config import RunConfig
 from led_ros.core.network import backprop_batch, mean_squared_error
-from led_ros.core.optimizer import OPTIMIZER_NAMES, Optimizer, SpecialRank, get_optimizer
+from led_ros.core.optimizer import OPTIMIZER_NAMES, Optimizer, SpecialRank, finite_samples, get_optimizer
 from led_ros.core.patterns import Driver, train_patterns
 from led_ros.core.registry import CONDITIONS, condition_spec
 from led_ros.core.xnes import initial_individual
@@ -164,7 +164,7 @@ class Experience(Condition):
     def iterate(self, iteration: int) -> tuple[IterationRecord, np.ndarray]:
         trials = self.trials(iteration)
         optimizer = self._started()
-        samples = optimizer.ask()
+        samples = finite_samples(optimizer.ask(), iteration)
         fitness = self.evaluate(samples, trials)
         optimizer.tell(fitness)
         best = int(np.argmax(fitness))
@@ -255,8 +255,8 @@ class ExperienceAndDemonstration(Experience):
         trials = self.trials(iteration)
         special, mse = self.special_sample(self.backprop_trials(iteration, trials))
         optimizer = self._started()
-        optimizer.inject(special)  # the last row of the next ask, ranked by ed.special_rank
-        everyone = optimizer.ask(optimizer.popsize - (1 - self.extra_rows))
+        optimizer.inject(finite_samples(special, iteration))  # the last row of the next ask, ranked by ed.special_rank
+        everyone = finite_samples(optimizer.ask(optimizer.popsize - (1 - self.extra_rows)), iteration)
         fitness = self.evaluate(everyone, trials)
         optimizer.tell(fitness)
         best = int(np.argmax(fitness))

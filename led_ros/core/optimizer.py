@@ -25,8 +25,8 @@ import numpy as np
 if TYPE_CHECKING:
     from led_ros.config import RunConfig
 
-__all__ = ["OPTIMIZER_NAMES", "REGISTRY", "Optimizer", "OptimizerClass", "SpecialRank", "get_optimizer",
-           "ranking"]
+__all__ = ["OPTIMIZER_NAMES", "REGISTRY", "Optimizer", "OptimizerClass", "SearchDiverged", "SpecialRank",
+           "finite_samples", "get_optimizer", "ranking"]
 
 # name: the module whose OPTIMIZER implements it.  A new optimizer is a module and one line here.
 REGISTRY: dict[str, str] = {
@@ -46,6 +46,18 @@ class SpecialRank(str, Enum):
 
     ALWAYS_SECOND = "always-second"
     SECOND_UNLESS_FIRST = "second-unless-first"
+
+
+class SearchDiverged(ArithmeticError):
+    """The search distribution stopped being finite (xNES's covariance exponential overflowed, say):
+    the run ends at the last iteration before it, as a result of its configuration, not an error."""
+
+
+def finite_samples(samples: np.ndarray, iteration: int) -> np.ndarray:
+    """``samples`` (an ``ask``'s rows), or SearchDiverged if any is not finite."""
+    if not np.all(np.isfinite(samples)):
+        raise SearchDiverged(f"the search diverged at iteration {iteration}: its samples are not finite")
+    return samples
 
 
 def ranking(fitness: np.ndarray, injected: float | None, rule: SpecialRank) -> np.ndarray:

@@ -61,6 +61,7 @@ from led_ros import strict_yaml
 from led_ros.config import RunConfig, from_dict
 from led_ros.core.conditions import SELECTION_STREAM, Condition, IterationRecord, make_condition, results_fingerprint
 from led_ros.core.controller import Controller, atomic_savez, atomic_write_text, save_controller, temporary_path
+from led_ros.core.optimizer import SearchDiverged
 from led_ros.errors import UsageError, errno_name
 from led_ros.tasks import Task, make_task
 
@@ -357,9 +358,15 @@ def _train_locked(config: RunConfig, out: Path, fingerprint: str, task: Task, co
     # candidates) and the first iteration (numba compiling its kernels) are not the pace.
     paced_from: float | None = None
     saved_at = time.perf_counter()
+    diverged: SearchDiverged | None = None
     try:
         for iteration in range(first, config.iterations + 1):
-            record, best_params = condition.iterate(iteration)
+            try:
+                record, best_params = condition.iterate(iteration)
+            except SearchDiverged as exc:
+                diverged = exc
+                log(f"{label} {exc}; the run ends after iteration {iteration - 1}")
+                break
             state = condition.state_dict()
             rows.append(record)
             archive[iteration - 1] = best_params
@@ -379,10 +386,13 @@ def _train_locked(config: RunConfig, out: Path, fingerprint: str, task: Task, co
         if done[0] > saved:
             save_checkpoint()
         raise
+    if diverged is not None and done[0] > saved:
+        save_checkpoint()
 
     # Selection of the best controller on held-out trials.
     order = np.argsort([-r.best for r in rows], kind="stable")[: config.selection.candidates]
-    candidates = np.vstack([archive[order], condition.final()[None]])
+    final = condition.final()
+    candidates = np.vstack([archive[order]] + ([final[None]] if np.all(np.isfinite(final)) else []))
     held_out = task.trials((config.seed, SELECTION_STREAM), config.selection.trials)
     scores, steps = task.engine.evaluate_with_steps(candidates, held_out)
     scores = scores.mean(axis=1)
@@ -403,9 +413,11 @@ def _train_locked(config: RunConfig, out: Path, fingerprint: str, task: Task, co
         "best_fitness": float(scores[winner]),
         "best_fitness_trials": config.selection.trials,
         "best_training_fitness": max(r.best for r in rows),
-        "final_iteration_best": rows[-1].best,
+        "final_iteration_best": rows[-1].best if rows else float("nan"),
         "wall_seconds": round(wall, 3),
     }
+    if diverged is not None:  # the last iteration before the search stopped being finite
+        summary["diverged_after"] = len(rows)
     atomic_write_text(summary_file, json.dumps(summary, indent=2) + "\n")
     log(f"{label} done in {wall:.1f} s: best controller scores {scores[winner]:.2f} on "
         f"{config.selection.trials} held-out trials -> {out / 'best.npz'}")

@@ -272,9 +272,11 @@ def run_campaign(jobs: list[Job], budget: Budget, root: Path, executor: str = "l
         elapsed = time.perf_counter() - started
         # Summed in the order the runs end, the costs can pass their total by a round-off at the end.
         eta = elapsed / done_cost * max(total_cost - done_cost, 0.0)
+        diverged = result["summary"].get("diverged_after")
         log(f"[{len(results)}/{len(jobs)}] {job.name}: best {result['summary']['best_fitness']:.3f}, "
-            f"post-evaluated {result['post']['mean']:.3f}; elapsed {_format_duration(elapsed)}, "
-            f"eta {_format_duration(eta)}")
+            f"post-evaluated {result['post']['mean']:.3f}"
+            + ("" if diverged is None else f" (its search diverged after iteration {diverged})")
+            + f"; elapsed {_format_duration(elapsed)}, eta {_format_duration(eta)}")
 
     if executor not in ("local", "ray"):
         raise UsageError(f"unknown executor {executor!r}; valid choices: local, ray")

@@ -253,7 +253,8 @@ def _claims_section(found: list[dict[str, Any]]) -> list[str]:
     return lines + [""]
 
 
-def _failures_section(tasks: list[str], failed: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
+def _failures_section(tasks: list[str], failed: dict[str, dict[str, dict[str, Any]]],
+                      results: list[dict[str, Any]]) -> list[str]:
     lines = ["## Failures", "",
              ("A replication fails when its best robot's post-evaluated score is below the task's threshold "
               "(TaskReport.failure_threshold): exploration 50 cells; positioning half the demonstrator's score."), "",
@@ -264,6 +265,10 @@ def _failures_section(tasks: list[str], failed: dict[str, dict[str, dict[str, An
             if f is not None:
                 lines.append(f"| {task} | {f['threshold']:.3g} | {figures.LABELS[c]} | {f['failed']} of "
                              f"{f['replications']} | {f['rate']:.2f} {_interval(f['interval'])} |")
+    diverged = [f"{Job(**r['job']).name} (after iteration {r['summary']['diverged_after']})" for r in results
+                if "diverged_after" in r["summary"]]
+    if diverged:  # their best robots, chosen from the iterations before, are post-evaluated as any other
+        lines += ["", f"Runs whose search diverged and ended early: {', '.join(diverged)}."]
     return lines + [""]
 
 
@@ -312,7 +317,7 @@ def write_report(results: list[dict[str, Any]], demonstrators: dict[str, dict[st
               "Values are best / mean / median over replications."), ""]
     if paper_claims:
         lines += _claims_section(paper_claims)
-    lines += _failures_section(tasks, failed)
+    lines += _failures_section(tasks, failed, results)
     for task in tasks:
         lines += _task_section(task, results, values[task], demonstrators[task])
     lines += ["## Mann-Whitney U between every pair of conditions", "",
