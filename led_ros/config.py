@@ -194,10 +194,6 @@ class RunConfig:
         _choice("d_then_e.demonstration", self.d_then_e.demonstration, ("offline", "online"))
         if not 0.0 < self.d_then_e.split < 1.0:
             raise UsageError(f"d_then_e.split must be in (0, 1), got {shown(self.d_then_e.split)}")
-        spec = condition_spec(self.condition)
-        if self.iterations < spec.min_iterations:
-            raise UsageError(f"condition {self.condition} needs iterations >= {spec.min_iterations}, "
-                             f"got {shown(self.iterations)}")
         if self.ed.trials < 0:
             raise UsageError("ed.trials must be 0 (the task's trials per evaluation) or positive, "
                              f"got {shown(self.ed.trials)}")
@@ -219,6 +215,10 @@ class RunConfig:
             popsize = getattr(self, section).popsize
             if popsize < 0 or popsize == 1:
                 raise UsageError(f"{section}.popsize must be 0 (automatic) or >= 2, got {shown(popsize)}")
+        spec = condition_spec(self.condition)
+        if self.iterations < spec.min_iterations:
+            raise UsageError(f"condition {self.condition} needs iterations >= {spec.min_iterations}, "
+                             f"got {shown(self.iterations)}")
         if self.demonstration.recording:
             # a recording is what the demonstrator did; E&D's S_d driven online has no use for it
             online_ed = "ed" in spec.reads and self.ed.demonstration != "offline"

@@ -15,7 +15,8 @@ import yaml
 from conftest import snapshot, tiny
 from domains import domain_id
 from led_ros.config import CONDITIONS, load_run_config
-from led_ros.core.conditions import SECTIONS_READ, results_fingerprint
+from led_ros.core.conditions import results_fingerprint
+from led_ros.core.registry import condition_spec
 from led_ros.core.training import train
 from led_ros.errors import UsageError
 from led_ros.reproduce.campaign import QUICK, Job
@@ -60,8 +61,12 @@ def test_shipped_grid_runs_each_distinct_run_once():
 def test_sections_a_condition_does_not_read_do_not_change_its_run(tmp_path, condition):
     """What makes sharing sound: changing every unread section leaves the run bit-identical."""
     changes = {"xnes": {"utility": "baseline", "eta_ind": 0.5}, "demonstration": {"learning_rate": 0.05},
-               "ed": {"accumulation": "sequential", "learning_rate": 1.0}, "d_then_e": {"split": 0.25}}
-    unread = {k: v for k, v in changes.items() if k not in SECTIONS_READ[condition]}
+               "ed": {"accumulation": "sequential", "learning_rate": 1.0}, "d_then_e": {"split": 0.25},
+               "optimizer": "cma", "cma": {"sigma0": 0.5}}
+    reads = set(condition_spec(condition).reads)
+    if "search" in reads:  # the optimizer's name and the default optimizer's section
+        reads |= {"optimizer", "xnes"}
+    unread = {k: v for k, v in changes.items() if k not in reads}
     base = load_run_config(None, tiny(condition=condition, iterations=4))
     changed = load_run_config(None, tiny(condition=condition, iterations=4, **unread))
     assert results_fingerprint(base) == results_fingerprint(changed)
@@ -71,7 +76,7 @@ def test_sections_a_condition_does_not_read_do_not_change_its_run(tmp_path, cond
     with np.load(tmp_path / "a" / "best.npz") as a, np.load(tmp_path / "b" / "best.npz") as b:
         np.testing.assert_array_equal(a["params"], b["params"])
     # And a section it reads does change the fingerprint.
-    read = {k: v for k, v in changes.items() if k in SECTIONS_READ[condition]}
+    read = {k: v for k, v in changes.items() if k in reads}
     for section, values in read.items():
         other = load_run_config(None, tiny(condition=condition, iterations=4, **{section: values}))
         assert results_fingerprint(other) != results_fingerprint(base), section
