@@ -17,6 +17,7 @@ from pathlib import Path
 from led_ros.config import CONDITIONS, TASKS, RunConfig, check_seed, load_run_config
 from led_ros.errors import UsageError, os_error_line, sigterm_as_interrupt
 from led_ros.evaluation import PROTOCOLS
+from led_ros.run_profile import PROFILE_ITERATIONS
 from led_ros.tasks import DEFAULT_TASK
 
 __all__ = ["main"]
@@ -147,8 +148,14 @@ def _build_parser() -> _Parser:
     bench = sub.add_parser("bench", help="robot-steps per second of the engines")
     bench.add_argument("--seconds", type=float, default=2.0, help="minimum timing per figure (with --compare: "
                                                                     "per figure and version)")
-    bench.add_argument("--compare", metavar="REV", help="time git revision REV's fast engines and graph lockstep "
-                                                        "beside this tree's, interleaved, and print the ratios")
+    what = bench.add_mutually_exclusive_group()
+    what.add_argument("--compare", metavar="REV", help="time git revision REV's fast engines and graph lockstep "
+                                                       "beside this tree's, interleaved, and print the ratios")
+    what.add_argument("--profile-run", nargs=2, metavar=("CONDITION", "TASK"),
+                      help="run one short campaign job of CONDITION on TASK and print where its time goes: engine, "
+                           "learning pass, optimizer, selection, post-evaluation, I/O")
+    bench.add_argument("--iterations", type=_positive,
+                       help=f"--profile-run's iterations, each at the paper's budget (default {PROFILE_ITERATIONS})")
     bench.add_argument("--repeats", type=int,
                        help="--compare's turns per figure (default 5; more, shorter turns ride out bursts of load)")
     bench.add_argument("--json", action="store_true")
@@ -258,10 +265,18 @@ def _bench(args: argparse.Namespace) -> int:
     repeats = REPEATS if args.repeats is None else args.repeats
     if not 1 <= repeats <= 1000:
         raise UsageError(f"--repeats must be in [1, 1000], got {repeats}")
-    try:
-        report = compare_bench(args.compare, args.seconds, repeats) if args.compare else run_bench(args.seconds)
-    except RuntimeError as exc:  # a revision that is not one, a worker that failed
-        raise UsageError(str(exc)) from None
+    if args.iterations is not None and args.profile_run is None:
+        raise UsageError("--iterations only applies with --profile-run")
+    if args.profile_run is not None:
+        from led_ros.run_profile import profile_run
+
+        condition, task = args.profile_run
+        report = profile_run(condition, task, args.iterations or PROFILE_ITERATIONS)
+    else:
+        try:
+            report = compare_bench(args.compare, args.seconds, repeats) if args.compare else run_bench(args.seconds)
+        except RuntimeError as exc:  # a revision that is not one, a worker that failed
+            raise UsageError(str(exc)) from None
     if args.json:
         print(json.dumps(report))
     else:

@@ -366,6 +366,17 @@ CASES = {
     "bench with ROS_DOMAIN_ID=abc (refused before any timing)": case(
         "bench", lambda w: led("bench", "--seconds", "0.1"), "ROS_DOMAIN_ID='abc' is not a ROS domain id",
         "from 0 to 101", env=(("ROS_DOMAIN_ID", "abc"),)),
+    "bench --profile-run of no condition": case(
+        "bench", lambda w: led("bench", "--profile-run", "evolve", "exploration"), "--profile-run",
+        "unknown condition 'evolve'", "valid conditions: e, d-offline"),
+    "bench --profile-run on no task": case(
+        "bench", lambda w: led("bench", "--profile-run", "e", "mazes"), "--profile-run", "unknown task 'mazes'",
+        "valid tasks: exploration"),
+    "bench --profile-run d-then-e of one iteration": case(
+        "bench", lambda w: led("bench", "--profile-run", "d-then-e", "exploration", "--iterations", "1"),
+        "condition d-then-e needs iterations >= 2", "got 1"),
+    "bench --iterations without --profile-run": case(
+        "bench", lambda w: led("bench", "--iterations", "3"), "--iterations only applies with --profile-run"),
     # --- the learner node ------------------------------------------------------------------------
     "learner seed:=-4": case(
         "learner", lambda w: learner(w, "seed:=-4"), "seed out of range", "value: -4"),
