@@ -138,7 +138,13 @@ def expm_symmetric(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     symmetric matrices and gives the inverse for free.
     """
     w, v = np.linalg.eigh(c)
-    return (v * np.exp(w)) @ v.T, (v * np.exp(-w)) @ v.T
+    return _from_eigen(w, v), _from_eigen(-w, v)
+
+
+def _from_eigen(w: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``V diag(exp(w)) V^T``: ``expm`` of the symmetric matrix with eigenpairs ``(w, V)``."""
+    product: np.ndarray = (v * np.exp(w)) @ v.T
+    return product
 
 
 @dataclass(frozen=True)
@@ -287,7 +293,18 @@ class XNES:
         return cls(x0, params, rng)
 
     def _refresh_expm(self) -> None:
-        self._expm, self._expm_inv = expm_symmetric(self._state.cov)
+        # One eigendecomposition per generation.  expm(-covMat), a p x p product as dear as
+        # expm(covMat), is made only when asked for: E&D's special sample needs it, E never does.
+        self._eigen = np.linalg.eigh(self._state.cov)
+        self._expm = _from_eigen(*self._eigen)
+        self._expm_inv_made: np.ndarray | None = None
+
+    @property
+    def _expm_inv(self) -> np.ndarray:
+        if self._expm_inv_made is None:
+            w, v = self._eigen
+            self._expm_inv_made = _from_eigen(-w, v)
+        return self._expm_inv_made
 
     @property
     def params(self) -> XNESParams:
