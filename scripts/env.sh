@@ -39,6 +39,19 @@ if [ -n "$missing" ]; then
     "$VENV/bin/python" -m pip install --quiet -e "$ROOT[$EXTRAS]"
     echo "$want ${have_extras:+$have_extras,}$EXTRAS" > "$stamp"
 fi
+# tf2_msgs, the type of the sim's /tf, is in no ROS 2 wheel: with the ros extra it is built into the
+# venv once (scripts/build_tf2_msgs.sh), and again only when the packaging or its source changed.
+# A machine without the build tools gets one line saying so, and a sim without TF.
+case ",$EXTRAS," in *,ros,*)
+    tf_stamp="$VENV/.led_ros-tf2_msgs"
+    tf_want="$( (echo "$want"; cd "$ROOT" && cat scripts/build_tf2_msgs.sh interfaces/tf2_msgs/CMakeLists.txt \
+        interfaces/tf2_msgs/package.xml interfaces/tf2_msgs/msg/TFMessage.msg) | sha256sum | cut -d' ' -f1)"
+    if [ "$(cat "$tf_stamp" 2>/dev/null)" != "$tf_want" ]; then
+        tf_status=0
+        bash "$ROOT/scripts/build_tf2_msgs.sh" "$VENV" || tf_status=$?
+        case $tf_status in 0) echo "$tf_want" > "$tf_stamp" ;; 3) ;; *) exit "$tf_status" ;; esac
+    fi
+esac
 export PATH="$VENV/bin:$PATH"
 # ros2 run and ament_index look packages up under AMENT_PREFIX_PATH; the venv is such a prefix.
 export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
