@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, Quaternion, Twist, TwistStamped
+from geometry_msgs.msg import Point, Quaternion, TransformStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
@@ -50,6 +50,7 @@ __all__ = [
     "QOS_CLOCK",
     "QOS_LATCHED",
     "QOS_STREAM",
+    "QOS_TF",
     "RESULT_STATUS_NAME",
     "SERVICE_END",
     "SERVICE_RESET",
@@ -61,6 +62,7 @@ __all__ = [
     "TOPIC_ODOM",
     "TOPIC_RESULT",
     "TOPIC_TEACHING",
+    "TOPIC_TF",
     "TopicQos",
     "ScanLayout",
     "arena_markers",
@@ -70,6 +72,7 @@ __all__ = [
     "ir_ring_scan_layout",
     "ir_scan",
     "ns_from_time",
+    "odom_transform",
     "odometry",
     "pose_from_odometry",
     "result_fields",
@@ -348,12 +351,36 @@ def odometry(pose: Sequence[float], linear_x: float, angular_z: float, stamp: Ti
     p = msg.pose.pose
     p.position.x = float(pose[0])
     p.position.y = float(pose[1])
-    half = 0.5 * math.remainder(float(pose[2]), 2.0 * math.pi)
-    p.orientation.z = math.sin(half)
-    p.orientation.w = math.cos(half)
+    _set_yaw(p.orientation, pose[2])
     msg.twist.twist.linear.x = float(linear_x)
     msg.twist.twist.angular.z = float(angular_z)
     return msg
+
+
+def odom_transform(pose: Sequence[float], stamp: Time, out: TransformStamped | None = None) -> TransformStamped:
+    """The transform ``odom`` -> ``base_link`` (REP-105) of the robot at ``pose`` (x, y, heading):
+    the pose ``odometry`` gives, as the sim broadcasts it on ``tf``.  A point p of base_link is
+    R(heading) p + (x, y, 0) in odom.  With ``out``, a transform this function made earlier, its
+    stamp and pose are rewritten in place and ``out`` is returned.
+    """
+    msg = out
+    if msg is None:
+        msg = TransformStamped()
+        msg.header.frame_id = ODOM_FRAME
+        msg.child_frame_id = BASE_FRAME
+    msg.header.stamp = stamp
+    msg.transform.translation.x = float(pose[0])
+    msg.transform.translation.y = float(pose[1])
+    _set_yaw(msg.transform.rotation, pose[2])
+    return msg
+
+
+def _set_yaw(q: Quaternion, yaw: float) -> None:
+    """Make ``q`` the rotation by ``yaw`` about z: (0, 0, sin(yaw/2), cos(yaw/2)), the yaw wrapped to
+    [-pi, pi] so that w >= 0 (one quaternion per heading, on odom and tf alike)."""
+    half = 0.5 * math.remainder(float(yaw), 2.0 * math.pi)
+    q.z = math.sin(half)
+    q.w = math.cos(half)
 
 
 def pose_from_odometry(msg: Odometry) -> np.ndarray:
@@ -549,9 +576,12 @@ TOPIC_MARKERS = "markers"
 TOPIC_CLOCK = "/clock"
 TOPIC_TEACHING = "teaching_input"
 TOPIC_RESULT = "episode/result"
+# odom -> base_link, stamped like odom.  Relative, as every topic here: "/tf" in the root namespace,
+# where tf2 listens, and a graph of its own in a namespace (msg_docs/topics.md, TF).
+TOPIC_TF = "tf"
 # The topics the sim publishes for an episode's final state too (it has no observation to answer):
 # the rest end one step earlier, at the episode's last step.
-FINAL_STATE_TOPICS = (TOPIC_CLOCK, TOPIC_ODOM)
+FINAL_STATE_TOPICS = (TOPIC_CLOCK, TOPIC_ODOM, TOPIC_TF)
 SERVICE_RESET = "reset"
 SERVICE_END = "end_episode"
 SERVICE_STATUS = "episode_status"
@@ -574,3 +604,5 @@ QOS_STREAM = TopicQos(reliable=True, transient_local=False, depth=1000)
 QOS_LATCHED = TopicQos(reliable=True, transient_local=True, depth=1)
 # /clock: the profile rclpy's TimeSource subscribes with (best-effort, keep-last 1).
 QOS_CLOCK = TopicQos(reliable=False, transient_local=False, depth=1)
+# tf: the profile of tf2_ros's TransformBroadcaster (DynamicBroadcasterQoS: reliable, volatile, keep-last 100).
+QOS_TF = TopicQos(reliable=True, transient_local=False, depth=100)

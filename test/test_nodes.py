@@ -170,6 +170,20 @@ def test_odometry_quaternion_and_frames():
             assert np.array_equal(matrix, np.diag([1e-6, 1e-6, 1e-9, 1e-9, 1e-9, 1e-6]))
 
 
+def test_odom_transform_is_odometrys_pose_and_is_rewritten_in_place():
+    """tf's odom -> base_link carries odom's pose and stamp; a reused transform gets the new ones."""
+    first = m.odom_transform((0.25, 0.75, 0.3), m.time_from_ns(50_000_000))
+    for yaw in [0.0, -1.2, 3.0, -20.0]:
+        stamp = m.time_from_ns(100_000_000)
+        odom = m.odometry((0.5, 0.125, yaw), 0.0, 0.0, stamp)
+        t = m.odom_transform((0.5, 0.125, yaw), stamp, out=first)
+        assert t is first
+        assert (t.header.frame_id, t.child_frame_id) == ("odom", "base_link") and t.header.stamp == stamp
+        p, q = odom.pose.pose.position, odom.pose.pose.orientation
+        tr, rot = t.transform.translation, t.transform.rotation
+        assert (tr.x, tr.y, tr.z, rot.x, rot.y, rot.z, rot.w) == (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+
+
 def test_stamps_recover_the_step():
     dt = WORLD.dt
     assert m.dt_ns(dt) == 50_000_000

@@ -8,7 +8,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from led_ros import messages as m
 
-__all__ = ["CLOCK", "LATCHED", "STREAM", "fast_publisher_events", "fast_subscription_events", "profile"]
+__all__ = ["CLOCK", "LATCHED", "STREAM", "TF", "fast_publisher_events", "fast_subscription_events", "profile"]
 
 
 def profile(qos: m.TopicQos) -> QoSProfile:
@@ -17,11 +17,12 @@ def profile(qos: m.TopicQos) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if qos.transient_local else DurabilityPolicy.VOLATILE)
 
 
-STREAM, LATCHED, CLOCK = profile(m.QOS_STREAM), profile(m.QOS_LATCHED), profile(m.QOS_CLOCK)
+STREAM, LATCHED, CLOCK, TF = (profile(m.QOS_STREAM), profile(m.QOS_LATCHED), profile(m.QOS_CLOCK),
+                              profile(m.QOS_TF))
 
 
 def fast_publisher_events() -> PublisherEventCallbacks:
-    """No QoS event handlers, for the per-step publishers (ir, odom, /clock, cmd_vel, teaching_input).
+    """No QoS event handlers, for the per-step publishers (ir, odom, tf, /clock, cmd_vel, teaching_input).
 
     By default rclpy gives every publisher and subscription handlers that log an incompatible QoS
     or type, and the executor rebuilds its wait set with each of them before every callback; on the

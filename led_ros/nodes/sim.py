@@ -3,7 +3,8 @@
 ``ros2 run led_ros sim [--ros-args -p mode:=realtime ...]``
 
 The node wraps one robot of a task's pymunk engine (``reset`` / ``step``).  It publishes the robot's
-observations (``ir``, ``odom``, ``/clock``), the arena (``markers``) and the result of each episode
+observations (``ir``, ``odom``, ``/clock``), its pose as the transform ``odom`` -> ``base_link`` on
+``tf`` (for RViz), the arena (``markers``) and the result of each episode
 (``episode/result``), takes wheel commands on ``cmd_vel``, and starts and ends episodes through the
 ``reset``, ``end_episode`` and ``episode_status`` services.  For positioning (``task:=positioning``)
 the observation is split over three LaserScans, ``ir`` (the 8 IR groups), ``camera/red`` and
@@ -52,6 +53,11 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import LaserScan
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
+
+try:
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # a venv where tf2_msgs could not be built (scripts/build_tf2_msgs.sh said why)
+    TFMessage = None
 
 from led_ros import messages as m
 from led_ros.config import MAX_COUNT, MAX_SEED
@@ -162,6 +168,10 @@ class SimNode(Node):
         self._scan_pubs: dict[str, Any] = {
             m.TOPIC_IR: self.create_publisher(LaserScan, m.TOPIC_IR, stream, event_callbacks=fast)}
         self._odom_pub = self.create_publisher(Odometry, m.TOPIC_ODOM, stream, event_callbacks=fast)
+        self._tf_pub = (None if TFMessage is None
+                        else self.create_publisher(TFMessage, m.TOPIC_TF, qos.TF, event_callbacks=fast))
+        if self._tf_pub is None:
+            self.get_logger().warn("no tf2_msgs in this environment: the sim publishes no tf (odom has the pose)")
         self._clock_pub = self.create_publisher(ClockMsg, m.TOPIC_CLOCK, qos.CLOCK, event_callbacks=fast)
         self._markers_pub = self.create_publisher(MarkerArray, m.TOPIC_MARKERS, qos.LATCHED)
         self._result_pub = self.create_publisher(DiagnosticArray, m.TOPIC_RESULT, stream)
@@ -198,6 +208,7 @@ class SimNode(Node):
         # One message per per-step topic, rewritten every step (see messages.ir_scan).
         self._clock_msg = ClockMsg()
         self._odom_msg: Odometry | None = None
+        self._tf_msg: Any = None  # a TFMessage of one odom -> base_link transform
         self._scan_msgs: dict[str, LaserScan] = {}
 
         self._apply_settings()
@@ -354,7 +365,7 @@ class SimNode(Node):
     def publish_observation(self, sensors: bool = True) -> None:
         """The observation set of the current step: the scans first (ir, then for positioning
         camera/red and camera/blue; the lockstep controller answers them while the sim publishes
-        the rest), then /clock and odom.
+        the rest), then /clock, odom and tf.
 
         The final state of an episode gets no ``ir`` (``sensors`` False): no action is taken
         there, so controllers are not asked for one.  A controller thus sends exactly one command
@@ -369,15 +380,21 @@ class SimNode(Node):
                 msg = m.ir_scan(observation[columns], layout, stamp, out=self._scan_msgs.get(topic), ranges=beams)
                 self._scan_msgs[topic] = msg
                 self._scan_pubs[topic].publish(msg)
-        # /clock and odom are volatile: a message no reader has matched reaches nobody, now or later,
-        # so it is not built and serialized at all (in a lockstep episode driven by a controller
-        # alone, half of the sim's publishing).
+        # /clock, odom and tf are volatile: a message no reader has matched reaches nobody, now or
+        # later, so it is not built and serialized at all (in a lockstep episode driven by a
+        # controller alone, half of the sim's publishing).
         if self._clock_pub.get_subscription_count():
             self._clock_msg.clock = stamp
             self._clock_pub.publish(self._clock_msg)
         if self._odom_pub.get_subscription_count():
             self._odom_msg = m.odometry(self._engine.pose, self._twist[0], self._twist[1], stamp, out=self._odom_msg)
             self._odom_pub.publish(self._odom_msg)
+        if self._tf_pub is not None and self._tf_pub.get_subscription_count():
+            if self._tf_msg is None:
+                self._tf_msg = TFMessage(transforms=[m.odom_transform(self._engine.pose, stamp)])
+            else:
+                m.odom_transform(self._engine.pose, stamp, out=self._tf_msg.transforms[0])
+            self._tf_pub.publish(self._tf_msg)
         self._last_publish = time.monotonic()
 
     # --- callbacks ----------------------------------------------------------------------------
