@@ -59,6 +59,12 @@ def to_odom(transform, point: tuple[float, float, float]) -> np.ndarray:
     return rotate(transform.transform.rotation, point) + (tr.x, tr.y, tr.z)
 
 
+def stamps(messages: list) -> set[int]:
+    """The distinct stamps (ns) of odom or tf messages (a lockstep resend repeats one)."""
+    return {m.ns_from_time(msg.transforms[0].header.stamp if hasattr(msg, "transforms") else msg.header.stamp)
+            for msg in messages}
+
+
 def surface_gap(p: np.ndarray, cylinders: np.ndarray) -> float:
     """The distance (m) from a point in odom to the nearest surface of the world: a wall of
     [0, arena_size]^2 or a cylinder's side."""
@@ -102,7 +108,7 @@ def drive(tmp_path):
         state = json.loads(probe.trigger("/reset").message)
         assert probe.spin_until(lambda: bool(results), 120), sim.stderr()[-2000:]
         # The final state's odom and tf come just before the result; let the last of each land.
-        probe.spin_until(lambda: len(tf) >= len(odom) == STEPS + 1, 5)
+        probe.spin_until(lambda: len(stamps(tf)) == len(stamps(odom)) == STEPS + 1, 5)
         return state, tf, odom, hits
 
     yield run, probe
@@ -144,15 +150,16 @@ def test_a_scan_point_lands_on_the_obstacle_through_tf(drive):
 
 
 def test_tf_is_stamped_like_odom_and_carries_its_pose(drive):
-    """One transform odom -> base_link per odom message, the final state's too: the same stamp,
-    and the same position and orientation."""
+    """One transform odom -> base_link for each odom stamp, the final state's too, with the same
+    position and orientation."""
     run, _probe = drive
-    _state, tf, odom, _hits = run()
+    state, tf, odom, _hits = run()
     assert all(len(msg.transforms) == 1 for msg in tf)
-    transforms = [msg.transforms[0] for msg in tf]
-    assert [m.ns_from_time(t.header.stamp) for t in transforms] == [m.ns_from_time(o.header.stamp) for o in odom]
-    assert len(odom) == STEPS + 1
-    for t, o in zip(transforms, odom):
+    dt = m.dt_ns(WORLD.dt)
+    assert stamps(tf) == stamps(odom) == {m.result_start_ns(state) + k * dt for k in range(STEPS + 1)}
+    transforms = {m.ns_from_time(msg.transforms[0].header.stamp): msg.transforms[0] for msg in tf}
+    for o in odom:
+        t = transforms[m.ns_from_time(o.header.stamp)]
         assert (t.header.frame_id, t.child_frame_id) == (o.header.frame_id, o.child_frame_id) == ("odom", "base_link")
         p, q = o.pose.pose.position, o.pose.pose.orientation
         tr, rot = t.transform.translation, t.transform.rotation
