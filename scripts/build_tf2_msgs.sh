@@ -2,7 +2,7 @@
 # Builds interfaces/tf2_msgs into the venv VENV (the one argument), as colcon would build it in a
 # ROS workspace: the ROS 2 Jazzy wheels have no tf2_msgs, the type of the sim's /tf, but they have
 # ament_cmake and the rosidl generators (setup.py's ros extra).  scripts/env.sh runs it once per
-# venv and again only when interfaces/tf2_msgs changes.
+# venv and again only when interfaces/tf2_msgs, this script or the packaging changes.
 # Exit 0 when built; 3, after one line on stderr, when this machine lacks a build tool (the sim then
 # publishes no TF); 1 when the build itself fails, with the end of its log.
 set -euo pipefail
@@ -15,7 +15,7 @@ for tool in cmake cc c++; do command -v "$tool" >/dev/null || missing="$missing 
 "$venv/bin/python" -c 'import os, sys, sysconfig; sys.exit(not os.path.isfile(os.path.join(sysconfig.get_paths()["include"], "Python.h")))' \
     || missing="$missing Python.h"
 if [ -n "$missing" ]; then
-    echo "led_ros: no /tf from the sim: building tf2_msgs needs${missing} (Debian/Ubuntu: apt-get install cmake g++ python3.11-dev)" >&2
+    echo "led_ros: no /tf from the sim: building tf2_msgs needs${missing} (Debian/Ubuntu: apt-get install cmake g++ python3.11-dev; then bash $0 $venv)" >&2
     exit 3
 fi
 

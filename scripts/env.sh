@@ -41,7 +41,8 @@ if [ -n "$missing" ]; then
 fi
 # tf2_msgs, the type of the sim's /tf, is in no ROS 2 wheel: with the ros extra it is built into the
 # venv once (scripts/build_tf2_msgs.sh), and again only when the packaging or its source changed.
-# A machine without the build tools gets one line saying so, and a sim without TF.
+# A machine without the build tools gets one line, once per venv, saying so and how to build it
+# later; its sim publishes no TF.
 case ",$EXTRAS," in *,ros,*)
     tf_stamp="$VENV/.led_ros-tf2_msgs"
     tf_want="$( (echo "$want"; cd "$ROOT" && cat scripts/build_tf2_msgs.sh interfaces/tf2_msgs/CMakeLists.txt \
@@ -49,7 +50,7 @@ case ",$EXTRAS," in *,ros,*)
     if [ "$(cat "$tf_stamp" 2>/dev/null)" != "$tf_want" ]; then
         tf_status=0
         bash "$ROOT/scripts/build_tf2_msgs.sh" "$VENV" || tf_status=$?
-        case $tf_status in 0) echo "$tf_want" > "$tf_stamp" ;; 3) ;; *) exit "$tf_status" ;; esac
+        case $tf_status in 0|3) echo "$tf_want" > "$tf_stamp" ;; *) exit "$tf_status" ;; esac
     fi
 esac
 export PATH="$VENV/bin:$PATH"

@@ -186,17 +186,42 @@ def test_a_sim_without_tf2_msgs_says_so_and_runs(tmp_path):
         graph_processes.stop(sim)
 
 
-def test_building_tf2_msgs_without_the_tools_says_what_is_missing(tmp_path):
-    """scripts/build_tf2_msgs.sh on a machine without cmake or a compiler: one line naming them and
-    the packages that bring them, exit 3 (scripts/env.sh goes on without TF), nothing built."""
+def bare_venv(tmp_path: Path, commands: tuple[str, ...]) -> tuple[Path, dict[str, str]]:
+    """A venv of this interpreter with no tf2_msgs, and an environment whose PATH has only
+    ``commands``: a machine without cmake or a compiler."""
     tools = tmp_path / "bin"
     tools.mkdir()
-    (tools / "dirname").symlink_to(shutil.which("dirname"))  # the one command the script runs before the check
+    for name in commands:
+        (tools / name).symlink_to(shutil.which(name))
     venv = tmp_path / "venv"
     (venv / "bin").mkdir(parents=True)
     (venv / "bin" / "python").symlink_to(sys.executable)
+    return venv, {"PATH": str(tools)}
+
+
+def test_building_tf2_msgs_without_the_tools_says_what_is_missing(tmp_path):
+    """scripts/build_tf2_msgs.sh on a machine without cmake or a compiler: one line naming them,
+    the packages that bring them and how to build later, exit 3 (scripts/env.sh goes on without
+    TF), nothing built."""
+    venv, env = bare_venv(tmp_path, ("dirname",))  # the one command the script runs before its check
     done = subprocess.run(["/bin/bash", str(ROOT / "scripts" / "build_tf2_msgs.sh"), str(venv)],
-                          env={"PATH": str(tools)}, capture_output=True, text=True, timeout=60)
+                          env=env, capture_output=True, text=True, timeout=60)
     assert done.returncode == 3, done.stderr
-    assert done.stderr.count("\n") == 1 and "needs cmake cc c++" in done.stderr and "apt-get install" in done.stderr
+    assert done.stderr.count("\n") == 1 and "needs cmake cc c++" in done.stderr, done.stderr
+    assert "apt-get install cmake g++" in done.stderr and f"then bash {ROOT}/scripts/build_tf2_msgs.sh" in done.stderr
     assert sorted(p.name for p in venv.rglob("*")) == ["bin", "python"]
+
+
+@pytest.mark.skipif(not graph_processes.PIP_LAYOUT, reason=graph_processes.SCRIPTS_NEED_PIP_LAYOUT)
+def test_env_sh_says_once_per_venv_that_tf2_msgs_cannot_be_built(tmp_path):
+    """scripts/env.sh on such a machine: the line on the venv's first use, none on the next (so a
+    script that sources env.sh stays quiet), and on both the caller's command runs."""
+    venv, env = bare_venv(tmp_path, ("bash", "cat", "sha256sum", "cut", "dirname"))
+    # This test run's packaging stamp: env.sh then installs nothing and goes straight to tf2_msgs.
+    shutil.copy(Path(sys.prefix) / ".led_ros-installed", venv / ".led_ros-installed")
+    env.update(LED_ROS_VENV=str(venv), LED_ROS_EXTRAS="ros")
+    runs = [subprocess.run(["/bin/bash", "-c", f"source {ROOT / 'scripts' / 'env.sh'} && echo sourced"], env=env,
+                           capture_output=True, text=True, timeout=60) for _ in range(2)]
+    assert [(r.returncode, r.stdout) for r in runs] == [(0, "sourced\n")] * 2, runs
+    assert runs[0].stderr.count("\n") == 1 and "building tf2_msgs needs cmake cc c++" in runs[0].stderr, runs[0]
+    assert runs[1].stderr == ""
