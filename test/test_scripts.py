@@ -1,5 +1,5 @@
 """The main job's script, scripts/train.sh, as a user runs it: from their own directory, with their
-own config file, and stopped with Ctrl-C.
+own config file, and stopped with Ctrl-C; and scripts/ros2cli_check.sh's refusal of bad arguments.
 
 The script reuses this test run's venv (LED_ROS_VENV) and a ROS_DOMAIN_ID of its own
 (LED_ROS_DOMAIN_ID, test/domains.py); the script itself keeps DDS on loopback.
@@ -26,6 +26,7 @@ pytestmark = pytest.mark.skipif(not PIP_LAYOUT, reason=SCRIPTS_NEED_PIP_LAYOUT)
 
 ROOT = Path(__file__).resolve().parents[1]
 TRAIN_SH = ROOT / "scripts" / "train.sh"
+ROS2CLI_CHECK = ROOT / "scripts" / "ros2cli_check.sh"
 
 
 def script_env(label: str) -> dict[str, str]:
@@ -93,3 +94,32 @@ def test_train_sh_interrupted_exits_130_and_resumes(tmp_path):
     assert time.monotonic() - sent < deadline(5.0)
     assert "interrupted while training" in err and "Traceback" not in err, err[-3000:]
     assert (out / "checkpoint.npz").exists() and not (out / "summary.json").exists()
+
+
+def fake_checkouts(root: Path) -> list[str]:
+    """Four folders that pass ros2cli_check.sh's checkout test: each has its repository's setup.py."""
+    folders = []
+    for name, marker in [("ros2cli", "ros2cli/setup.py"), ("rosidl_runtime_py", "setup.py"),
+                         ("launch", "launch/setup.py"), ("launch_ros", "launch_ros/setup.py")]:
+        (root / name / marker).parent.mkdir(parents=True, exist_ok=True)
+        (root / name / marker).touch()
+        folders.append(str(root / name))
+    return folders
+
+
+@pytest.mark.parametrize("case", ["three-folders", "not-a-checkout", "unknown-option", "bad-domain"])
+def test_ros2cli_check_refuses_bad_arguments_in_one_line(tmp_path, case):
+    """scripts/ros2cli_check.sh (the real-CLI check, not run here: it needs the Jazzy sources) refuses
+    bad arguments with one line and exit 2, before it builds anything, and leaves no scratch behind."""
+    sources = fake_checkouts(tmp_path / "src")
+    args = {"three-folders": sources[:3],
+            "not-a-checkout": [sources[1], *sources[1:]],  # rosidl_runtime_py where ros2cli belongs
+            "unknown-option": ["--domian", "7", *sources],
+            "bad-domain": ["--domain", "102", *sources]}[case]
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    done = subprocess.run(["bash", str(ROS2CLI_CHECK), *args], cwd=tmp_path,
+                          env=dict(script_env("ros2cli-check-bad"), TMPDIR=str(scratch)),
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert [p.name for p in scratch.iterdir()] in ([], ["led_ros-test-domains"]), list(scratch.iterdir())
