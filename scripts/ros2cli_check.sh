@@ -184,7 +184,7 @@ check_pkg_executables() {
     for exe in sim demonstrator policy learner record replay; do
         grep -qx "led_ros $exe" <<< "$out" || missing="$missing $exe"
     done
-    if [ -z "$missing" ]; then row "ros2 pkg executables led_ros" OK "$(grep -c '^led_ros ' <<< "$out") executables"
+    if [ -z "$missing" ]; then row "ros2 pkg executables led_ros" OK "$(grep -c '^led_ros ' <<< "$out") executables: the six nodes and led-ros"
     else row "ros2 pkg executables led_ros" FAIL "missing:$missing"; fi
 }
 
@@ -200,6 +200,7 @@ check_node_info() {  # check_node_info NODE...: each lists its publishers and se
 
 check_params() {  # check_params NODE NAME: dump all, get and describe NAME
     local node="$1" name="$2" dump value describe
+    wait_for_nodes 30 "$node" || true  # get and describe ask the daemon, which may not know it yet
     dump="$(cli param dump "$node")" || true
     value="$(cli param get "$node" "$name")" || true
     describe="$(cli param describe "$node" "$name")" || true
@@ -212,7 +213,7 @@ check_params() {  # check_params NODE NAME: dump all, get and describe NAME
 }
 
 check_progress_topics() {  # the learner's progress, echoed by name with the type given
-    local f out echoed=0 first="" bad=""
+    local f out echoed=0 first="" latest bad=""
     for f in iteration best mean special demo_mse eval_steps demo_steps; do
         out="$(cli topic echo --once "/training/$f" std_msgs/msg/Float64)" || true
         if grep -q "^data:" <<< "$out"; then echoed=$((echoed + 1)); else bad="$bad $f"; fi
@@ -221,9 +222,10 @@ check_progress_topics() {  # the learner's progress, echoed by name with the typ
     done
     out="$(cli topic echo --once /training/progress std_msgs/msg/Float64MultiArray)" || true
     grep -q "label: iteration best mean" <<< "$out" || bad="$bad progress"
+    latest="$(sed -n '/^data:/{n;s/^- //p;}' <<< "$out")"  # the row's first element: its iteration
     out="$(cli topic echo --once /training/status diagnostic_msgs/msg/DiagnosticArray)" || true
     grep -q "value: done" <<< "$out" || bad="$bad status"
-    if [ -z "$bad" ]; then row "echo /training/<field>, progress, status" OK "$echoed of 7 fields (--once: the first kept,${first%,}); progress's label; status: done"
+    if [ -z "$bad" ]; then row "echo /training/<field>, progress, status" OK "$echoed of 7 fields (--once: the first kept,${first%,}); progress: labelled, iteration $latest; status: done"
     else row "echo /training/<field>, progress, status" FAIL "not echoed:$bad"; fi
 }
 
@@ -365,6 +367,18 @@ check_cmd_vel_timeout() {  # realtime: the wheels stop cmd_vel_timeout s after t
     fi
 }
 
+check_positioning_scans() {  # the camera scans, which only the positioning task publishes
+    local topic bad=""
+    start psim ros2 run led_ros sim --ros-args -p task:=positioning -p mode:=realtime
+    wait_for_nodes 60 /sim || true
+    for topic in /camera/red /camera/blue; do
+        says "intensities:" topic echo --once "$topic" sensor_msgs/msg/LaserScan || bad="$bad $topic"
+    done
+    stop psim
+    if [ -z "$bad" ]; then row "ros2 topic echo --once, positioning's scans" OK "/camera/red /camera/blue"
+    else row "ros2 topic echo --once, positioning's scans" FAIL "nothing from$bad"; fi
+}
+
 episode_over() { says "reason.: .(truncated|ended)" service call /episode_status std_srvs/srv/Trigger; }
 
 check_record() {  # demonstrate.launch.py, recorded by the record node for one whole episode
@@ -473,6 +487,7 @@ check_pkg_executables
 check_train_launch
 check_watch_launch
 check_cmd_vel_timeout
+check_positioning_scans
 check_record
 check_replay
 check_replay_launch
