@@ -447,7 +447,7 @@ check_replay_launch() {
 }
 
 check_launch_rounds() {  # ten Ctrl-Cs of a hot demonstrate.launch.py; the graph after each
-    local round clean=0 hot=0 slowest=0 leave=0 miscounted="" sent took gone
+    local round clean=0 hot=0 slowest=0 leave=0 miscounted="" sent exited took gone
     for round in $(seq 1 10); do
         start round ros2 launch led_ros demonstrate.launch.py
         wait_for_nodes 60 /sim /demonstrator || true
@@ -459,13 +459,15 @@ check_launch_rounds() {  # ten Ctrl-Cs of a hot demonstrate.launch.py; the graph
         if says '"reason": "running"' service call /episode_status std_srvs/srv/Trigger; then hot=$((hot + 1)); fi
         sent=$(date +%s%N)
         stop round
-        took=$(( ($(date +%s%N) - sent) / 1000000 ))
+        exited=$(date +%s%N)
+        took=$(( (exited - sent) / 1000000 ))
         if clean_exit round; then clean=$((clean + 1)); else tail_log round 5; fi
         [ "$took" -le "$slowest" ] || slowest=$took
-        while says '^/(sim|demonstrator)$' node list && [ $(( $(date +%s%N) - sent )) -lt 30000000000 ]; do
+        # from the processes' exit, as test/test_shutdown.py measures it; each poll's own time included
+        while says '^/(sim|demonstrator)$' node list && [ $(( $(date +%s%N) - exited )) -lt 30000000000 ]; do
             sleep 0.1
         done
-        gone=$(( ($(date +%s%N) - sent) / 1000000 ))
+        gone=$(( ($(date +%s%N) - exited) / 1000000 ))
         [ "$gone" -le "$leave" ] || leave=$gone
     done
     if [ "$clean" = 10 ] && [ "$hot" = 10 ]; then
@@ -475,8 +477,11 @@ check_launch_rounds() {  # ten Ctrl-Cs of a hot demonstrate.launch.py; the graph
     fi
     if [ -z "$miscounted" ]; then row "ros2 node list, 10 launch rounds" OK "/sim and /demonstrator listed once in every round"
     else row "ros2 node list, 10 launch rounds" FAIL "/sim and /demonstrator not listed once each in rounds$miscounted"; fi
-    if [ "$leave" -le 2000 ]; then row "nodes leave the graph after Ctrl-C" OK "gone from ros2 node list within ${leave} ms (slowest of 10)"
-    else row "nodes leave the graph after Ctrl-C" FAIL "still listed ${leave} ms after Ctrl-C (2000 allowed)"; fi
+    if [ "$leave" -le 2000 ]; then
+        row "nodes leave the graph after Ctrl-C" OK "gone from ros2 node list ${leave} ms after their exit (slowest of 10, the listing's time included)"
+    else
+        row "nodes leave the graph after Ctrl-C" FAIL "listed until ${leave} ms after their exit (2000 allowed)"
+    fi
 }
 
 # --- run ------------------------------------------------------------------------------------------
