@@ -30,7 +30,8 @@ def warm(item: tuple[str, str]) -> tuple[str, str, float]:
     """Compile (or load) one part of a task's kernels, ``item`` = (task, part); (task, part, seconds).
 
     evaluate: the lanes kernels, serial and threaded; learn: the demonstrator's episodes and the
-    learning kernels, for either driver; record: rollouts, sensor readings and the pymunk engine.
+    learning kernels, for either driver; record: rollouts, sensor readings, the pymunk engine and
+    the robots stepped one control period at a time (``led_ros.engines.robots``).
     """
     from led_ros.core.network import NetworkShape
     from led_ros.core.patterns import Driver
@@ -59,6 +60,9 @@ def warm(item: tuple[str, str]) -> tuple[str, str, float]:
         if hasattr(engine, "demonstrator_actions"):  # the tasks whose demonstrator reads the state
             engine.demonstrator_actions(rollout.poses[:, 0], trials.cylinders)
         task.pymunk_engine_class()(world).evaluate(params[0], shape, trials)
+        robots = task.fast_robots(world, 2)  # the step kernel of the Gymnasium environments
+        robots.place(np.arange(2), trials)
+        robots.advance(np.zeros((2, 2)), np.ones(2, dtype=np.bool_))
     return task_name, part, time.perf_counter() - started
 
 

@@ -67,13 +67,14 @@ from led_ros.engines.lanes import (
     table_strengths,
     zero_input_outputs,
 )
+from led_ros.engines.robots import Robots
 from led_ros.worlds.arena import KheperaArenaConfig, Trials
 from led_ros.worlds.drive import body_velocity, output_to_speed, speed_to_target
 from led_ros.worlds.ir import CYLINDER, WALL, ir_contribution
 from led_ros.worlds.noise import noise_uniform
 
 __all__ = ["KheperaFastEngine", "Rollout", "TaskKernels", "World", "episode", "evaluate_episodes",
-           "evaluate_lanes", "learn_trials", "record_trials", "run_lanes"]
+           "evaluate_lanes", "learn_trials", "move", "record_trials", "run_lanes", "step_robots"]
 
 
 class World(NamedTuple):
@@ -125,6 +126,8 @@ class TaskKernels(NamedTuple):
     evaluate_episodes: Any
     learn_trials: Any
     record_trials: Any
+    step_robots: Any
+    fitness_start: Any  # the hook itself, called once from Python to size a robot's fitness state
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -186,6 +189,27 @@ def overlaps(w: World, x: float, y: float, cyl: np.ndarray) -> bool:
     return False
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def move(w: World, x: float, y: float, th: float, c: float, s: float, v_l: float, v_r: float, cyl: np.ndarray,
+         key: np.uint64, step: int) -> tuple[float, float, float, float, float]:
+    """One control period at wheel speeds (v_l, v_r) m/s from pose (x, y, th), whose heading has
+    cosine c and sine s: (x, y, th, v_l, v_r) after it, with the speeds as applied (motor noise).
+
+    The authors' rule: a move that would overlap is undone; the turn is kept.
+    """
+    n_sens = w.sensor_cos.shape[0]
+    if w.motor_noise > 0.0:
+        v_l += w.motor_noise * w.vmax * noise_uniform(key, step, n_sens)
+        v_r += w.motor_noise * w.vmax * noise_uniform(key, step, n_sens + 1)
+    v, omega = body_velocity(v_l, v_r, w.axle)
+    nx = x + v * c * w.dt
+    ny = y + v * s * w.dt
+    th = th + omega * w.dt
+    if not overlaps(w, nx, ny, cyl):
+        x, y = nx, ny
+    return x, y, th, v_l, v_r
+
+
 @numba.njit(inline="always", error_model="numpy")
 def episode(w, tp, params, n_hidden, driver, learn, lr, grad, cyl, start, key, rec_ir, rec_speeds,
             rec_teach, rec_pose, demonstrate, fitness_start, fitness_step, fitness_end):
@@ -230,22 +254,14 @@ def episode(w, tp, params, n_hidden, driver, learn, lr, grad, cyl, start, key, r
             target[1] = speed_to_target(demo_r, w.vmax)
             dest = params if learn == LEARN_ONLINE else grad
             sq_error += add_delta_rule(params, ir, hidden, out, target, lr, dest, d_out, d_hid)
-        if w.motor_noise > 0.0:
-            v_l += w.motor_noise * w.vmax * noise_uniform(key, t, n_sens)
-            v_r += w.motor_noise * w.vmax * noise_uniform(key, t, n_sens + 1)
         if record:
             rec_pose[t, 0], rec_pose[t, 1], rec_pose[t, 2] = x, y, th
             for i in range(n_sens):
                 rec_ir[t, i] = ir[i]
-            rec_speeds[t, 0], rec_speeds[t, 1] = v_l, v_r
             rec_teach[t, 0], rec_teach[t, 1] = demo_l, demo_r
-        v, omega = body_velocity(v_l, v_r, w.axle)
-        nx = x + v * c * w.dt
-        ny = y + v * s * w.dt
-        th = th + omega * w.dt
-        # The authors' rule: a move that would overlap is undone; the turn is kept.
-        if not overlaps(w, nx, ny, cyl):
-            x, y = nx, ny
+        x, y, th, v_l, v_r = move(w, x, y, th, c, s, v_l, v_r, cyl, key, t)
+        if record:
+            rec_speeds[t, 0], rec_speeds[t, 1] = v_l, v_r
         fitness_step(tp, state, ir, v_l, v_r, x, y)
     if record:
         rec_pose[w.steps, 0], rec_pose[w.steps, 1], rec_pose[w.steps, 2] = x, y, th
@@ -493,6 +509,38 @@ def record_trials(w, tp, params, n_hidden, driver, cyl, start, keys, rec_ir, rec
                              fitness_step, fitness_end)[0]
 
 
+@numba.njit(inline="always", error_model="numpy")
+def step_robots(w, tp, starting, speeds, cyl, start, keys, pose, steps, fstate, inputs, fitness, demo, touched,
+                demonstrate, fitness_start, fitness_step, fitness_end):
+    """One control period of n robots, each a step of ``episode`` with its wheel speeds given.
+
+    Robot j with ``starting[j]`` begins its trial (cyl[j], start[j], keys[j]) instead of moving;
+    the others move at speeds[j] (m/s) and count the step in their fitness state fstate[j], with
+    the readings they acted on (inputs[j]).  Then every robot's inputs, demonstrator speeds and
+    fitness so far (``fitness_end`` as at the trial's end) are those of its new state.  A Khepera
+    never touches anything that ends a trial: ``touched`` stays False.
+    """
+    ux = np.empty(w.sensor_cos.shape[0])
+    uy = np.empty(w.sensor_cos.shape[0])
+    for j in range(pose.shape[0]):
+        x, y, th = pose[j, 0], pose[j, 1], pose[j, 2]
+        if starting[j]:
+            x, y, th = start[j, 0], start[j, 1], start[j, 2]
+            steps[j] = 0
+            touched[j] = False
+            fstate[j, :] = fitness_start(tp, x, y)
+        else:
+            c, s = cos_sin(th)
+            x, y, th, v_l, v_r = move(w, x, y, th, c, s, speeds[j, 0], speeds[j, 1], cyl[j], keys[j], steps[j])
+            fitness_step(tp, fstate[j], inputs[j], v_l, v_r, x, y)
+            steps[j] += 1
+        pose[j, 0], pose[j, 1], pose[j, 2] = x, y, th
+        c, s = cos_sin(th)
+        read_ir(w, x, y, c, s, cyl[j], keys[j], steps[j], inputs[j], ux, uy)
+        demo[j, 0], demo[j, 1] = demonstrate(tp, inputs[j], w.vmax)
+        fitness[j] = fitness_end(tp, fstate[j], w.steps)
+
+
 @numba.njit(cache=True)
 def _ir_batch(w, poses, cylinders, out):
     ux = np.empty(out.shape[1])
@@ -515,18 +563,24 @@ class KheperaFastEngine:
     task_name: str
 
     def __init__(self, config: KheperaArenaConfig, shape: NetworkShape, threads: int = 1) -> None:
-        config.validate()
         if shape.n_inputs != config.n_sensors or shape.n_outputs != 2:
             raise ValueError(f"{self.task_name} needs a {config.n_sensors}-H-2 network, got {shape}")
         if threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads}")
-        check_exponents(config.ir.wall_exponent, config.ir.cylinder_exponent)
         self.config = config
         self.shape = shape
         self.threads = threads
+        self._world = self.kernel_world(config)
+        self._task = self.task_params(config)
+
+    @staticmethod
+    def kernel_world(config: KheperaArenaConfig) -> World:
+        """The validated ``config`` as the kernels read it."""
+        config.validate()
+        check_exponents(config.ir.wall_exponent, config.ir.cylinder_exponent)
         offsets = np.radians(np.array(config.ir_angles_deg, dtype=float))
         ir = config.ir
-        self._world = World(
+        return World(
             table=ir.strength_table(), table_step=ir.table_step_mm / 1000.0,
             sensor_cos=np.cos(offsets), sensor_sin=np.sin(offsets),
             wall_exp=int(ir.wall_exponent), cyl_exp=int(ir.cylinder_exponent),
@@ -536,12 +590,20 @@ class KheperaFastEngine:
             vmax=float(config.max_wheel_speed), dt=float(config.dt), steps=int(config.trial_steps),
             sensor_noise=float(config.sensor_noise), motor_noise=float(config.motor_noise),
         )
-        self._task = self.task_params(config)
 
-    def task_params(self, config: Any) -> tuple:
+    @staticmethod
+    def task_params(config: Any) -> tuple:
         """The task's numbers as its hooks read them (a NamedTuple of arrays and scalars); ``config``
         is the task's own world configuration, a KheperaArenaConfig."""
         raise NotImplementedError
+
+    @classmethod
+    def robots(cls, config: KheperaArenaConfig, n: int) -> Robots:
+        """``n`` robots of this engine stepped one control period per call (``Robots``)."""
+        world, params = cls.kernel_world(config), cls.task_params(config)
+        template = cls.kernels.fitness_start(params, 0.0, 0.0)
+        return Robots(cls.kernels.step_robots, world, params, n, config.n_sensors, config.n_cylinders,
+                      np.zeros((n, template.shape[0]), dtype=template.dtype))
 
     @property
     def steps_per_trial(self) -> int:

@@ -110,7 +110,8 @@ class TaskDefinition:
     ``axle``, ``max_wheel_speed``, ``arena_size``).
     ``make_trials``: ``(world, key, n, first=0) -> Trials``, trial k seeded by SeedSequence(key + [k]).
     ``fast_engine_ref`` and ``pymunk_engine_ref``: references to the engine classes, built by
-    ``fast_engine(world, shape, threads)`` and ``pymunk_engine_class()(world)``.
+    ``fast_engine(world, shape, threads)`` and ``pymunk_engine_class()(world)``; the fast engine's
+    class also steps robots one control period at a time (``fast_robots``).
     ``post_trials``: the paper's post-evaluation protocol, ``(world, key) -> Trials``, or None for
     random trials.
     ``ros_layout_ref``: a reference to a class whose ``cls(world)`` has the observation's LaserScans
@@ -141,6 +142,11 @@ class TaskDefinition:
     def fast_engine(self, world: Any, shape: Any, threads: int = 1) -> Any:
         """The task's fast engine for ``world`` and a network of ``shape``."""
         return load(self.fast_engine_ref)(world, shape, threads=threads)
+
+    def fast_robots(self, world: Any, n: int) -> Any:
+        """``n`` robots of the task's fast engine in ``world``, stepped one control period per call
+        with their wheel speeds given (a ``led_ros.engines.robots.Robots``)."""
+        return load(self.fast_engine_ref).robots(world, n)
 
     def pymunk_engine_class(self) -> type:
         return load(self.pymunk_engine_ref)

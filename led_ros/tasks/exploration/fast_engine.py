@@ -128,14 +128,22 @@ def _record_trials(w, tp, params, n_hidden, driver, cyl, start, keys, rec_ir, re
                           rec_pose, fitness, _demonstrate, _fitness_start, _fitness_step, _fitness_end)
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _step_robots(w, tp, starting, speeds, cyl, start, keys, pose, steps, fstate, inputs, fitness, demo, touched):
+    khepera.step_robots(w, tp, starting, speeds, cyl, start, keys, pose, steps, fstate, inputs, fitness, demo,
+                        touched, _demonstrate, _fitness_start, _fitness_step, _fitness_end)
+
+
 class FastExplorationEngine(KheperaFastEngine):
     """Batched, compiled evaluation and demonstration learning for the exploration task
     (``KheperaFastEngine``); its fitness is cells visited."""
 
-    kernels = TaskKernels(*serial_and_parallel(_evaluate_lanes), _evaluate_episodes, _learn_trials, _record_trials)
+    kernels = TaskKernels(*serial_and_parallel(_evaluate_lanes), _evaluate_episodes, _learn_trials, _record_trials,
+                          _step_robots, _fitness_start)
     task_name = "exploration"
 
-    def task_params(self, config: ExplorationConfig) -> _Task:
+    @staticmethod
+    def task_params(config: ExplorationConfig) -> _Task:
         return _Task(arena=float(config.arena_size), cells=int(config.grid_cells),
                      demo_left=np.array(config.demonstrator_left_sensors, dtype=np.int64),
                      demo_right=np.array(config.demonstrator_right_sensors, dtype=np.int64),

@@ -51,6 +51,7 @@ from led_ros.engines.lanes import (
     serial_and_parallel,
     table_strengths,
 )
+from led_ros.engines.robots import Robots
 from led_ros.tasks.positioning.world import (
     BLUE,
     CAMERA_NOISE_CHANNEL,
@@ -225,6 +226,60 @@ def _blocked(w: _World, x: float, y: float, cyl: np.ndarray) -> bool:
     return dx * dx + dy * dy < limit * limit
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _move(w: _World, x: float, y: float, th: float, c: float, s: float, v_l: float, v_r: float, cyl: np.ndarray,
+          key: np.uint64, step: int) -> tuple[float, float, float, float, float, bool]:
+    """One control period at wheel speeds (v_l, v_r) m/s from pose (x, y, th), whose heading has
+    cosine c and sine s: (x, y, th, v_l, v_r, touched red) after it, the speeds as applied.
+
+    A move onto red is a touch: undone, the turn kept, and the trial ends.  A move onto a wall or
+    blue is undone, the turn kept (the exploration rule).
+    """
+    if w.motor_noise > 0.0:
+        v_l += w.motor_noise * w.vmax * noise_uniform(key, step, MOTOR_NOISE_CHANNEL)
+        v_r += w.motor_noise * w.vmax * noise_uniform(key, step, MOTOR_NOISE_CHANNEL + 1)
+    v, omega = body_velocity(v_l, v_r, w.axle)
+    nx = x + v * c * w.dt
+    ny = y + v * s * w.dt
+    th = th + omega * w.dt
+    touched = _touches_red(w, nx, ny, cyl)
+    if not touched and not _blocked(w, nx, ny, cyl):
+        x, y = nx, ny
+    return x, y, th, v_l, v_r, touched
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _step_robots(w: _World, demo: DemonstratorRule, starting: np.ndarray, speeds: np.ndarray, cyl: np.ndarray,
+                 start: np.ndarray, keys: np.ndarray, pose: np.ndarray, steps: np.ndarray, fstate: np.ndarray,
+                 inputs: np.ndarray, fitness: np.ndarray, demo_out: np.ndarray, touched: np.ndarray) -> None:
+    """One control period of n robots, each a step of ``_episode`` with its wheel speeds given
+    (``led_ros.engines.robots``; the arguments are ``led_ros.engines.khepera.step_robots``'s).
+
+    Robot j with ``starting[j]`` begins its trial; the others move at speeds[j] (m/s), and
+    ``touched[j]`` says whether the move touched red.  Then each robot's inputs, demonstrator
+    speeds and fitness at its new pose.  The fitness reads the pose alone: ``fstate`` is (n, 0).
+    """
+    ir = np.empty(w.sensor_cos.shape[0])
+    for j in range(pose.shape[0]):
+        x, y, th = pose[j, 0], pose[j, 1], pose[j, 2]
+        if starting[j]:
+            x, y, th = start[j, 0], start[j, 1], start[j, 2]
+            steps[j] = 0
+            touched[j] = False
+        else:
+            c, s = cos_sin(th)
+            x, y, th, _, _, touched[j] = _move(w, x, y, th, c, s, speeds[j, 0], speeds[j, 1], cyl[j], keys[j],
+                                               steps[j])
+            steps[j] += 1
+        pose[j, 0], pose[j, 1], pose[j, 2] = x, y, th
+        c, s = cos_sin(th)
+        _read_inputs(w, x, y, th, c, s, cyl[j], keys[j], steps[j], ir, inputs[j])
+        rx, ry, bx, by = cyl[j, RED, 0], cyl[j, RED, 1], cyl[j, BLUE, 0], cyl[j, BLUE, 1]
+        demo_out[j, 0], demo_out[j, 1] = demonstrator_speeds(x, y, th, rx, ry, bx, by, demo)
+        fitness[j] = positioning_fitness(x, y, th, start[j, 0], start[j, 1], rx, ry, bx, by, w.robot_r, w.red_r,
+                                         w.norm_fixed, w.position_scale)
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _episode(w: _World, demo: DemonstratorRule, params: np.ndarray, n_hidden: int, driver: int, learn: int,
              lr: float, grad: np.ndarray, cyl: np.ndarray, start: np.ndarray, key: np.uint64,
@@ -274,27 +329,17 @@ def _episode(w: _World, demo: DemonstratorRule, params: np.ndarray, n_hidden: in
             target[1] = speed_to_target(demo_r, w.vmax)
             dest = params if learn == LEARN_ONLINE else grad
             sq_error += add_delta_rule(params, inp, hidden, out, target, lr, dest, d_out, d_hid)
-        if w.motor_noise > 0.0:
-            v_l += w.motor_noise * w.vmax * noise_uniform(key, t, MOTOR_NOISE_CHANNEL)
-            v_r += w.motor_noise * w.vmax * noise_uniform(key, t, MOTOR_NOISE_CHANNEL + 1)
         if record:
             rec_pose[t, 0], rec_pose[t, 1], rec_pose[t, 2] = x, y, th
             for i in range(n_in):
                 rec_ir[t, i] = inp[i]
-            rec_speeds[t, 0], rec_speeds[t, 1] = v_l, v_r
             rec_teach[t, 0], rec_teach[t, 1] = demo_l, demo_r
-        v, omega = body_velocity(v_l, v_r, w.axle)
-        nx = x + v * c * w.dt
-        ny = y + v * s * w.dt
-        th = th + omega * w.dt
+        x, y, th, v_l, v_r, touched = _move(w, x, y, th, c, s, v_l, v_r, cyl, key, t)
+        if record:
+            rec_speeds[t, 0], rec_speeds[t, 1] = v_l, v_r
         steps = t + 1
-        # A move onto red is a touch: undone, the turn kept, and the trial ends.  A move onto a
-        # wall or blue is undone, the turn kept (the exploration rule).
-        if _touches_red(w, nx, ny, cyl):
-            touched = True
+        if touched:
             break
-        if not _blocked(w, nx, ny, cyl):
-            x, y = nx, ny
     if record:
         rec_pose[steps, 0], rec_pose[steps, 1], rec_pose[steps, 2] = x, y, th
     fitness = positioning_fitness(x, y, th, start[0], start[1], rx, ry, bx, by, w.robot_r, w.red_r,
@@ -689,19 +734,32 @@ class FastPositioningEngine:
     """
 
     def __init__(self, config: PositioningConfig, shape: NetworkShape, threads: int = 1) -> None:
-        config.validate()
         if shape.n_inputs != config.network_inputs or shape.n_outputs != 2:
             raise ValueError(f"positioning needs a {config.network_inputs}-H-2 network, got {shape}")
         if threads < 1:
             raise ValueError(f"threads must be >= 1, got {threads}")
-        check_exponents(config.ir.wall_exponent, config.ir.cylinder_exponent)
-        _check_camera(config)
         self.config = config
         self.shape = shape
         self.threads = threads
+        self._world = self.kernel_world(config)
+        # Outside _World: a tuple inside the tuple is more than numba's parallel lanes kernel takes.
+        self._demo = config.demonstrator_rule
+
+    @classmethod
+    def robots(cls, config: PositioningConfig, n: int) -> Robots:
+        """``n`` robots of this engine stepped one control period per call (``Robots``)."""
+        return Robots(_step_robots, cls.kernel_world(config), config.demonstrator_rule, n, config.network_inputs, 2,
+                      np.zeros((n, 0)))
+
+    @staticmethod
+    def kernel_world(config: PositioningConfig) -> _World:
+        """The validated ``config`` as the kernels read it."""
+        config.validate()
+        check_exponents(config.ir.wall_exponent, config.ir.cylinder_exponent)
+        _check_camera(config)
         offsets = np.radians(config.ir_first_angle_deg + np.arange(config.n_ir) * 360.0 / config.n_ir)
         ir = config.ir
-        self._world = _World(
+        return _World(
             table=ir.strength_table(), table_step=ir.table_step_mm / 1000.0,
             sensor_cos=np.cos(offsets), sensor_sin=np.sin(offsets), group_size=int(config.ir_group_size),
             wall_exp=int(ir.wall_exponent), cyl_exp=int(ir.cylinder_exponent),
@@ -715,8 +773,6 @@ class FastPositioningEngine:
             position_scale=float(config.position_norm_scale or config.position_scale),
             sensor_noise=float(config.sensor_noise), motor_noise=float(config.motor_noise),
         )
-        # Outside _World: a tuple inside the tuple is more than numba's parallel lanes kernel takes.
-        self._demo = config.demonstrator_rule
 
     @property
     def steps_per_trial(self) -> int:
