@@ -78,8 +78,11 @@ setup(
         "ros": ["ros-jazzy-rclpy[fastrtps]>=7.1", "ros-jazzy-common-interfaces>=5.3", "ros-jazzy-std-srvs>=5.3"],
         # led-ros reproduce --executor ray.
         "ray": ["ray>=2.9"],
+        # led_ros.gym: the tasks as Gymnasium environments (1.1 named the vector autoreset modes).
+        "gym": ["gymnasium>=1.1"],
         # rosbags: the second, independent reader the recording tests check led_ros's files with.
         "test": ["pytest>=8.0", "pytest-timeout>=2.3", "pytest-xdist>=3.5", "ray>=2.9", "rosbags>=0.11",
+                 "gymnasium>=1.1",  # the environments' conformance suite (test/test_gym.py)
                  # scripts/test.sh's gate before pytest: ruff (ruff.toml) and mypy (setup.cfg [mypy]).
                  "ruff>=0.17", "mypy>=2.4", "types-PyYAML>=6.0"],
         # scripts/mutate.sh (mutation testing) and the random-order check of the suite.

@@ -5,8 +5,9 @@
   (the message layer needs only the ROS message packages).
 * ``bags/`` and ``messages`` never import ``nodes/``; ``core/`` never imports ``nodes/``,
   ``engines/``, the shared world pieces of ``worlds/`` or any task (it reads a task only through
-  the registry and ``TaskDefinition``); no task imports another task.  Imports inside functions
-  count too.
+  the registry and ``TaskDefinition``); no task imports another task.  ``led_ros.gym`` (the
+  Gymnasium environments) sits above the tasks and engines: neither they, the worlds nor the core
+  import it.  Imports inside functions count too.
 """
 
 from __future__ import annotations
@@ -88,6 +89,10 @@ def reaching(found: set[str], prefix: str) -> set[str]:
     ("led_ros.core", "led_ros.nodes"),
     ("led_ros.core", "led_ros.engines"),
     ("led_ros.core", "led_ros.worlds"),
+    ("led_ros.core", "led_ros.gym"),
+    ("led_ros.tasks", "led_ros.gym"),
+    ("led_ros.engines", "led_ros.gym"),
+    ("led_ros.worlds", "led_ros.gym"),
 ])
 def test_a_layer_never_imports_the_one_above(layer, forbidden):
     offenders = {name: reaching(found, forbidden) for name, found in importers(layer).items()}
