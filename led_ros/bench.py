@@ -13,7 +13,10 @@ generations, at least one), printed with the smallest and largest, on two popula
   episodes by touching red.  The run is deterministic on a machine (the linear algebra of xNES may
   differ in the last bits between BLAS builds).
 
-The pymunk engine runs the first N(0, 1) network episode by episode.  The CPU model is recorded.
+The pymunk engine runs the first N(0, 1) network episode by episode.  The Gymnasium vector
+environment (``led_ros.gym.TaskVectorEnv``, the fast engine one control period per call) runs
+``VECTOR_ROBOTS`` robots at the demonstrator's actions, timed as the fast figures are, and is
+reported as unavailable without gymnasium (the ``gym`` extra).  The CPU model is recorded.
 A speed claim between two versions is a ratio measured side by side: ``python -m led_ros.bench
 --compare REV`` (``scripts/bench_compare.sh``) checks REV out in a temporary git worktree and runs
 the figures of both trees in two worker processes, repeat by repeat in alternating order, and
@@ -77,6 +80,7 @@ __all__ = ["campaign_estimate", "compare_bench", "cpu_model", "fast_populations"
 REPEATS = 5  # timings per fast-engine figure: the median is reported, with the range
 CAMPAIGN_ITERATIONS = 12  # iterations of each short run that the campaign estimate times
 TRAINED_GENERATIONS = 30
+VECTOR_ROBOTS = 64  # robots of the vector environment's figure
 
 GRAPH_TARGETS = {"one_process": 3000.0, "across_processes": 2000.0}  # steps/s (issue 13's targets)
 SIM_START_TIMEOUT = 60.0  # s: the sim subprocess's start-up (imports, numba cache) and discovery
@@ -172,6 +176,32 @@ def _fast_figures(task: str, populations: dict[str, np.ndarray], seconds: float)
     return figures
 
 
+def _vector_env_figures(task: str, seconds: float) -> dict:
+    """Robot-steps per second of ``VECTOR_ROBOTS`` robots of the task's vector environment, each
+    step at the demonstrator's actions: median and range of REPEATS timings (module docstring)."""
+    try:
+        from led_ros.gym import TaskVectorEnv
+    except ImportError as exc:
+        return {"robots": VECTOR_ROBOTS, "median": None, "error": f"gymnasium not importable ({exc})"}
+    env = TaskVectorEnv(VECTOR_ROBOTS, task)
+    env.reset(seed=0)
+
+    def work() -> int:
+        env.step(env.demonstrator_actions())
+        return VECTOR_ROBOTS
+
+    work()  # compile, or load the cache
+    return {"robots": VECTOR_ROBOTS, **_summary([_rate(work, seconds / REPEATS)[0] for _ in range(REPEATS)]),
+            "error": None}
+
+
+def _vector_env_line(task: str, figure: dict) -> str:
+    head = f"{task}, Gymnasium vector env, {figure['robots']} robots at the demonstrator's actions:"
+    if figure["median"] is None:
+        return f"{head} unavailable ({figure['error']})"
+    return f"{head} {_range(figure, 1e3, 0)} k robot-steps/s"
+
+
 def _task_figures(task: str, seconds: float) -> dict:
     spec, world, shape = _task_setup(task)
     populations = fast_populations(task)
@@ -183,7 +213,8 @@ def _task_figures(task: str, seconds: float) -> dict:
     n01 = fast["n01"]
     return {"shape": str(shape), "population": default_popsize(shape.n_params), "trials": len(trials),
             "fast_steps_per_s": n01["median"], "fast_generation_seconds": n01["generation_seconds"],
-            "fast": fast, "pymunk_steps_per_s": slow_rate, "fast_over_pymunk": n01["median"] / slow_rate}
+            "fast": fast, "pymunk_steps_per_s": slow_rate, "fast_over_pymunk": n01["median"] / slow_rate,
+            "vector_env": _vector_env_figures(task, seconds)}
 
 
 def _graph_figures(seconds: float) -> dict:
@@ -392,6 +423,7 @@ def run_bench(seconds: float = 2.0) -> dict:
              f"{f['trials']} trials)"),
             (f"{task}, pymunk engine, {f['shape']} network:       {f['pymunk_steps_per_s'] / 1e3:.1f} k robot-steps/s "
              f"(fast / pymunk: {f['fast_over_pymunk']:.0f}x)"),
+            _vector_env_line(task, f["vector_env"]),
         ]
     for task, steps in e_runs.items():
         lines.append(f"a paper-budget {task} E run ({steps / 1e6:.0f} M steps) needs about "

@@ -48,8 +48,7 @@ class _Episodes:
         self.spec = get_task(task)
         self.world = self.spec.world() if world is None else world
         self.robots = self.spec.fast_robots(self.world, n)
-        vmax = float(self.world.max_wheel_speed)
-        self.vmax = vmax
+        self.vmax = vmax = float(self.world.max_wheel_speed)
         self.observation_space = spaces.Box(0.0, 1.0, (self.world.network_inputs,), np.float64)
         self.action_space = spaces.Box(-vmax, vmax, (2,), np.float64)
         self.trial_set: int | None = None
@@ -87,6 +86,7 @@ class _Episodes:
         if not np.all(np.isfinite(speeds)):
             raise ValueError(f"actions must be finite wheel speeds (m/s), got {speeds.tolist()}")
         self.robots.advance(np.clip(speeds, -self.vmax, self.vmax), starting)
+        # Aimed at the fitness itself, not its increment: summed increments drift by the last bits.
         rewards = np.where(starting, 0.0, self.robots.fitness - self.returns)
         self.returns = np.where(starting, 0.0, self.returns + rewards)
         return rewards

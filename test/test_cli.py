@@ -515,6 +515,8 @@ def test_bench_json(run_cli):
         for key in ("fast_steps_per_s", "pymunk_steps_per_s", "fast_over_pymunk", "fast_generation_seconds"):
             assert isinstance(figures[key], float) and np.isfinite(figures[key]) and figures[key] > 0, key
         assert figures["fast_over_pymunk"] == pytest.approx(figures["fast_steps_per_s"] / figures["pymunk_steps_per_s"])
+        vector = figures["vector_env"]  # the Gymnasium vector env: the test extra installs gymnasium
+        assert vector["error"] is None and vector["robots"] == 64 and vector["min"] <= vector["median"] > 0, vector
     # Lockstep episodes through the ROS graph: one process, and the sim in a subprocess.
     graph = report["graph"]
     for where in ("one_process", "across_processes"):
@@ -523,9 +525,10 @@ def test_bench_json(run_cli):
         assert isinstance(rate, float) and np.isfinite(rate) and rate > 0, where
         assert graph[f"target_{where}_steps_per_s"] > 0
     assert graph["episode_steps"] == 1500
-    # Per task: the fast engine's line, the pymunk engine's and the E-run estimate; then the
-    # campaign's estimate and the graph's two.
-    assert len(report["lines"]) == 3 * len(TASK_NAMES) + 3
+    # Per task: the fast engine's line, the pymunk engine's, the vector env's and the E-run
+    # estimate; then the campaign's estimate and the graph's two.
+    assert len(report["lines"]) == 4 * len(TASK_NAMES) + 3
+    assert report["lines"][2].startswith("exploration, Gymnasium vector env, 64 robots at the demonstrator's actions: ")
     assert f"vector gathers {report['vector_gathers']}: " in report["lines"][0]
     campaign = report["campaign"]
     assert campaign["runs"] == 80 and campaign["workers"] == 2 and campaign["tasks"] == ["exploration", "positioning"]
