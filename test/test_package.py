@@ -98,7 +98,7 @@ def test_the_main_job_installs_the_runtime_only():
     requirements = importlib.metadata.metadata("led_ros").get_all("Requires-Dist")
     runtime = [r for r in requirements if "extra ==" not in r or 'extra == "ros"' in r]
     names = {re.match(r"[A-Za-z0-9_.-]+", r).group(0).lower() for r in runtime}
-    assert not names & {"ray", "pytest", "pytest-timeout", "rosbags", "mutmut", "ruff", "mypy"}, names
+    assert not names & {"ray", "pytest", "pytest-timeout", "rosbags", "mutmut", "ruff", "mypy", "gymnasium"}, names
     assert {"ros-jazzy-rclpy", "numpy", "pymunk", "mcap"} <= names
     env_sh = (root / "scripts" / "env.sh").read_text()
     assert 'EXTRAS="${LED_ROS_EXTRAS:-ros}"' in env_sh and 'echo "led_ros: installing led_ros[$EXTRAS]' in env_sh
