@@ -12,11 +12,13 @@ online demonstration learning (the demonstrator's action at the learner's pose i
 input); with batch accumulation it gives E&D's weight change w.  ``run_lanes`` runs a generation's
 network episodes side by side instead, as the lanes of a batched kernel (``led_ros.engines.lanes``):
 robots innermost, so LLVM vectorises each stage of a step, and the same operations in the same
-order, so its fitnesses are the episode kernel's to the bit.
+order, so its fitnesses are the episode kernel's to the bit.  ``step_robots`` cuts the episode at
+every control period, the wheel speeds given from outside, for a step API (``led_ros.engines.robots``):
+it shares ``read_ir``, ``move`` and the hooks with ``episode``.
 
 What makes a task is its demonstrator and its fitness, given to the kernels as compiled functions,
 the *hooks*.  A task module compiles its own kernels (``TaskKernels``) as thin cached functions
-that call the ones here with its hooks (five wrappers of a few lines, the same in every task: a
+that call the ones here with its hooks (six wrappers of a few lines, the same in every task: a
 cached kernel that took the hooks as arguments would miss numba's cache in every process, and a
 factory's closures are not cached at all); everything here is inlined into them, so each task gets
 machine code of its own, cached on disk like any other kernel.  They must be compiled with
