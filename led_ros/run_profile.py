@@ -143,14 +143,16 @@ def _instrumented(clock: StageClock) -> Iterator[None]:
 def _budget_line(config: Any, iterations: int, post_trials: str) -> str:
     """What the profiled job runs, in the paper's units."""
     from led_ros.core.network import NetworkShape
+    from led_ros.core.registry import condition_spec
     from led_ros.core.xnes import default_popsize
 
     world = config.world
     per_iteration = f"{world.trials_per_evaluation} trials of up to {world.trial_steps} steps"
-    if config.condition in ("e", "ed", "d-then-e") and config.optimizer == "xnes":
+    searches = "search" in condition_spec(config.condition).reads
+    if searches and config.optimizer == "xnes":
         popsize = config.xnes.popsize or default_popsize(NetworkShape(world.network_inputs, config.hidden, 2).n_params)
         per_iteration += f", {popsize} xNES samples"
-    elif config.condition in ("e", "ed", "d-then-e"):
+    elif searches:
         per_iteration += f", the {config.optimizer} optimizer's samples"
     candidates = min(config.selection.candidates, iterations) + 1  # the best of each iteration, and the final
     return (f"{iterations} iterations at the paper's per-iteration budget ({per_iteration}), selection of "

@@ -155,7 +155,7 @@ ended() {  # ended NAME SECONDS: wait for NAME to exit by itself; STATUS as stop
 }
 wait_for_log() {  # wait_for_log NAME PATTERN SECONDS
     local end=$(( $(date +%s) + $3 ))
-    until grep -q -- "$2" "$WORK/$1.log"; do
+    until grep -qs -- "$2" "$WORK/$1.log"; do  # -s: the background child may not have made the log yet
         [ "$(date +%s)" -lt "$end" ] && alive "$1" || return 1
         sleep 0.5
     done
@@ -299,10 +299,10 @@ check_result_and_services() {  # the sim's services, and the result they make re
     else row "ros2 service call (sim)" FAIL "failed:$bad"; fi
 }
 
-check_tf() {  # TF, once the sim broadcasts it (issue 29); the wheels may lack tf2_msgs
+check_tf() {  # TF; tf2_msgs is env.sh's build (scripts/build_tf2_msgs.sh), which a machine without cmake skips
     local out
     if ! python -c "import tf2_msgs.msg" 2>/dev/null; then
-        row "ros2 topic echo /tf --once" SKIP "tf2_msgs is not importable in the venv (not among the ROS 2 wheels)"
+        row "ros2 topic echo /tf --once" SKIP "tf2_msgs is not importable in the venv (env.sh could not build it)"
         return
     fi
     out="$(cli topic echo --once /tf tf2_msgs/msg/TFMessage)" || true
