@@ -191,7 +191,7 @@ def _warn(line: str) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from led_ros.core.training import train
+    from led_ros.core.training import run_name, train
 
     overrides = {"task": args.task, "condition": args.condition, "seed": args.seed,
                  "iterations": args.iterations, "threads": args.threads}
@@ -200,7 +200,7 @@ def _train(args: argparse.Namespace) -> int:
     if args.allow_few_pairs:
         overrides["demonstration.allow_few_pairs"] = True
     config = load_run_config(args.config, overrides)
-    out = args.out or Path("runs") / f"{config.task}-{config.condition}-seed{config.seed}"
+    out = args.out or Path("runs") / run_name(config.task, config.condition, config.seed)
     log = (lambda _line: None) if args.quiet else _print
     summary = train(config, out, log=log, force=args.force, warn=_warn)  # warnings with --quiet too
     if args.quiet:

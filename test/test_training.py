@@ -24,7 +24,7 @@ from led_ros.cli import main
 from led_ros.config import CONDITIONS, load_run_config
 from led_ros.core.conditions import SELECTION_STREAM, TRAIN_STREAM, IterationRecord
 from led_ros.core.controller import load_controller
-from led_ros.core.training import GRAPH_RUN_FILE, RUN_FILES, check_run_dir, train
+from led_ros.core.training import GRAPH_RUN_FILE, RUN_FILES, check_run_dir, run_name, train
 from led_ros.core.xnes import XNES, default_popsize
 from led_ros.errors import UsageError
 from led_ros.tasks import make_task
@@ -660,3 +660,12 @@ def test_a_diverging_search_ends_its_run_early_and_the_run_is_whole(tmp_path, ti
     assert load_summary(tmp_path / "run") == summary
     assert "diverged_after" not in train(tiny_run_config(tiny_config, "e", iterations=6), tmp_path / "calm",
                                          log=lambda _line: None)
+
+
+def test_one_function_names_every_run_directory():
+    """led-ros train's default --out, the learner's and a campaign's job all come from run_name."""
+    from led_ros.reproduce.campaign import Job
+
+    assert run_name("exploration", "ed", 3) == "exploration-ed-seed3"
+    assert run_name("positioning", "e", 1, "cma") == "positioning-e-cma-seed1"
+    assert Job("positioning", "e", 1, "cma").name == run_name("positioning", "e", 1, "cma")

@@ -65,12 +65,18 @@ from led_ros.core.optimizer import SearchDiverged
 from led_ros.errors import UsageError, errno_name
 from led_ros.tasks import Task, make_task
 
-__all__ = ["GRAPH_RUN_FILE", "RUN_FILES", "check_run_dir", "train"]
+__all__ = ["GRAPH_RUN_FILE", "RUN_FILES", "check_run_dir", "run_name", "train"]
 
 MANIFEST = "led_ros-run.json"
 MANIFEST_FORMAT = 1
 LOCK = "led_ros-run.lock"
 GRAPH_RUN_FILE = "backend-graph"  # the learner's mark of a run trained through the node graph
+
+
+def run_name(task: str, condition: str, seed: int, variant: str = "") -> str:
+    """The name of a run's directory under ``runs/``, where ``led-ros train``, the learner and a
+    campaign put it; ``variant`` names a study's reading."""
+    return f"{task}-{condition}{f'-{variant}' if variant else ''}-seed{seed}"
 # Every path led_ros writes in a run directory (relative to it): all that --force replaces.
 RUN_FILES = (MANIFEST, LOCK, "config.yaml", "progress.csv", "checkpoint.npz", "best.npz", "summary.json", "post.json",
              GRAPH_RUN_FILE, "bags/best")

@@ -74,7 +74,7 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from led_ros import messages as m
 from led_ros.config import MAX_COUNT, MAX_SEED
 from led_ros.core.registry import condition_spec
-from led_ros.core.training import GRAPH_RUN_FILE
+from led_ros.core.training import GRAPH_RUN_FILE, run_name
 from led_ros.errors import UsageError, shown
 from led_ros.nodes import qos
 from led_ros.nodes._ros import (
@@ -182,7 +182,7 @@ def settings_from_values(values: dict[str, Any]) -> LearnerSettings:
         out = Path(out)
     else:
         suffix = "-graph" if backend == "graph" else ""
-        out = Path("runs") / f"{config.task}-{config.condition}-seed{config.seed}{suffix}"
+        out = Path("runs") / (run_name(config.task, config.condition, config.seed) + suffix)
     if out.is_dir() and (out / "config.yaml").exists():
         marked = (out / GRAPH_MARKER).exists()
         if marked and backend == "fast":

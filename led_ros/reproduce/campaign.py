@@ -30,7 +30,7 @@ from typing import Any
 
 from led_ros.config import PAPER_CONDITIONS, RunConfig, load_run_config, shipped_config
 from led_ros.core.controller import atomic_write_text
-from led_ros.core.training import check_run_dir, train
+from led_ros.core.training import check_run_dir, run_name, train
 from led_ros.errors import UsageError, die_with_parent, errno_name, raise_interrupt, sigterm_as_interrupt
 from led_ros.reproduce.postevaluation import post_evaluate
 from led_ros.tasks import get_task, paper_tasks
@@ -76,8 +76,7 @@ class Job:
 
     @property
     def name(self) -> str:
-        variant = f"-{self.variant}" if self.variant else ""
-        return f"{self.task}-{self.condition}{variant}-seed{self.seed}"
+        return run_name(self.task, self.condition, self.seed, self.variant)
 
     @property
     def cost(self) -> float:
