@@ -71,7 +71,7 @@ from led_ros.engines.lanes import (
 )
 from led_ros.engines.robots import Robots
 from led_ros.worlds.arena import KheperaArenaConfig, Trials
-from led_ros.worlds.drive import body_velocity, output_to_speed, speed_to_target
+from led_ros.worlds.drive import body_velocity, euler_move, output_to_speed, speed_to_target
 from led_ros.worlds.ir import CYLINDER, WALL, ir_contribution
 from led_ros.worlds.noise import noise_uniform
 
@@ -199,14 +199,8 @@ def move(w: World, x: float, y: float, th: float, c: float, s: float, v_l: float
 
     The authors' rule: a move that would overlap is undone; the turn is kept.
     """
-    n_sens = w.sensor_cos.shape[0]
-    if w.motor_noise > 0.0:
-        v_l += w.motor_noise * w.vmax * noise_uniform(key, step, n_sens)
-        v_r += w.motor_noise * w.vmax * noise_uniform(key, step, n_sens + 1)
-    v, omega = body_velocity(v_l, v_r, w.axle)
-    nx = x + v * c * w.dt
-    ny = y + v * s * w.dt
-    th = th + omega * w.dt
+    nx, ny, th, v_l, v_r = euler_move(x, y, th, c, s, v_l, v_r, w.axle, w.dt, w.motor_noise, w.vmax, key, step,
+                                      w.sensor_cos.shape[0])  # the motor channels follow the sensors'
     if not overlaps(w, nx, ny, cyl):
         x, y = nx, ny
     return x, y, th, v_l, v_r

@@ -8,14 +8,32 @@ heading after position, exactly as pymunk integrates a kinematic body, so both e
 from __future__ import annotations
 
 import numba
+import numpy as np
 
-__all__ = ["body_velocity", "output_to_speed", "speed_to_target"]
+from led_ros.worlds.noise import noise_uniform
+
+__all__ = ["body_velocity", "euler_move", "output_to_speed", "speed_to_target"]
 
 
 @numba.njit(cache=True, inline="always")
 def body_velocity(v_left: float, v_right: float, axle: float) -> tuple[float, float]:
     """(forward speed m/s, yaw rate rad/s, counter-clockwise) of wheel speeds in m/s."""
     return 0.5 * (v_left + v_right), (v_right - v_left) / axle
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def euler_move(x: float, y: float, th: float, c: float, s: float, v_l: float, v_r: float, axle: float, dt: float,
+               motor_noise: float, vmax: float, key: np.uint64, step: int,
+               channel: int) -> tuple[float, float, float, float, float]:
+    """One control period from pose (x, y, th), whose heading has cosine c and sine s, at wheel
+    speeds (v_l, v_r) m/s plus motor noise (uniform, ``motor_noise`` x vmax, on noise channels
+    ``channel`` and ``channel + 1``): (x, y, th, v_l, v_r) proposed, with the speeds as applied.
+    Whether the move stands is the task's rule (an overlap undoes it, the turn kept)."""
+    if motor_noise > 0.0:
+        v_l += motor_noise * vmax * noise_uniform(key, step, channel)
+        v_r += motor_noise * vmax * noise_uniform(key, step, channel + 1)
+    v, omega = body_velocity(v_l, v_r, axle)
+    return x + v * c * dt, y + v * s * dt, th + omega * dt, v_l, v_r
 
 
 @numba.njit(cache=True, inline="always")

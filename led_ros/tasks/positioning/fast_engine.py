@@ -65,7 +65,7 @@ from led_ros.tasks.positioning.world import (
     demonstrator_speeds,
     positioning_fitness,
 )
-from led_ros.worlds.drive import body_velocity, output_to_speed, speed_to_target
+from led_ros.worlds.drive import body_velocity, euler_move, output_to_speed, speed_to_target
 from led_ros.worlds.ir import CYLINDER, WALL, ir_contribution
 from led_ros.worlds.noise import noise_uniform
 
@@ -235,13 +235,8 @@ def _move(w: _World, x: float, y: float, th: float, c: float, s: float, v_l: flo
     A move onto red is a touch: undone, the turn kept, and the trial ends.  A move onto a wall or
     blue is undone, the turn kept (the exploration rule).
     """
-    if w.motor_noise > 0.0:
-        v_l += w.motor_noise * w.vmax * noise_uniform(key, step, MOTOR_NOISE_CHANNEL)
-        v_r += w.motor_noise * w.vmax * noise_uniform(key, step, MOTOR_NOISE_CHANNEL + 1)
-    v, omega = body_velocity(v_l, v_r, w.axle)
-    nx = x + v * c * w.dt
-    ny = y + v * s * w.dt
-    th = th + omega * w.dt
+    nx, ny, th, v_l, v_r = euler_move(x, y, th, c, s, v_l, v_r, w.axle, w.dt, w.motor_noise, w.vmax, key, step,
+                                      MOTOR_NOISE_CHANNEL)
     touched = _touches_red(w, nx, ny, cyl)
     if not touched and not _blocked(w, nx, ny, cyl):
         x, y = nx, ny
